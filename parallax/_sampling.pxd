@@ -1,0 +1,75 @@
+# cython: language_level=3
+"""Inline height-map sampling shared by every parallax kernel (one implementation of the surface).
+
+The surface is the bilinear interpolation of texel heights at texel centres
+((i + 0.5) / W, (j + 0.5) / H), with repeat (wrap) or clamp (edge texel) addressing: exactly
+``HeightField.sample``.  Everything here is C: no Python objects, callable without the GIL.
+"""
+
+from libc.math cimport floor
+
+cdef struct HeightMap:
+    const float* texels   # row-major (height, width), row 0 = top (v = 0)
+    int width
+    int height
+    bint repeat           # True: repeat addressing; False: clamp
+
+
+cdef inline int wrap_index(long long i, int n) noexcept nogil:
+    """``i`` modulo ``n``, non-negative."""
+    cdef long long r = i % n
+    if r < 0:
+        r += n
+    return <int>r
+
+
+cdef inline int clamp_index(long long i, int n) noexcept nogil:
+    if i < 0:
+        return 0
+    if i >= n:
+        return n - 1
+    return <int>i
+
+
+cdef inline double texel(const HeightMap* m, long long i, long long j) noexcept nogil:
+    """Height of texel (column i, row j) under the map's addressing."""
+    cdef int ii, jj
+    if m.repeat:
+        ii = wrap_index(i, m.width)
+        jj = wrap_index(j, m.height)
+    else:
+        ii = clamp_index(i, m.width)
+        jj = clamp_index(j, m.height)
+    return m.texels[<Py_ssize_t>jj * m.width + ii]
+
+
+cdef inline double bilinear_height(const HeightMap* m, double u, double v) noexcept nogil:
+    """h(u, v): bilinear height at texture coordinates (u, v), in [0, 1]."""
+    cdef double x, y, fx, fy, x0, y0
+    cdef long long i0, j0
+    if m.repeat:
+        # Wrap first so that uv far outside [0, 1] never overflows the integer conversion.
+        u = u - floor(u)
+        v = v - floor(v)
+    else:
+        if u < -1.0:
+            u = -1.0
+        elif u > 2.0:
+            u = 2.0
+        if v < -1.0:
+            v = -1.0
+        elif v > 2.0:
+            v = 2.0
+    x = u * m.width - 0.5
+    y = v * m.height - 0.5
+    x0 = floor(x)
+    y0 = floor(y)
+    fx = x - x0
+    fy = y - y0
+    i0 = <long long>x0
+    j0 = <long long>y0
+    cdef double h00 = texel(m, i0, j0)
+    cdef double h10 = texel(m, i0 + 1, j0)
+    cdef double h01 = texel(m, i0, j0 + 1)
+    cdef double h11 = texel(m, i0 + 1, j0 + 1)
+    return (h00 * (1.0 - fx) + h10 * fx) * (1.0 - fy) + (h01 * (1.0 - fx) + h11 * fx) * fy

@@ -1,0 +1,187 @@
+"""Height fields: the relief a parallax method traces (conventions: ``docs/conventions.md``).
+
+``h(u, v)`` in ``[0, 1]``; ``1`` is the polygon itself (the outermost point), ``0`` the deepest.
+Texel ``(i, j)`` (column ``i``, row ``j``, row 0 = top row of the image) has its centre at
+``((i + 0.5) / W, (j + 0.5) / H)``.  The continuous surface is the bilinear interpolation of the
+texel heights at the texel centres, with ``repeat`` (wrap) or ``clamp`` (edge texel) addressing.
+
+Heights are stored as float32: exact to 6e-8 for 8- and 16-bit images, and the form every kernel
+reads, so the surface the kernels trace and the one :meth:`HeightField.sample` evaluates are the
+same surface.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["HeightField", "ADDRESSING_MODES"]
+
+ADDRESSING_MODES = ("repeat", "clamp")
+
+
+class HeightField:
+    """A height map with its physical relief depth.
+
+    Parameters
+    ----------
+    heights : array_like, shape (H, W)
+        Heights in ``[0, 1]`` (1 = top).  Copied into a read-only float32 C-contiguous array.
+    depth : float
+        Physical depth of the relief in texture units (``depth = 0.05`` on a texture mapped to a
+        1 m square is 5 cm).  ``0`` gives plain texture mapping.
+    addressing : {"repeat", "clamp"}
+        How uv outside ``[0, 1]`` reads the map.
+    name : str, optional
+        Where the heights came from (a path), used in error messages and reports.
+    """
+
+    def __init__(self, heights, depth: float, addressing: str = "repeat", name: str | None = None):
+        label = name or "height field"
+        arr = np.asarray(heights)
+        if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+            raise TypeError(f"{label}: heights must be a real-valued array, got dtype {arr.dtype}")
+        if arr.ndim != 2:
+            raise ValueError(f"{label}: heights must be 2-D (H, W), got shape {arr.shape}")
+        if arr.size == 0:
+            raise ValueError(f"{label}: heights are empty (shape {arr.shape})")
+        arr = arr.astype(np.float64, copy=False)
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            j, i = np.argwhere(bad)[0]
+            raise ValueError(f"{label}: height at texel (column {i}, row {j}) is {arr[j, i]}; heights must be finite")
+        lo, hi = float(arr.min()), float(arr.max())
+        if lo < 0.0 or hi > 1.0:
+            raise ValueError(f"{label}: heights must lie in [0, 1], got range [{lo:g}, {hi:g}]")
+        depth = _check_depth(depth, label)
+        if addressing not in ADDRESSING_MODES:
+            raise ValueError(f"{label}: addressing {addressing!r} is not one of {ADDRESSING_MODES}")
+        self._heights = np.ascontiguousarray(arr, dtype=np.float32)
+        self._heights.setflags(write=False)
+        self.depth = depth
+        self.addressing = addressing
+        self.name = name
+        self._digest = None
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_image(cls, path, depth: float, addressing: str = "repeat", invert: bool = False) -> "HeightField":
+        """Load an 8- or 16-bit grey (or RGB with equal channels) image; white = high.
+
+        ``invert=True`` reads a depth map (white = deep).  Errors name the file.
+        """
+        heights = load_height_image(path, invert=invert)
+        return cls(heights, depth, addressing, name=str(path))
+
+    def with_depth(self, depth: float) -> "HeightField":
+        """The same heights with another relief depth (no copy of the texels)."""
+        other = object.__new__(HeightField)
+        other._heights = self._heights
+        other.depth = _check_depth(depth, self.name or "height field")
+        other.addressing = self.addressing
+        other.name = self.name
+        other._digest = None
+        return other
+
+    # -- data ---------------------------------------------------------------------------------
+    @property
+    def heights(self) -> np.ndarray:
+        """``(H, W)`` read-only float32 heights in ``[0, 1]``."""
+        return self._heights
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)``: rows, columns."""
+        return self._heights.shape
+
+    @property
+    def texel_scale(self) -> float:
+        """Texels per texture unit used for error measures: ``max(W, H)`` (see ``docs/conventions.md``)."""
+        return float(max(self.shape))
+
+    def digest(self) -> str:
+        """SHA-256 of heights, shape, depth and addressing: the key of every bake cached for it."""
+        if self._digest is None:
+            h = hashlib.sha256()
+            h.update(np.asarray(self.shape, dtype=np.int64).tobytes())
+            h.update(self._heights.tobytes())
+            h.update(repr((float(self.depth), self.addressing)).encode())
+            self._digest = h.hexdigest()
+        return self._digest
+
+    def sample(self, uv) -> np.ndarray:
+        """Bilinear height at texture coordinates ``uv`` (shape (..., 2)), float64.
+
+        A NumPy reference of the surface every kernel traces (for tests and notebooks).
+        """
+        uv = np.asarray(uv, dtype=np.float64)
+        H, W = self.shape
+        x = uv[..., 0] * W - 0.5
+        y = uv[..., 1] * H - 0.5
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        fx = x - x0
+        fy = y - y0
+        x0 = x0.astype(np.int64)
+        y0 = y0.astype(np.int64)
+        x1, y1 = x0 + 1, y0 + 1
+        if self.addressing == "repeat":
+            x0, x1, y0, y1 = x0 % W, x1 % W, y0 % H, y1 % H
+        else:
+            x0, x1 = np.clip(x0, 0, W - 1), np.clip(x1, 0, W - 1)
+            y0, y1 = np.clip(y0, 0, H - 1), np.clip(y1, 0, H - 1)
+        h = self._heights.astype(np.float64)
+        top = h[y0, x0] * (1 - fx) + h[y0, x1] * fx
+        bottom = h[y1, x0] * (1 - fx) + h[y1, x1] * fx
+        return top * (1 - fy) + bottom * fy
+
+    def __repr__(self) -> str:
+        H, W = self.shape
+        src = f", name={self.name!r}" if self.name else ""
+        return f"HeightField({W}x{H}, depth={self.depth:g}, addressing={self.addressing!r}{src})"
+
+
+def _check_depth(depth, label: str) -> float:
+    try:
+        value = float(depth)
+    except (TypeError, ValueError):
+        raise TypeError(f"{label}: depth must be a number, got {depth!r}") from None
+    if not np.isfinite(value) or value < 0.0:
+        raise ValueError(f"{label}: depth must be finite and >= 0, got {depth!r}")
+    return value
+
+
+def load_height_image(path, invert: bool = False) -> np.ndarray:
+    """Read an 8/16-bit grey or RGB(A)-equal image into float64 heights in ``[0, 1]``."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: height image not found")
+    try:
+        img = iio.imread(path)
+    except Exception as exc:  # imageio raises many types; all mean "not a readable image"
+        raise ValueError(f"{path}: cannot read height image ({exc})") from None
+    img = np.asarray(img)
+    if img.size == 0:
+        raise ValueError(f"{path}: height image is empty")
+    if img.dtype == np.uint8:
+        scale = 255.0
+    elif img.dtype == np.uint16:
+        scale = 65535.0
+    else:
+        raise ValueError(f"{path}: height image must be 8- or 16-bit, got dtype {img.dtype}")
+    if img.ndim == 3:
+        channels = img.shape[2]
+        if channels not in (3, 4):
+            raise ValueError(f"{path}: height image has {channels} channels; expected grey, RGB or RGBA")
+        rgb = img[..., :3]
+        if not (np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2])):
+            raise ValueError(f"{path}: height image is in colour (R, G, B differ); expected a grey image")
+        img = rgb[..., 0]
+    elif img.ndim != 2:
+        raise ValueError(f"{path}: height image has shape {img.shape}; expected (H, W) or (H, W, 3)")
+    heights = img.astype(np.float64) / scale
+    return 1.0 - heights if invert else heights

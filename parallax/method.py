@@ -1,0 +1,323 @@
+"""The plug-in contract every parallax method implements, and the two ways in to one kernel.
+
+A method is a :class:`ParallaxMethod` subclass with a parameters dataclass ``Params`` and one kernel,
+reached through :meth:`ParallaxMethod.run`.  The base class gives every method the same two entry
+points, both of which call that one kernel:
+
+* :meth:`ParallaxMethod.trace` — ray level: ``uv0`` (N, 2), ``view`` (N, 3) in float64, returns a
+  :class:`TraceResult` (and, with ``record=True``, every sample point of every ray, for notebooks);
+* :meth:`ParallaxMethod.resolve` — fragment level: resolves a :class:`raster.Fragments` buffer in
+  place (float32), and bumps the per-pixel counters declared below.
+
+Ray model (``docs/conventions.md``): a ray enters the relief volume at ``(u0, v0, w=1)`` and moves,
+per unit of physical length ``t``, by ``(V.x, V.y, V.z / depth)`` with ``|V| = 1`` (the kernel
+normalises ``view``).  Solid is ``w <= h(u, v)``; the first hit is the smallest ``t >= 0`` in the
+solid.  A ray that never descends (``V.z >= 0``, a zero vector) hits at ``t = 0`` if ``h(uv0) = 1``
+and otherwise misses; a miss returns ``hit = False`` with ``uv = uv0``, ``w = 1``, ``t = 0`` (the
+fragment falls back to plain texture mapping, or is discarded by the ``silhouette`` effect).
+``depth = 0`` is the identity for every method and costs nothing (no kernel runs).
+
+Parameters dataclass fields may carry ``metadata`` checked generically by :meth:`from_params`:
+``choices`` (allowed values), ``min`` / ``max`` (inclusive bounds), ``gt`` (exclusive lower bound).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from raster.counters import declare_counter
+
+from .errors import ParameterError, did_you_mean
+from .heightfield import HeightField
+
+__all__ = ["ParallaxMethod", "TraceResult", "RayBuffers", "ITERATIONS", "HEIGHT_FETCHES", "MAP_FETCHES"]
+
+ITERATIONS = declare_counter(
+    "parallax/iterations", "iterations of the method's main loop for the fragment's ray", __name__
+)
+HEIGHT_FETCHES = declare_counter(
+    "parallax/height_fetches", "bilinear height-map reads (4 texels each) for the fragment's ray", __name__
+)
+MAP_FETCHES = declare_counter(
+    "parallax/map_fetches", "distance-map reads (trilinear, 8 voxels each) for the fragment's ray", __name__
+)
+MISSES = declare_counter("parallax/misses", "1 where the fragment's ray found no surface", __name__)
+
+
+@dataclass
+class TraceResult:
+    """What tracing ``N`` rays found.
+
+    ``uv`` (N, 2) texture coordinates of the hit; ``w`` (N,) height of the hit in ``[0, 1]``;
+    ``t`` (N,) physical distance from the entry point (texture units); ``hit`` (N,) bool;
+    ``iterations``, ``height_fetches``, ``map_fetches`` and ``fetches`` (their sum) (N,) int32;
+    ``path``: with ``record=True`` a list of ``(k_i, 3)`` float64 arrays of the ``(u, v, w)``
+    points each ray sampled, in order (else ``None``).
+    """
+
+    uv: np.ndarray
+    w: np.ndarray
+    t: np.ndarray
+    hit: np.ndarray
+    iterations: np.ndarray
+    height_fetches: np.ndarray
+    map_fetches: np.ndarray
+    path: list | None = None
+
+    @property
+    def fetches(self) -> np.ndarray:
+        return self.height_fetches + self.map_fetches
+
+    def point(self) -> np.ndarray:
+        """(N, 3) hit points ``(u, v, w)``."""
+        return np.column_stack([self.uv, self.w])
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass
+class RayBuffers:
+    """Inputs and outputs of one kernel call, all C-contiguous, one dtype (float32 or float64).
+
+    ``uv0`` (N, 2), ``view`` (N, 3) in; ``uv`` (N, 2), ``w``, ``t`` (N,), ``hit`` (N,) uint8,
+    ``iterations``, ``height_fetches``, ``map_fetches`` (N,) int32 out.  With recording,
+    ``path`` (N, K, 3) float64 and ``path_len`` (N,) int32 receive at most ``K`` samples per ray.
+    """
+
+    uv0: np.ndarray
+    view: np.ndarray
+    uv: np.ndarray
+    w: np.ndarray
+    t: np.ndarray
+    hit: np.ndarray
+    iterations: np.ndarray
+    height_fetches: np.ndarray
+    map_fetches: np.ndarray
+    path: np.ndarray | None = None
+    path_len: np.ndarray | None = None
+
+    @classmethod
+    def allocate(cls, uv0: np.ndarray, view: np.ndarray, record_capacity: int = 0) -> "RayBuffers":
+        n = uv0.shape[0]
+        dtype = uv0.dtype
+        path = path_len = None
+        if record_capacity > 0:
+            path = np.zeros((n, record_capacity, 3), dtype=np.float64)
+            path_len = np.zeros(n, dtype=np.int32)
+        return cls(
+            uv0=uv0,
+            view=view,
+            uv=np.empty((n, 2), dtype=dtype),
+            w=np.empty(n, dtype=dtype),
+            t=np.empty(n, dtype=dtype),
+            hit=np.empty(n, dtype=np.uint8),
+            iterations=np.zeros(n, dtype=np.int32),
+            height_fetches=np.zeros(n, dtype=np.int32),
+            map_fetches=np.zeros(n, dtype=np.int32),
+            path=path,
+            path_len=path_len,
+        )
+
+
+class ParallaxMethod:
+    """Base class of every parallax method (built-in or user-registered).
+
+    A subclass sets ``Params`` (a dataclass) and implements :meth:`run`; it may override
+    :meth:`prepare` (bake maps; the base caches the result per height field) and
+    :meth:`record_capacity`.
+    """
+
+    name: ClassVar[str] = ""
+
+    @dataclass(frozen=True)
+    class Params:
+        pass
+
+    def __init__(self, params=None):
+        self.params = params if params is not None else self.Params()
+        self._prepared: dict[str, object] = {}
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def parameter_names(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls.Params)]
+
+    @classmethod
+    def from_params(cls, **params) -> "ParallaxMethod":
+        """Build from keyword parameters; unknown names, wrong types and bad values are rejected."""
+        valid = cls.parameter_names()
+        for key in params:
+            if key not in valid:
+                raise ParameterError(
+                    f"method {cls.name!r}: unknown parameter {key!r}{did_you_mean(key, valid)}; "
+                    f"valid parameters: {', '.join(valid) or 'none'}"
+                )
+        checked = {}
+        for f in dataclasses.fields(cls.Params):
+            if f.name in params:
+                checked[f.name] = _check_value(cls.name, f, params[f.name])
+        try:
+            p = cls.Params(**checked)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"method {cls.name!r}: {exc}") from None
+        return cls(p)
+
+    def __repr__(self) -> str:
+        fields = ", ".join(f"{f.name}={getattr(self.params, f.name)!r}" for f in dataclasses.fields(self.params))
+        return f"{type(self).__name__}({self.name!r}, {fields})"
+
+    # -- what a subclass provides -------------------------------------------------------------
+    def prepare(self, heightfield: HeightField):
+        """Per-height-field data the kernel needs (a baked map, ...); ``None`` by default."""
+        return None
+
+    def record_capacity(self, heightfield: HeightField) -> int:
+        """Most samples one ray can record (``record=True``); a bound, not a typical count."""
+        return 64
+
+    def run(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
+        """The method's one kernel: fill ``rays``' outputs from ``rays.uv0`` and ``rays.view``."""
+        raise NotImplementedError(f"{type(self).__name__} does not implement run()")
+
+    # -- the two entry points -----------------------------------------------------------------
+    def prepared(self, heightfield: HeightField):
+        """:meth:`prepare` for ``heightfield``, computed once per height field and kept."""
+        key = heightfield.digest()
+        if key not in self._prepared:
+            self._prepared[key] = self.prepare(heightfield)
+        return self._prepared[key]
+
+    def trace(self, heightfield: HeightField, uv0, view, record: bool = False, num_threads=None) -> TraceResult:
+        """Trace rays entering at ``uv0`` (N, 2) along tangent-space ``view`` (N, 3); float64."""
+        from raster.threads import resolve_threads
+
+        if not isinstance(heightfield, HeightField):
+            raise TypeError(f"trace: expected a parallax.HeightField, got {type(heightfield).__name__}")
+        uv0 = _rays_array(uv0, 2, "uv0")
+        view = _rays_array(view, 3, "view")
+        if uv0.shape[0] != view.shape[0]:
+            raise ValueError(f"trace: uv0 has {uv0.shape[0]} rays but view has {view.shape[0]}")
+        capacity = self.record_capacity(heightfield) if record else 0
+        rays = RayBuffers.allocate(uv0, view, capacity)
+        if heightfield.depth == 0.0:
+            _identity(rays)
+        else:
+            self.run(self.prepared(heightfield), heightfield, rays, resolve_threads(num_threads))
+        path = None
+        if record:
+            path = [rays.path[i, : rays.path_len[i]].copy() for i in range(uv0.shape[0])]
+        return TraceResult(
+            uv=rays.uv,
+            w=rays.w,
+            t=rays.t,
+            hit=rays.hit.astype(bool),
+            iterations=rays.iterations,
+            height_fetches=rays.height_fetches,
+            map_fetches=rays.map_fetches,
+            path=path,
+        )
+
+    def resolve(self, fragments, heightfield: HeightField, counters=None, num_threads=None, select=None):
+        """Resolve ``fragments`` in place: ``fragments.uv`` becomes the hit's uv.
+
+        ``fragments`` must carry ``uv`` and ``view``.  ``select`` (an index array) restricts the
+        work to some fragments (one object's).  Returns ``(w, hit)`` per resolved fragment.
+        Bumps ``parallax/iterations``, ``parallax/height_fetches``, ``parallax/map_fetches`` and
+        ``parallax/misses`` in ``counters`` when given.
+        """
+        from raster.threads import resolve_threads
+
+        if fragments.uv is None or fragments.view is None:
+            raise ValueError("resolve: fragments need the 'uv' and 'view' attributes")
+        if select is None:
+            uv0, view, pixel = fragments.uv, fragments.view, fragments.pixel
+        else:
+            uv0, view, pixel = fragments.uv[select], fragments.view[select], fragments.pixel[select]
+        rays = RayBuffers.allocate(np.ascontiguousarray(uv0), np.ascontiguousarray(view))
+        if heightfield.depth == 0.0:
+            _identity(rays)
+        else:
+            self.run(self.prepared(heightfield), heightfield, rays, resolve_threads(num_threads))
+        if select is None:
+            fragments.uv[...] = rays.uv
+        else:
+            fragments.uv[select] = rays.uv
+        if counters is not None:
+            flat_pixel = pixel
+            for name, values in (
+                (ITERATIONS, rays.iterations),
+                (HEIGHT_FETCHES, rays.height_fetches),
+                (MAP_FETCHES, rays.map_fetches),
+            ):
+                if values.any() or name in counters:
+                    counters.array(name).reshape(-1)[flat_pixel] += values
+            missed = rays.hit == 0
+            if missed.any():
+                counters.array(MISSES).reshape(-1)[flat_pixel[missed]] += 1
+        return rays.w, rays.hit.astype(bool)
+
+
+def _identity(rays: RayBuffers) -> None:
+    """``depth = 0``: the ray stops where it enters; plain texture mapping, no fetch."""
+    rays.uv[...] = rays.uv0
+    rays.w[...] = 1.0
+    rays.t[...] = 0.0
+    rays.hit[...] = 1
+    if rays.path is not None:
+        rays.path[:, 0, :2] = rays.uv0
+        rays.path[:, 0, 2] = 1.0
+        rays.path_len[...] = 1
+
+
+def _rays_array(a, columns: int, label: str) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1 and arr.shape[0] == columns:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != columns:
+        raise ValueError(f"trace: {label} must have shape (N, {columns}), got {np.shape(a)}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"trace: {label} holds NaN or infinite values")
+    return np.ascontiguousarray(arr)
+
+
+def _check_value(method: str, f: dataclasses.Field, value):
+    """Type- and range-check one parameter against its field's default type and metadata."""
+    where = f"method {method!r}: parameter {f.name!r}"
+    default = f.default if f.default is not dataclasses.MISSING else None
+    if isinstance(default, bool):
+        if not isinstance(value, (bool, np.bool_)):
+            raise ParameterError(f"{where} must be true or false, got {value!r}")
+        value = bool(value)
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ParameterError(f"{where} must be an integer, got {value!r}")
+        value = int(value)
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ParameterError(f"{where} must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{where} must be finite, got {value!r}")
+    elif isinstance(default, str) and "choices" not in f.metadata:
+        if not isinstance(value, str):
+            raise ParameterError(f"{where} must be a string, got {value!r}")
+    choices = f.metadata.get("choices")
+    if choices is not None and value not in choices:
+        raise ParameterError(
+            f"{where} is {value!r}{did_you_mean(value, choices)}; choose one of {', '.join(map(repr, choices))}"
+        )
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        lo, hi, gt = f.metadata.get("min"), f.metadata.get("max"), f.metadata.get("gt")
+        if lo is not None and value < lo:
+            raise ParameterError(f"{where} must be >= {lo}, got {value!r}")
+        if hi is not None and value > hi:
+            raise ParameterError(f"{where} must be <= {hi}, got {value!r}")
+        if gt is not None and not value > gt:
+            raise ParameterError(f"{where} must be > {gt}, got {value!r}")
+    return value
