@@ -1,0 +1,72 @@
+"""The bench view, defined once for every benchmark (and the ray-level tests that want real rays).
+
+1280 x 720 pixels, 30 degrees vertical field of view, the camera 60 degrees from the plane's normal,
+looking at the centre of a square plane (``Mesh.plane(size=1)``: z = 0, facing +z, uv (0, 0) at
+the corner (-0.5, +0.5), u along +x, v along -y) from the distance at which the plane exactly fills
+the screen's width at the depth of its centre.  The plane then covers 76.9 % of the screen (709k
+fragments), as in the llvmpipe measurements of ``performance.md``.  One tile of the 1024^2
+Bricks076C texture spans the plane: about one texel per pixel at the centre.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+WIDTH, HEIGHT = 1280, 720
+FOV_Y_DEG = 30.0
+TILT_DEG = 60.0
+PLANE_SIZE = 1.0
+DEPTH = 0.08
+ROOT = Path(__file__).resolve().parent.parent
+BRICKS_HEIGHT = ROOT / "scenes" / "textures" / "bricks_ambientcg" / "Bricks076C_height.png"
+BRICKS_ALBEDO = ROOT / "scenes" / "textures" / "bricks_ambientcg" / "Bricks076C_diffuse.png"
+
+
+def camera_distance() -> float:
+    """Eye-to-centre distance at which the plane's width fills the screen at the centre's depth."""
+    aspect = WIDTH / HEIGHT
+    return (PLANE_SIZE / 2) / (math.tan(math.radians(FOV_Y_DEG) / 2) * aspect)
+
+
+def eye_target_up():
+    """Camera look-at of the bench view (world units)."""
+    d = camera_distance()
+    tilt = math.radians(TILT_DEG)
+    eye = np.array([0.0, -d * math.sin(tilt), d * math.cos(tilt)])
+    return eye, np.zeros(3), np.array([0.0, 0.0, 1.0])
+
+
+def bench_rays(n: int | None = 100_000, seed: int = 0):
+    """``(uv0, view)`` of the bench view's fragments, analytically (ray-plane intersection).
+
+    ``uv0`` (N, 2) and tangent-space ``view`` (N, 3, unit, eye -> fragment) float64, in screen order.
+    With ``n`` set, an evenly spaced subset of ``n`` fragments (still in screen order).
+    """
+    eye, target, up = eye_target_up()
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    tan_half = math.tan(math.radians(FOV_Y_DEG) / 2)
+    aspect = WIDTH / HEIGHT
+    xs = ((np.arange(WIDTH) + 0.5) / WIDTH * 2 - 1) * tan_half * aspect
+    ys = (1 - (np.arange(HEIGHT) + 0.5) / HEIGHT * 2) * tan_half
+    X, Y = np.meshgrid(xs, ys)
+    d = forward[None, None, :] + X[..., None] * right + Y[..., None] * true_up
+    t = -eye[2] / d[..., 2]
+    p = eye + t[..., None] * d
+    inside = (t > 0) & (np.abs(p[..., 0]) < PLANE_SIZE / 2) & (np.abs(p[..., 1]) < PLANE_SIZE / 2)
+    p = p[inside]
+    d = d[inside]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    uv0 = np.column_stack([p[:, 0] / PLANE_SIZE + 0.5, 0.5 - p[:, 1] / PLANE_SIZE])
+    # Tangent frame of the plane: T = dP/du = +x, B = dP/dv = -y, N = +z.
+    view = np.column_stack([d[:, 0], -d[:, 1], d[:, 2]])
+    if n is not None and n < uv0.shape[0]:
+        idx = np.linspace(0, uv0.shape[0] - 1, n).astype(np.int64)
+        uv0, view = uv0[idx], view[idx]
+    return np.ascontiguousarray(uv0), np.ascontiguousarray(view)
