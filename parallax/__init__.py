@@ -9,7 +9,13 @@ from .heightfield import HeightField
 from .method import ParallaxMethod, RayBuffers, TraceResult
 from .registry import get, method_class, methods, register
 
-from . import methods as _builtin_methods  # noqa: E402,F401  (registers the built-in methods)
+# Register the built-in methods.  ``from . import methods`` would return the ``methods`` function
+# imported above without importing the subpackage, so import it by name; importing it binds the
+# attribute ``parallax.methods`` to the subpackage, so re-bind the public function afterwards.
+import importlib as _importlib  # noqa: E402
+
+_importlib.import_module(f"{__name__}.methods")
+from .registry import methods  # noqa: E402,F811
 
 __all__ = [
     "HeightField",
