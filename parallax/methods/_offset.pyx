@@ -7,7 +7,7 @@ See ``parallax/methods/offset.py`` for the formulas; this file only evaluates th
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height
-from parallax.methods._ray_common cimport real, unit_view, record_point
+from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
 #: from the normal.  The shift then stays below 1000 x depth texture units (finite) at any angle.
@@ -46,14 +46,15 @@ def offset_kernel(
         path_base = &path[0, 0, 0]
     cdef double reference = 0.5 if scale_bias else 1.0
     cdef double u0, v0, h0, k, t
-    cdef double d[3]
+    cdef Vec3 d
     cdef bint descends
     cdef int recorded
     cdef double* ray_path
     for i in prange(n, nogil=True, num_threads=num_threads, schedule="static"):
         u0 = uv0[i, 0]
         v0 = uv0[i, 1]
-        descends = unit_view(view[i, 0], view[i, 1], view[i, 2], d) and d[2] < 0.0
+        d = unit_view(view[i, 0], view[i, 1], view[i, 2])
+        descends = d.z < 0.0
         h0 = bilinear_height(&m, u0, v0)
         recorded = 0
         ray_path = NULL
@@ -73,15 +74,15 @@ def offset_kernel(
             # t: the ray parameter whose uv is the offset point, uv1 = uv0 + t * V.xy.
             t = (reference - h0) * depth
             if not limit:
-                k = -d[2]
+                k = -d.z
                 if k < MIN_COS:
                     k = MIN_COS
                 t = t / k
-            uv_out[i, 0] = <real>(u0 + t * d[0])
-            uv_out[i, 1] = <real>(v0 + t * d[1])
+            uv_out[i, 0] = <real>(u0 + t * d.x)
+            uv_out[i, 1] = <real>(v0 + t * d.y)
             w_out[i] = <real>h0
             t_out[i] = <real>t
             hit[i] = 1
-            record_point(ray_path, capacity, &recorded, u0 + t * d[0], v0 + t * d[1], h0)
+            record_point(ray_path, capacity, &recorded, u0 + t * d.x, v0 + t * d.y, h0)
         if path_base != NULL:
             path_len[i] = recorded if recorded < capacity else capacity

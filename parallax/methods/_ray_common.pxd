@@ -12,20 +12,28 @@ ctypedef fused real:
     double
 
 
-cdef inline bint unit_view(double vx, double vy, double vz, double* out) noexcept nogil:
-    """Normalise (vx, vy, vz) into ``out[0..2]``; False (and ``out`` = 0) for a zero vector."""
+cdef struct Vec3:
+    double x, y, z
+
+
+cdef inline Vec3 unit_view(double vx, double vy, double vz) noexcept nogil:
+    """(vx, vy, vz) / |(vx, vy, vz)|; the zero vector for a zero (or non-finite-norm) input.
+
+    Returned by value so that, assigned inside ``prange``, it is private to each thread.
+    """
+    cdef Vec3 d
     cdef double n2 = vx * vx + vy * vy + vz * vz
     cdef double inv
     if not (n2 > 0.0):
-        out[0] = 0.0
-        out[1] = 0.0
-        out[2] = 0.0
-        return False
+        d.x = 0.0
+        d.y = 0.0
+        d.z = 0.0
+        return d
     inv = 1.0 / sqrt(n2)
-    out[0] = vx * inv
-    out[1] = vy * inv
-    out[2] = vz * inv
-    return True
+    d.x = vx * inv
+    d.y = vy * inv
+    d.z = vz * inv
+    return d
 
 
 cdef inline void record_point(double* path, int capacity, int* k, double u, double v, double w) noexcept nogil:

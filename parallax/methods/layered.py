@@ -1,0 +1,115 @@
+"""``layered``: steep parallax (McGuire & McGuire 2005), parallax occlusion mapping (Tatarchuk 2006)
+and relief mapping (Policarpo et al. 2005) — one linear search through equal layers, three endings.
+
+The ray (unit view ``V``, eye to fragment, ``V.z < 0``) reaches height ``w`` at
+``t = (1 - w) * depth / (-V.z)``, i.e. at ``uv = uv0 + (1 - w) * depth * V.xy / (-V.z)``.  The march
+takes ``n = round(lerp(max_layers, min_layers, |V.z|))`` layers (clamped to
+``[min_layers, max_layers]``: many layers at grazing views, few head-on) and samples the ray at
+``w_k = 1 - k / n`` for ``k = 0, 1, ..., n``, stopping at the first sample inside the solid
+(``w_k <= h(uv_k)``).  Since ``h >= 0`` the sample ``k = n`` (``w = 0``) always stops it, so every
+descending ray hits.  Then:
+
+* ``refine = "none"`` (steep parallax): that first sample is the answer;
+* ``refine = "linear"`` (POM): the surface is taken as linear between the last two samples; the
+  answer is where the ray segment between them crosses it, from their differences
+  ``w - h`` (positive above, non-positive below) — no extra fetch;
+* ``refine = "binary"`` (relief mapping): ``binary_steps`` bisections of the bracket between the last
+  two samples; the answer is the bracket's end inside the solid.
+
+A feature thinner than a layer can fall between two samples and is stepped through: the march only
+sees heights at the samples (``tests/parallax/test_layered.py`` builds such a case).
+
+Parameters
+----------
+
+================  ====  ========  ============================================================
+name              type  default   meaning
+================  ====  ========  ============================================================
+``min_layers``    int   8         layers for a view along the normal (``|V.z| = 1``), >= 1
+``max_layers``    int   32        layers at grazing views (``V.z -> 0``), >= ``min_layers``
+``refine``        str   "linear"  ``"none"`` (steep), ``"linear"`` (POM) or ``"binary"`` (relief)
+``binary_steps``  int   5         bisections with ``refine = "binary"``, >= 0
+================  ====  ========  ============================================================
+
+Example scene snippet::
+
+    [materials.bricks.parallax]
+    method = "layered"
+    max_layers = 32
+    refine = "linear"
+
+Cost model: ``iterations`` = march samples + refinement steps (``linear`` counts one step, with no
+fetch; ``binary`` counts one per bisection); ``height_fetches`` = every bilinear read (one per march
+sample and one per bisection).  A ray stopped by its first sample (``w = 1`` already solid) is not
+refined.  Results: ``uv``, ``w`` and ``t`` are those of the answer, a point of the ray.
+
+Grazing views: nothing is clamped.  At ``V.z = -1e-9`` the samples lie ``~1e9 * depth`` texture
+units away; the height map's addressing (wrap or clamp) reads them, and ``uv`` and ``t`` are large
+but finite.  A ray that does not descend (``V.z >= 0`` or a zero view) follows the shared
+convention: one fetch at ``uv0``, hit at ``t = 0`` iff ``h(uv0) = 1``, else a miss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..heightfield import HeightField
+from ..method import ParallaxMethod, RayBuffers
+from ..registry import register
+from ._layered import layered_kernel
+
+__all__ = ["LayeredParallax", "REFINE_MODES"]
+
+#: ``refine`` values, in the order of the kernel's enum.
+REFINE_MODES = ("none", "linear", "binary")
+
+
+@register("layered")
+class LayeredParallax(ParallaxMethod):
+    """Linear search through equal layers, then no / linear / binary refinement."""
+
+    @dataclass(frozen=True)
+    class Params:
+        """See the module docstring's parameter table."""
+
+        min_layers: int = field(default=8, metadata={"min": 1, "max": 1_000_000})
+        max_layers: int = field(default=32, metadata={"min": 1, "max": 1_000_000})
+        refine: str = field(default="linear", metadata={"choices": REFINE_MODES})
+        binary_steps: int = field(default=5, metadata={"min": 0, "max": 64})
+
+        def __post_init__(self):
+            if self.min_layers > self.max_layers:
+                raise ValueError(
+                    f"min_layers ({self.min_layers}) must not exceed max_layers ({self.max_layers})"
+                )
+            if self.refine not in REFINE_MODES:
+                raise ValueError(f"refine must be one of {REFINE_MODES}, got {self.refine!r}")
+
+    def record_capacity(self, heightfield: HeightField) -> int:
+        """March samples (at most ``max_layers + 1``), bisections, and the refined answer."""
+        p = self.params
+        extra = {"none": 0, "linear": 1, "binary": p.binary_steps + 1}[p.refine]
+        return p.max_layers + 1 + extra
+
+    def run(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
+        p = self.params
+        layered_kernel(
+            rays.uv0,
+            rays.view,
+            rays.uv,
+            rays.w,
+            rays.t,
+            rays.hit,
+            rays.iterations,
+            rays.height_fetches,
+            heightfield.heights,
+            heightfield.addressing == "repeat",
+            float(heightfield.depth),
+            int(p.min_layers),
+            int(p.max_layers),
+            REFINE_MODES.index(p.refine),
+            int(p.binary_steps),
+            rays.path,
+            rays.path_len,
+            int(num_threads),
+        )
