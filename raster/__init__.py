@@ -7,3 +7,16 @@ from .fragments import ATTRIBUTES, Fragments  # noqa: E402
 from .threads import resolve_threads  # noqa: E402
 
 __all__ = ["__version__", "Counters", "declare_counter", "declared_counters", "Fragments", "ATTRIBUTES", "resolve_threads"]
+
+from .camera import Camera  # noqa: E402
+from .mesh import Mesh, MeshError  # noqa: E402
+from .rasterizer import rasterize  # noqa: E402
+from . import transform  # noqa: E402
+
+__all__ += ["Camera", "Mesh", "MeshError", "rasterize", "transform"]
+
+from .texture import Texture  # noqa: E402
+from .shading import DirectionalLight, compose, encode_srgb8, shade, to_srgb8  # noqa: E402
+from .io import write_png  # noqa: E402
+
+__all__ += ["Texture", "DirectionalLight", "shade", "compose", "encode_srgb8", "to_srgb8", "write_png"]

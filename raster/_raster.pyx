@@ -1,0 +1,592 @@
+# cython: language_level=3
+"""The scanline rasterizer's kernels: clipping, binning, span filling, compaction, interpolation.
+
+Visibility and attributes are separate passes (a "visibility buffer"):
+
+1. ``visibility``: every triangle is clipped in homogeneous space against the near plane and a
+   guard band, projected, cut into row bins, and scan-converted span by span into a z-buffer that
+   also keeps the id of the nearest triangle at each pixel centre.  Bins are filled in parallel;
+   each bin's rows belong to one thread and its triangles are drawn in id order, so the result is
+   the same for any thread count.
+2. ``compact``: the covered pixels, in screen order, become the fragment list.
+3. ``interpolate``: for each fragment, the perspective-correct barycentrics of the pixel centre in
+   its triangle come straight from the triangle's clip-space vertices (homogeneous rasterization,
+   Olano & Greer 1997) and the requested attributes are interpolated; nothing is interpolated for
+   pixels that a nearer triangle hides.
+
+Fill rule (D3D / OpenGL "top-left"): pixel centre ``(x + 0.5, y + 0.5)`` is inside when
+``y_top <= y + 0.5 < y_bottom`` and ``x_left <= x + 0.5 < x_right``: top and left edges are
+inclusive, bottom and right edges exclusive, so two triangles sharing an edge never both cover, and
+never both miss, a pixel centre on it.  Edge intersections are computed from the edge's endpoints in
+a canonical order (upper endpoint first), bit-identically in both triangles that share the edge.
+"""
+
+cimport cython
+from cython.parallel cimport prange
+from libc.math cimport ceil, sqrt, fabs
+from libc.stdlib cimport malloc, free
+from libc.string cimport memset
+
+import numpy as np
+
+# Guard band, in NDC units: geometry beyond |x|, |y| > GUARD * w is clipped away, so that screen
+# coordinates stay within ~GUARD/2 screen widths of the viewport and float math stays exact enough.
+DEF GUARD = 64.0
+DEF MAX_POLY = 9
+DEF ROWS_PER_BIN = 8
+
+
+cdef struct ClipVertex:
+    double x, y, z, w
+
+
+cdef struct ScreenTri:
+    double x0, y0, x1, y1, x2, y2    # sorted by y (then x): 0 top, 2 bottom
+    double za, zb, zc               # window depth z = za * px + zb * py + zc
+    bint mid_left                   # the middle vertex lies left of the long edge 0 -> 2
+    int ystart, yend                # rows [ystart, yend) whose centres lie inside
+    int source                      # global triangle id
+
+
+cdef inline bint vertex_before(const ClipVertex* a, const ClipVertex* b) noexcept nogil:
+    """Lexicographic order on coordinates: the canonical endpoint order of an edge."""
+    if a.x != b.x:
+        return a.x < b.x
+    if a.y != b.y:
+        return a.y < b.y
+    if a.z != b.z:
+        return a.z < b.z
+    return a.w < b.w
+
+
+cdef inline double plane_distance(const ClipVertex* v, int plane) noexcept nogil:
+    """Signed distance-like value, >= 0 inside: near plane and the four guard-band planes."""
+    if plane == 0:
+        return v.z + v.w
+    elif plane == 1:
+        return GUARD * v.w - v.x
+    elif plane == 2:
+        return GUARD * v.w + v.x
+    elif plane == 3:
+        return GUARD * v.w - v.y
+    else:
+        return GUARD * v.w + v.y
+
+
+cdef inline void intersect(const ClipVertex* p, const ClipVertex* q, int plane, ClipVertex* out) noexcept nogil:
+    """Point where edge p-q crosses ``plane``, computed from the canonically ordered endpoints."""
+    cdef const ClipVertex* a = p
+    cdef const ClipVertex* b = q
+    if vertex_before(q, p):
+        a = q
+        b = p
+    cdef double da = plane_distance(a, plane)
+    cdef double db = plane_distance(b, plane)
+    cdef double t = da / (da - db)
+    out.x = a.x + t * (b.x - a.x)
+    out.y = a.y + t * (b.y - a.y)
+    out.z = a.z + t * (b.z - a.z)
+    out.w = a.w + t * (b.w - a.w)
+
+
+cdef int clip_polygon(ClipVertex* poly, int n, ClipVertex* scratch) noexcept nogil:
+    """Sutherland-Hodgman against the near plane and the guard band; returns the vertex count."""
+    cdef int plane, i, m
+    cdef ClipVertex* src = poly
+    cdef ClipVertex* dst = scratch
+    cdef ClipVertex* tmp
+    cdef double di, dj
+    cdef bint need
+    for plane in range(5):
+        need = False
+        for i in range(n):
+            if plane_distance(&src[i], plane) < 0.0:
+                need = True
+                break
+        if not need:
+            continue
+        m = 0
+        for i in range(n):
+            di = plane_distance(&src[i], plane)
+            dj = plane_distance(&src[(i + 1) % n], plane)
+            if di >= 0.0:
+                dst[m] = src[i]
+                m += 1
+            if (di >= 0.0) != (dj >= 0.0):
+                intersect(&src[i], &src[(i + 1) % n], plane, &dst[m])
+                m += 1
+        n = m
+        tmp = src
+        src = dst
+        dst = tmp
+        if n < 3:
+            return 0
+    if src != poly:
+        for i in range(n):
+            poly[i] = src[i]
+    return n
+
+
+cdef inline bint trivially_outside(const ClipVertex* v) noexcept nogil:
+    """All three vertices outside one frustum plane (left, right, bottom, top, near, far)."""
+    cdef int k
+    cdef int left = 0, right = 0, bottom = 0, top = 0, near = 0, far = 0
+    for k in range(3):
+        left += v[k].x < -v[k].w
+        right += v[k].x > v[k].w
+        bottom += v[k].y < -v[k].w
+        top += v[k].y > v[k].w
+        near += v[k].z < -v[k].w
+        far += v[k].z > v[k].w
+    return left == 3 or right == 3 or bottom == 3 or top == 3 or near == 3 or far == 3
+
+
+cdef int make_screen_tris(const double[:, ::1] clip, const int[:, ::1] tris, Py_ssize_t t,
+                          bint cull_back, int width, int height, ScreenTri* out) noexcept nogil:
+    """Clip triangle ``t`` and emit its screen triangles into ``out`` (may be NULL: count only)."""
+    cdef ClipVertex poly[MAX_POLY]
+    cdef ClipVertex scratch[MAX_POLY]
+    cdef double sx[MAX_POLY]
+    cdef double sy[MAX_POLY]
+    cdef double sz[MAX_POLY]
+    cdef int k, n, emitted = 0
+    cdef Py_ssize_t vi
+    cdef double inv_w, area2
+    for k in range(3):
+        vi = tris[t, k]
+        poly[k].x = clip[vi, 0]
+        poly[k].y = clip[vi, 1]
+        poly[k].z = clip[vi, 2]
+        poly[k].w = clip[vi, 3]
+    if trivially_outside(poly):
+        return 0
+    n = clip_polygon(poly, 3, scratch)
+    if n < 3:
+        return 0
+    for k in range(n):
+        inv_w = 1.0 / poly[k].w
+        sx[k] = (poly[k].x * inv_w * 0.5 + 0.5) * width
+        sy[k] = (0.5 - poly[k].y * inv_w * 0.5) * height
+        sz[k] = poly[k].z * inv_w * 0.5 + 0.5
+    # Orientation of the whole (convex) polygon; front faces are clockwise on screen (y down).
+    area2 = 0.0
+    for k in range(n):
+        area2 = area2 + sx[k] * sy[(k + 1) % n] - sx[(k + 1) % n] * sy[k]
+    if area2 == 0.0 or (cull_back and area2 > 0.0):
+        return 0
+    for k in range(1, n - 1):
+        if setup_screen_tri(sx[0], sy[0], sz[0], sx[k], sy[k], sz[k], sx[k + 1], sy[k + 1], sz[k + 1],
+                            <int>t, height, &out[emitted] if out != NULL else NULL):
+            emitted += 1
+    return emitted
+
+
+cdef bint setup_screen_tri(double ax, double ay, double az, double bx, double by, double bz,
+                           double cx, double cy, double cz, int source, int height,
+                           ScreenTri* st) noexcept nogil:
+    """Sort by y, compute the depth plane and the row range; False when no pixel row can be inside."""
+    cdef double tx, ty, tz
+    # Sort the three vertices by (y, x).
+    if by < ay or (by == ay and bx < ax):
+        tx = ax; ty = ay; tz = az
+        ax = bx; ay = by; az = bz
+        bx = tx; by = ty; bz = tz
+    if cy < ay or (cy == ay and cx < ax):
+        tx = ax; ty = ay; tz = az
+        ax = cx; ay = cy; az = cz
+        cx = tx; cy = ty; cz = tz
+    if cy < by or (cy == by and cx < bx):
+        tx = bx; ty = by; tz = bz
+        bx = cx; by = cy; bz = cz
+        cx = tx; cy = ty; cz = tz
+    cdef double area2 = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+    if area2 == 0.0:
+        return False
+    cdef double ylo = ay, yhi = cy
+    if ylo < -1.0:
+        ylo = -1.0
+    if yhi > height + 1.0:
+        yhi = height + 1.0
+    cdef int ystart = <int>ceil(ylo - 0.5)
+    cdef int yend = <int>ceil(yhi - 0.5)
+    if ystart < 0:
+        ystart = 0
+    if yend > height:
+        yend = height
+    if ystart >= yend:
+        return False
+    if st == NULL:
+        return True
+    st.x0 = ax; st.y0 = ay; st.x1 = bx; st.y1 = by; st.x2 = cx; st.y2 = cy
+    # z = za * x + zb * y + zc through the three vertices.
+    st.za = ((bz - az) * (cy - ay) - (cz - az) * (by - ay)) / area2
+    st.zb = ((cz - az) * (bx - ax) - (bz - az) * (cx - ax)) / area2
+    st.zc = az - st.za * ax - st.zb * ay
+    # With y down and vertices sorted by y, area2 < 0 exactly when the middle vertex lies left of
+    # the long edge 0 -> 2 (compare x1 with the long edge's x at y1).
+    st.mid_left = area2 < 0.0
+    st.ystart = ystart
+    st.yend = yend
+    st.source = source
+    return True
+
+
+cdef inline double edge_x(double xa, double ya, double xb, double yb, double yc) noexcept nogil:
+    """x where the edge from the upper endpoint a to the lower endpoint b crosses row centre yc."""
+    return xa + (yc - ya) * ((xb - xa) / (yb - ya))
+
+
+cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
+                    float* zbuf, int* tid, long long* overdraw) noexcept nogil:
+    """Scan-convert rows [row_lo, row_hi) of one screen triangle into the z/id buffers."""
+    cdef int y, x, xs, xe
+    cdef double yc, xl, xr, xlong, xshort, z, zrow
+    cdef Py_ssize_t base
+    if row_lo < st.ystart:
+        row_lo = st.ystart
+    if row_hi > st.yend:
+        row_hi = st.yend
+    for y in range(row_lo, row_hi):
+        yc = y + 0.5
+        xlong = edge_x(st.x0, st.y0, st.x2, st.y2, yc)
+        if yc < st.y1:
+            xshort = edge_x(st.x0, st.y0, st.x1, st.y1, yc)
+        else:
+            xshort = edge_x(st.x1, st.y1, st.x2, st.y2, yc)
+        if st.mid_left:
+            xl = xshort
+            xr = xlong
+        else:
+            xl = xlong
+            xr = xshort
+        if xl < -1.0:
+            xl = -1.0
+        if xr > width + 1.0:
+            xr = width + 1.0
+        xs = <int>ceil(xl - 0.5)
+        xe = <int>ceil(xr - 0.5)
+        if xs < 0:
+            xs = 0
+        if xe > width:
+            xe = width
+        base = <Py_ssize_t>y * width
+        zrow = st.zb * yc + st.zc
+        for x in range(xs, xe):
+            z = st.za * (x + 0.5) + zrow
+            if overdraw != NULL:
+                overdraw[base + x] += 1
+            if z < 0.0:
+                z = 0.0
+            if z <= 1.0 and z < zbuf[base + x]:
+                zbuf[base + x] = <float>z
+                tid[base + x] = st.source
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back, int width, int height,
+               float[::1] zbuf, int[::1] tid, long long[::1] overdraw, int num_threads):
+    """Fill ``zbuf`` (window depth, initialised to > 1) and ``tid`` (nearest triangle, -1 = none).
+
+    ``clip`` (V, 4) clip-space vertices; ``tris`` (T, 3) vertex indices; ``overdraw`` (H*W) counts
+    every fragment scan-converted at a pixel when it has H*W entries (pass an empty array to skip).
+    Returns the number of screen triangles drawn.
+    """
+    cdef Py_ssize_t T = tris.shape[0]
+    cdef Py_ssize_t t
+    cdef int nbins = (height + ROWS_PER_BIN - 1) // ROWS_PER_BIN
+    cdef int b, k, total, b0, b1
+    cdef long long* overdraw_ptr = &overdraw[0] if overdraw.shape[0] > 0 else NULL
+    if T == 0:
+        return 0
+    cdef int* counts = <int*>malloc(T * sizeof(int))
+    cdef int* offsets = <int*>malloc((T + 1) * sizeof(int))
+    if counts == NULL or offsets == NULL:
+        free(counts); free(offsets)
+        raise MemoryError("rasterize: out of memory for the triangle setup")
+    cdef ScreenTri* screen = NULL
+    cdef int* bin_count = NULL
+    cdef int* bin_start = NULL
+    cdef int* bin_fill = NULL
+    cdef int* bin_items = NULL
+    cdef long long nitems = 0
+    cdef Py_ssize_t i
+    try:
+        # Pass A: how many screen triangles each triangle becomes (0..7 after clipping).
+        for t in prange(T, nogil=True, num_threads=num_threads, schedule="static"):
+            counts[t] = make_screen_tris(clip, tris, t, cull_back, width, height, NULL)
+        offsets[0] = 0
+        for t in range(T):
+            offsets[t + 1] = offsets[t] + counts[t]
+        total = offsets[T]
+        if total == 0:
+            return 0
+        screen = <ScreenTri*>malloc(total * sizeof(ScreenTri))
+        if screen == NULL:
+            raise MemoryError("rasterize: out of memory for the clipped triangles")
+        # Pass B: emit them, each triangle into its own slots (order = triangle id).
+        for t in prange(T, nogil=True, num_threads=num_threads, schedule="static"):
+            if counts[t] > 0:
+                make_screen_tris(clip, tris, t, cull_back, width, height, &screen[offsets[t]])
+        # Bin by rows (serial, in id order, so every bin lists its triangles in id order).
+        bin_count = <int*>malloc(nbins * sizeof(int))
+        bin_start = <int*>malloc((nbins + 1) * sizeof(int))
+        bin_fill = <int*>malloc(nbins * sizeof(int))
+        if bin_count == NULL or bin_start == NULL or bin_fill == NULL:
+            raise MemoryError("rasterize: out of memory for the row bins")
+        memset(bin_count, 0, nbins * sizeof(int))
+        for i in range(total):
+            b0 = screen[i].ystart // ROWS_PER_BIN
+            b1 = (screen[i].yend - 1) // ROWS_PER_BIN
+            for b in range(b0, b1 + 1):
+                bin_count[b] += 1
+        bin_start[0] = 0
+        for b in range(nbins):
+            nitems += bin_count[b]
+            if nitems > 2147483647:
+                raise MemoryError("rasterize: too many triangle-bin pairs")
+            bin_start[b + 1] = bin_start[b] + bin_count[b]
+            bin_fill[b] = bin_start[b]
+        bin_items = <int*>malloc((nitems if nitems > 0 else 1) * sizeof(int))
+        if bin_items == NULL:
+            raise MemoryError("rasterize: out of memory for the row bins")
+        for i in range(total):
+            b0 = screen[i].ystart // ROWS_PER_BIN
+            b1 = (screen[i].yend - 1) // ROWS_PER_BIN
+            for b in range(b0, b1 + 1):
+                bin_items[bin_fill[b]] = <int>i
+                bin_fill[b] += 1
+        # Pass C: each bin's rows, its triangles in id order; bins in parallel (disjoint rows).
+        for b in prange(nbins, nogil=True, num_threads=num_threads, schedule="dynamic"):
+            for k in range(bin_start[b], bin_start[b + 1]):
+                fill_rows(&screen[bin_items[k]], b * ROWS_PER_BIN, (b + 1) * ROWS_PER_BIN, width,
+                          &zbuf[0], &tid[0], overdraw_ptr)
+        return total
+    finally:
+        free(counts); free(offsets); free(screen)
+        free(bin_count); free(bin_start); free(bin_fill); free(bin_items)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def compact(const int[::1] tid, int width, int height, int num_threads):
+    """The covered pixels (``tid != -1``) in screen order.
+
+    Returns ``pixel`` (N,) int32 linear indices and ``row_start`` (height + 1,) int64: the
+    fragments of row ``y`` are ``pixel[row_start[y]:row_start[y + 1]]``.
+    """
+    cdef int y, x, c
+    cdef Py_ssize_t base
+    row_start_arr = np.zeros(height + 1, dtype=np.int64)
+    cdef long long[::1] row_start = row_start_arr
+    for y in prange(height, nogil=True, num_threads=num_threads, schedule="static"):
+        c = 0
+        base = <Py_ssize_t>y * width
+        for x in range(width):
+            c = c + (tid[base + x] >= 0)
+        row_start[y + 1] = c
+    for y in range(height):
+        row_start[y + 1] += row_start[y]
+    pixel_arr = np.empty(row_start[height], dtype=np.int32)
+    cdef int[::1] pixel = pixel_arr
+    cdef long long k
+    for y in prange(height, nogil=True, num_threads=num_threads, schedule="static"):
+        k = row_start[y]
+        base = <Py_ssize_t>y * width
+        for x in range(width):
+            if tid[base + x] >= 0:
+                pixel[k] = <int>(base + x)
+                k = k + 1
+    return pixel_arr, row_start_arr
+
+
+cdef inline void lerp3(const double* a, int i0, int i1, int i2, double b0, double b1, double b2,
+                       double* out) noexcept nogil:
+    cdef int k
+    for k in range(3):
+        out[k] = b0 * a[3 * i0 + k] + b1 * a[3 * i1 + k] + b2 * a[3 * i2 + k]
+
+
+cdef inline void store_unit(float* dst, double* v) noexcept nogil:
+    cdef double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if n > 0.0:
+        n = 1.0 / n
+    dst[0] = <float>(v[0] * n)
+    dst[1] = <float>(v[1] * n)
+    dst[2] = <float>(v[2] * n)
+
+
+cdef struct Attributes:
+    # Inputs (per vertex, double, row-major) and outputs (per fragment, float32); NULL = not wanted.
+    const double* uv
+    const double* view
+    const double* normal
+    const double* tangent
+    const double* bitangent
+    const double* position
+    const int* tri_object
+    const int* tri_local
+    float* out_uv
+    float* out_duv_dx
+    float* out_duv_dy
+    float* out_view
+    float* out_normal
+    float* out_tangent
+    float* out_bitangent
+    float* out_position
+    int* out_object
+    int* out_triangle
+
+
+cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, const int* tid,
+                          const float* zbuf, int width, int height, const double* edge, const int* tris,
+                          const Attributes* a, float* out_depth) noexcept nogil:
+    """All requested attributes of the fragments f0..f1-1, which all lie on row ``y``."""
+    cdef long long f
+    cdef int p, t, prev_t = -1, i0 = 0, i1 = 0, i2 = 0
+    cdef Py_ssize_t row_base = <Py_ssize_t>y * width
+    cdef double dsx = 2.0 / width, dsy = -2.0 / height
+    cdef double sx, sy = (y + 0.5) * dsy + 1.0
+    cdef double c0 = 0, c1 = 0, c2 = 0, g0 = 0, g1 = 0, g2 = 0
+    cdef double e0, e1, e2, s, inv_s, b0, b1, b2, u, v, sdx, sdy
+    cdef double de0x = 0, de1x = 0, de2x = 0, de0y = 0, de1y = 0, de2y = 0
+    cdef double tmp[3]
+    for f in range(f0, f1):
+        p = pixel[f]
+        t = tid[p]
+        out_depth[f] = zbuf[p]
+        if t != prev_t:
+            # Per triangle and row: e_i = g_i * sx + c_i (the edge functions restricted to this row).
+            prev_t = t
+            g0 = edge[9 * t + 0]
+            g1 = edge[9 * t + 3]
+            g2 = edge[9 * t + 6]
+            c0 = edge[9 * t + 1] * sy + edge[9 * t + 2]
+            c1 = edge[9 * t + 4] * sy + edge[9 * t + 5]
+            c2 = edge[9 * t + 7] * sy + edge[9 * t + 8]
+            de0x = g0 * dsx
+            de1x = g1 * dsx
+            de2x = g2 * dsx
+            de0y = edge[9 * t + 1] * dsy
+            de1y = edge[9 * t + 4] * dsy
+            de2y = edge[9 * t + 7] * dsy
+            i0 = tris[3 * t]
+            i1 = tris[3 * t + 1]
+            i2 = tris[3 * t + 2]
+        sx = (p - row_base + 0.5) * dsx - 1.0
+        e0 = g0 * sx + c0
+        e1 = g1 * sx + c1
+        e2 = g2 * sx + c2
+        s = e0 + e1 + e2
+        # The pixel centre is inside the triangle, so exact barycentrics lie in [0, 1]: clamp the
+        # rounding (on the sign of the sum) so that nothing is extrapolated, then one division.
+        if s < 0.0:
+            e0 = -e0
+            e1 = -e1
+            e2 = -e2
+        if e0 < 0.0:
+            e0 = 0.0
+        if e1 < 0.0:
+            e1 = 0.0
+        if e2 < 0.0:
+            e2 = 0.0
+        s = e0 + e1 + e2
+        if s > 0.0:
+            inv_s = 1.0 / s
+        else:  # a triangle seen exactly edge-on has no interior: stay finite
+            e0 = 1.0
+            e1 = 1.0
+            e2 = 1.0
+            inv_s = 1.0 / 3.0
+        b0 = e0 * inv_s
+        b1 = e1 * inv_s
+        b2 = e2 * inv_s
+        if a.out_uv != NULL or a.out_duv_dx != NULL:
+            u = b0 * a.uv[2 * i0] + b1 * a.uv[2 * i1] + b2 * a.uv[2 * i2]
+            v = b0 * a.uv[2 * i0 + 1] + b1 * a.uv[2 * i1 + 1] + b2 * a.uv[2 * i2 + 1]
+            if a.out_uv != NULL:
+                a.out_uv[2 * f] = <float>u
+                a.out_uv[2 * f + 1] = <float>v
+            if a.out_duv_dx != NULL:
+                # uv = sum(e_i uv_i) / sum(e_i): d/dx = (sum(e_i' uv_i) - uv * sum(e_i')) / sum(e_i),
+                # with the signs of the unclamped edge functions.
+                if (g0 * sx + c0) + (g1 * sx + c1) + (g2 * sx + c2) != 0.0:
+                    inv_s = 1.0 / ((g0 * sx + c0) + (g1 * sx + c1) + (g2 * sx + c2))
+                else:
+                    inv_s = 0.0
+                sdx = de0x + de1x + de2x
+                sdy = de0y + de1y + de2y
+                a.out_duv_dx[2 * f] = <float>(((de0x * a.uv[2 * i0] + de1x * a.uv[2 * i1] + de2x * a.uv[2 * i2]) - u * sdx) * inv_s)
+                a.out_duv_dx[2 * f + 1] = <float>(((de0x * a.uv[2 * i0 + 1] + de1x * a.uv[2 * i1 + 1] + de2x * a.uv[2 * i2 + 1]) - v * sdx) * inv_s)
+                a.out_duv_dy[2 * f] = <float>(((de0y * a.uv[2 * i0] + de1y * a.uv[2 * i1] + de2y * a.uv[2 * i2]) - u * sdy) * inv_s)
+                a.out_duv_dy[2 * f + 1] = <float>(((de0y * a.uv[2 * i0 + 1] + de1y * a.uv[2 * i1 + 1] + de2y * a.uv[2 * i2 + 1]) - v * sdy) * inv_s)
+        if a.out_view != NULL:
+            lerp3(a.view, i0, i1, i2, b0, b1, b2, tmp)
+            store_unit(&a.out_view[3 * f], tmp)
+        if a.out_normal != NULL:
+            lerp3(a.normal, i0, i1, i2, b0, b1, b2, tmp)
+            store_unit(&a.out_normal[3 * f], tmp)
+        if a.out_tangent != NULL:
+            lerp3(a.tangent, i0, i1, i2, b0, b1, b2, tmp)
+            store_unit(&a.out_tangent[3 * f], tmp)
+            lerp3(a.bitangent, i0, i1, i2, b0, b1, b2, tmp)
+            store_unit(&a.out_bitangent[3 * f], tmp)
+        if a.out_position != NULL:
+            lerp3(a.position, i0, i1, i2, b0, b1, b2, tmp)
+            a.out_position[3 * f] = <float>tmp[0]
+            a.out_position[3 * f + 1] = <float>tmp[1]
+            a.out_position[3 * f + 2] = <float>tmp[2]
+        if a.out_object != NULL:
+            a.out_object[f] = a.tri_object[t]
+        if a.out_triangle != NULL:
+            a.out_triangle[f] = a.tri_local[t]
+
+
+cdef inline float* fptr(float[::1] arr) noexcept:
+    return &arr[0] if arr.shape[0] > 0 else NULL
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def interpolate(const int[::1] pixel, const long long[::1] row_start, const int[::1] tid, const float[::1] zbuf,
+                int width, int height, const double[::1] edge, const int[::1] tris,
+                const int[::1] tri_object, const int[::1] tri_local,
+                const double[::1] uv, const double[::1] view, const double[::1] normal,
+                const double[::1] tangent, const double[::1] bitangent, const double[::1] position,
+                float[::1] out_depth, float[::1] out_uv, float[::1] out_duv_dx, float[::1] out_duv_dy,
+                float[::1] out_view, float[::1] out_normal, float[::1] out_tangent,
+                float[::1] out_bitangent, float[::1] out_position,
+                int[::1] out_object, int[::1] out_triangle, int num_threads):
+    """Perspective-correct attributes of every fragment; an empty output array is skipped.
+
+    All arrays are flat (row-major ravel).  ``edge`` (T * 9): per triangle the adjugate of the
+    matrix whose columns are the clip-space ``(x, y, w)`` of its vertices;
+    ``e_i = edge[9t + 3i : 9t + 3i + 3] . (ndc_x, ndc_y, 1)`` is proportional to the
+    perspective-correct barycentric ``b_i``, so ``b_i = e_i / sum(e)``.
+    """
+    cdef Attributes a
+    cdef int y
+    if pixel.shape[0] == 0:
+        return
+    a.uv = &uv[0] if uv.shape[0] > 0 else NULL
+    a.view = &view[0] if view.shape[0] > 0 else NULL
+    a.normal = &normal[0] if normal.shape[0] > 0 else NULL
+    a.tangent = &tangent[0] if tangent.shape[0] > 0 else NULL
+    a.bitangent = &bitangent[0] if bitangent.shape[0] > 0 else NULL
+    a.position = &position[0] if position.shape[0] > 0 else NULL
+    a.tri_object = &tri_object[0]
+    a.tri_local = &tri_local[0]
+    a.out_uv = fptr(out_uv)
+    a.out_duv_dx = fptr(out_duv_dx)
+    a.out_duv_dy = fptr(out_duv_dy)
+    a.out_view = fptr(out_view)
+    a.out_normal = fptr(out_normal)
+    a.out_tangent = fptr(out_tangent)
+    a.out_bitangent = fptr(out_bitangent)
+    a.out_position = fptr(out_position)
+    a.out_object = &out_object[0] if out_object.shape[0] > 0 else NULL
+    a.out_triangle = &out_triangle[0] if out_triangle.shape[0] > 0 else NULL
+    for y in prange(height, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=8):
+        if row_start[y + 1] > row_start[y]:
+            interpolate_row(y, row_start[y], row_start[y + 1], &pixel[0], &tid[0], &zbuf[0], width, height,
+                            &edge[0], &tris[0], &a, &out_depth[0])

@@ -1,0 +1,253 @@
+# cython: language_level=3
+"""Texture sampling and colour encoding kernels (no Python objects, no GIL, parallel).
+
+A texture is a packed float32 array of mip levels, each ``(h, w, channels)`` row-major, level 0
+first.  Texel ``(i, j)`` of a level has its centre at ``((i + 0.5) / w, (j + 0.5) / h)``.
+"""
+
+cimport cython
+from cython.parallel cimport prange
+from libc.math cimport floor, log2, sqrt
+
+ctypedef fused real:
+    float
+    double
+
+DEF NEAREST = 0
+DEF BILINEAR = 1
+DEF TRILINEAR = 2
+
+
+cdef struct Level:
+    const float* texels
+    int width
+    int height
+
+
+cdef inline int address(long long i, int n, bint repeat) noexcept nogil:
+    cdef long long r
+    if repeat:
+        r = i % n
+        if r < 0:
+            r += n
+        return <int>r
+    if i < 0:
+        return 0
+    if i >= n:
+        return n - 1
+    return <int>i
+
+
+cdef inline double wrap_coordinate(double u, bint repeat) noexcept nogil:
+    """Bring u into a range where the integer conversion cannot overflow (periodic or clamped)."""
+    if repeat:
+        return u - floor(u)
+    if u < -1.0:
+        return -1.0
+    if u > 2.0:
+        return 2.0
+    return u
+
+
+cdef inline int wrap_neighbour(int i, int n, bint repeat) noexcept nogil:
+    """Index i in [-1, n] (after wrap_coordinate) under the addressing mode, without a division."""
+    if i < 0:
+        return n - 1 if repeat else 0
+    if i >= n:
+        return 0 if repeat else n - 1
+    return i
+
+
+cdef inline void nearest4(const Level* L, double u, double v, bint repeat, float* out) noexcept nogil:
+    cdef int c
+    u = wrap_coordinate(u, repeat)
+    v = wrap_coordinate(v, repeat)
+    cdef int i = wrap_neighbour(<int>floor(u * L.width), L.width, repeat)
+    cdef int j = wrap_neighbour(<int>floor(v * L.height), L.height, repeat)
+    cdef const float* t = L.texels + (<Py_ssize_t>j * L.width + i) * 4
+    for c in range(4):
+        out[c] = t[c]
+
+
+cdef inline void bilinear4(const Level* L, double u, double v, bint repeat, float weight, float* acc) noexcept nogil:
+    """acc[0:4] += weight * bilinear(L, u, v); texels are 4 floats (RGBA-padded)."""
+    cdef int c
+    u = wrap_coordinate(u, repeat)
+    v = wrap_coordinate(v, repeat)
+    cdef double x = u * L.width - 0.5
+    cdef double y = v * L.height - 0.5
+    cdef double x0 = floor(x)
+    cdef double y0 = floor(y)
+    cdef float fx = <float>(x - x0)
+    cdef float fy = <float>(y - y0)
+    # After wrap_coordinate x0 lies in [-1, width - 1] (repeat) or [-1.5, 2 width] (clamp).
+    cdef int i0 = <int>x0
+    cdef int j0 = <int>y0
+    cdef int i1 = wrap_neighbour(i0 + 1, L.width, repeat)
+    cdef int j1 = wrap_neighbour(j0 + 1, L.height, repeat)
+    i0 = wrap_neighbour(i0, L.width, repeat)
+    j0 = wrap_neighbour(j0, L.height, repeat)
+    cdef const float* t00 = L.texels + (<Py_ssize_t>j0 * L.width + i0) * 4
+    cdef const float* t10 = L.texels + (<Py_ssize_t>j0 * L.width + i1) * 4
+    cdef const float* t01 = L.texels + (<Py_ssize_t>j1 * L.width + i0) * 4
+    cdef const float* t11 = L.texels + (<Py_ssize_t>j1 * L.width + i1) * 4
+    cdef float w00 = (1.0 - fx) * (1.0 - fy) * weight
+    cdef float w10 = fx * (1.0 - fy) * weight
+    cdef float w01 = (1.0 - fx) * fy * weight
+    cdef float w11 = fx * fy * weight
+    for c in range(4):
+        acc[c] = acc[c] + w00 * t00[c] + w10 * t10[c] + w01 * t01[c] + w11 * t11[c]
+
+
+cdef struct Pyramid:
+    const float* packed
+    const long long* level_offset
+    const int* level_width
+    const int* level_height
+    int levels
+    bint repeat
+
+
+cdef inline Level level(const Pyramid* p, int l) noexcept nogil:
+    cdef Level L
+    L.texels = p.packed + p.level_offset[l]
+    L.width = p.level_width[l]
+    L.height = p.level_height[l]
+    return L
+
+
+cdef inline void store(float* acc, float* out, int channels) noexcept nogil:
+    cdef int c
+    for c in range(channels):
+        out[c] = acc[c]
+
+
+cdef inline void sample_nearest(const Pyramid* p, double u, double v, float* out, int channels) noexcept nogil:
+    cdef float acc[4]
+    cdef Level L = level(p, 0)
+    nearest4(&L, u, v, p.repeat, acc)
+    store(acc, out, channels)
+
+
+cdef inline void sample_bilinear(const Pyramid* p, double u, double v, float* out, int channels) noexcept nogil:
+    cdef float acc[4]
+    acc[0] = 0.0
+    acc[1] = 0.0
+    acc[2] = 0.0
+    acc[3] = 0.0
+    cdef Level L = level(p, 0)
+    bilinear4(&L, u, v, p.repeat, 1.0, acc)
+    store(acc, out, channels)
+
+
+cdef inline void sample_trilinear(const Pyramid* p, double u, double v, double dudx, double dvdx, double dudy,
+                                  double dvdy, float* out, int channels) noexcept nogil:
+    cdef float acc[4]
+    cdef int l0
+    cdef double rho_x, rho_y, rho, lod, frac
+    acc[0] = 0.0
+    acc[1] = 0.0
+    acc[2] = 0.0
+    acc[3] = 0.0
+    cdef Level L = level(p, 0)
+    rho_x = (dudx * L.width) * (dudx * L.width) + (dvdx * L.height) * (dvdx * L.height)
+    rho_y = (dudy * L.width) * (dudy * L.width) + (dvdy * L.height) * (dvdy * L.height)
+    rho = sqrt(rho_x if rho_x > rho_y else rho_y)
+    lod = log2(rho) if rho > 1.0 else 0.0
+    if lod > p.levels - 1:
+        lod = p.levels - 1
+    l0 = <int>floor(lod)
+    frac = lod - l0
+    if l0 >= p.levels - 1:
+        l0 = p.levels - 1
+        frac = 0.0
+    L = level(p, l0)
+    bilinear4(&L, u, v, p.repeat, <float>(1.0 - frac), acc)
+    if frac > 0.0:
+        L = level(p, l0 + 1)
+        bilinear4(&L, u, v, p.repeat, <float>frac, acc)
+    store(acc, out, channels)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def sample(const float[::1] packed, const long long[::1] level_offset, const int[::1] level_width,
+           const int[::1] level_height, const real[:, ::1] uv,
+           const real[:, ::1] duv_dx, const real[:, ::1] duv_dy,
+           float[:, ::1] out, int filter, bint repeat, int num_threads):
+    """Sample ``out[n] = tex(uv[n])``; ``filter`` 0 nearest, 1 bilinear (level 0), 2 trilinear.
+
+    Texels are stored as 4 floats (RGBA-padded) so that the channel loop is one vector operation;
+    ``out`` has 1 to 4 columns (the texture's channels).  Trilinear picks the level of detail
+    ``log2(rho)`` with ``rho`` the longer of the two screen derivatives of uv measured in level-0
+    texels (OpenGL's isotropic rule), clamped to the pyramid; ``duv_dx``/``duv_dy`` are read only then.
+    """
+    cdef Py_ssize_t N = uv.shape[0]
+    cdef Py_ssize_t n
+    cdef int channels = out.shape[1]
+    cdef Pyramid p
+    if channels > 4 or channels < 1:
+        raise ValueError("textures have 1 to 4 channels")
+    if N == 0:
+        return
+    if filter == TRILINEAR and (duv_dx.shape[0] != N or duv_dy.shape[0] != N):
+        raise ValueError("trilinear sampling needs uv derivatives for every sample")
+    p.packed = &packed[0]
+    p.level_offset = &level_offset[0]
+    p.level_width = &level_width[0]
+    p.level_height = &level_height[0]
+    p.levels = level_offset.shape[0]
+    p.repeat = repeat
+    if filter == TRILINEAR:
+        for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
+            sample_trilinear(&p, uv[n, 0], uv[n, 1], duv_dx[n, 0], duv_dx[n, 1], duv_dy[n, 0], duv_dy[n, 1],
+                             &out[n, 0], channels)
+    elif filter == BILINEAR:
+        for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
+            sample_bilinear(&p, uv[n, 0], uv[n, 1], &out[n, 0], channels)
+    else:
+        for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
+            sample_nearest(&p, uv[n, 0], uv[n, 1], &out[n, 0], channels)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def encode_scatter(const int[::1] pixel, const float[:, ::1] colour, const unsigned char[::1] lut,
+                   const unsigned char[::1] background, unsigned char[:, ::1] image, int num_threads):
+    """Fill ``image`` (flat ``(H * W, C)`` uint8) with ``background`` (C bytes; skipped when empty),
+    then ``image[pixel[n]] = lut[round(clamp(colour[n], 0, 1) * (len(lut) - 1))]`` per channel.
+
+    ``lut`` maps linear intensities to encoded (sRGB) bytes.
+    """
+    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
+    cdef int C = colour.shape[1], c
+    cdef float top = lut.shape[0] - 1
+    cdef float x
+    if image.shape[1] != C:
+        raise ValueError("encode_scatter: image and colours have different channel counts")
+    if P == 0:
+        return
+    # Raw pointers held in locals: byte stores may alias any memory, so reading through the
+    # memoryview structs would reload their fields after every store.
+    cdef unsigned char* img = &image[0, 0]
+    cdef const unsigned char* table = &lut[0]
+    cdef const unsigned char* bg
+    cdef const float* col
+    cdef const int* pix
+    if background.shape[0] == C:
+        bg = &background[0]
+        for q in prange(P, nogil=True, num_threads=num_threads, schedule="static"):
+            for c in range(C):
+                img[q * C + c] = bg[c]
+    if N == 0:
+        return
+    col = &colour[0, 0]
+    pix = &pixel[0]
+    for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
+        for c in range(C):
+            x = col[n * C + c]
+            if not (x > 0.0):  # also catches NaN
+                x = 0.0
+            elif x > 1.0:
+                x = 1.0
+            img[<Py_ssize_t>pix[n] * C + c] = table[<Py_ssize_t>(x * top + 0.5)]
