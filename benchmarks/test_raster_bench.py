@@ -1,0 +1,54 @@
+"""The rasterizer on the bench view: a textured plane, albedo bilinear, no parallax.
+
+Target (issue 2): <= 8 ms/frame with 2 threads and >= 1.7x from 1 to 2 threads on this machine
+class (Mesa llvmpipe: 8.7 ms for this view with one extra height fetch per fragment).  A frame is
+rasterize (uv) + bilinear albedo + sRGB encode into an RGB8 framebuffer; writing the PNG is not
+part of it.
+
+Run for real: ``python -m pytest benchmarks/test_raster_bench.py --benchmark-only``.
+"""
+
+import pytest
+
+import raster
+from bench_view import BRICKS_ALBEDO, FOV_Y_DEG, HEIGHT, WIDTH, eye_target_up
+
+
+@pytest.fixture(scope="module")
+def bench_scene():
+    eye, target, up = eye_target_up()
+    camera = raster.Camera(eye=eye, target=target, up=up, fov_y=FOV_Y_DEG, aspect=WIDTH / HEIGHT)
+    return raster.Mesh.plane(size=1.0), camera, raster.Texture.from_image(BRICKS_ALBEDO)
+
+
+def render_frame(mesh, camera, albedo, threads):
+    fragments = raster.rasterize(mesh, camera, WIDTH, HEIGHT, attributes=("uv",), num_threads=threads)
+    colour = raster.shade(fragments, albedo, num_threads=threads)
+    return fragments, raster.to_srgb8(fragments, colour, background=(0.0, 0.0, 0.0), num_threads=threads)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_bench_view_textured_plane(benchmark, bench_scene, threads):
+    mesh, camera, albedo = bench_scene
+    benchmark.group = "raster/bench-view"
+    fragments, image = benchmark.pedantic(render_frame, args=(mesh, camera, albedo, threads), rounds=20,
+                                          warmup_rounds=2, iterations=1)
+    assert fragments.count == 708848  # 76.9 % of the frame, as the bench view is defined
+    assert image.shape == (HEIGHT, WIDTH, 3)
+    benchmark.extra_info["fragments"] = fragments.count
+    benchmark.extra_info["threads"] = threads
+    if benchmark.stats is not None:
+        median = benchmark.stats.stats.median
+        benchmark.extra_info["ms_per_frame"] = 1e3 * median
+        benchmark.extra_info["mfragments_per_s"] = fragments.count / median / 1e6
+
+
+def test_raster_stage_alone(benchmark, bench_scene):
+    """Rasterization only (uv and view vectors, the inputs every parallax method needs), 2 threads."""
+    mesh, camera, _ = bench_scene
+    benchmark.group = "raster/bench-view"
+    fragments = benchmark.pedantic(raster.rasterize, args=(mesh, camera, WIDTH, HEIGHT),
+                                   kwargs={"attributes": ("uv", "view"), "num_threads": 2}, rounds=20,
+                                   warmup_rounds=2, iterations=1)
+    assert fragments.view is not None
+    benchmark.extra_info["fragments"] = fragments.count
