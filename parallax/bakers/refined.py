@@ -1,0 +1,212 @@
+"""The refined distance map ``R`` of Romanyuk, Dudnyk & Romanyuk (2017).
+
+Definition (method.md §2.4): ``R(P) = min over d in Omega that reach P unblocked of t_d(P)``, with
+``t_d(P)`` the distance along ``d`` from ``P`` to the first hit and ``Omega`` the view directions
+within ``max_angle`` of ``-N``.  Grid, units and voxel centres are those of the Euclidean map
+(:mod:`parallax.bakers.euclidean`).
+
+Directions
+----------
+A direction is described by its *slope* ``q = V.xy / (-V.z)``: the horizontal displacement per
+unit of vertical (physical) drop.  ``Omega`` is the disc ``|q| <= Q = tan(max_angle)``.  The
+``directions`` samples form a sunflower (Fibonacci) pattern that is uniform in that disc,
+``q_n = Q sqrt(n / (N - 1)) (cos n phi, sin n phi)`` with the golden angle ``phi``: it contains the
+normal (``n = 0``) and the rim (``n = N - 1``), and uniform density in ``q`` is what matters here,
+because every error bound below grows with the slope difference ``|q' - q_n|``.  Each sample owns
+its Voronoi cell in the disc; ``rho_n`` is the cell's covering radius (measured on a dense grid of
+the disc plus that grid's half diagonal), so every ``q'`` in ``Omega`` is within ``rho_n`` of some
+sample ``n``.
+
+Algorithm (cost ~ voxels x directions)
+--------------------------------------
+For each direction one sweep over *digital lines* (``_refined_bake.pyx``): the line through a top
+voxel shifted, per layer, by the direction's displacement rounded to whole voxels.  Lines of one
+direction partition the voxels, so one pass per line gives every voxel its "reached" flag (a
+running maximum from the top) and its distance to the next hit below (a short downward search).
+
+Safety (``safe=True``): why a value never overstates
+----------------------------------------------------
+The tracer reads ``R`` trilinearly at a point ``X`` its own ray (unit direction ``d'``, slope in
+``Omega``) reached unblocked.  It steps safely if every corner ``c`` of the cell around ``X`` stores
+at most ``t_{d'}(X)``, the distance along that very ray to its first hit.  So the value at ``c``
+must bound ``t_{d'}(X)`` for every ``X`` within one voxel of ``c`` per axis (``|X - c| <= diag``,
+the voxel diagonal) and every ``d'`` whose slope lies within ``rho_n`` of a sample ``n`` credited
+to ``c``; then ``|d' - d_n| <= a_n = rho_n / sqrt(1 + max(|q_n| - rho_n, 0)^2)`` (the map from slope
+to unit vector shrinks distances by at least that factor).  Compare the ray ``X + t d'`` with the
+sample line ``c + t d_n``: at equal ``t`` they are ``diag + t a_n`` apart, and the line's voxel
+``c_m`` on layer ``m`` sits within ``2 hh`` (two roundings, ``hh`` half the horizontal voxel
+diagonal) of ``c + t_m d_n``, ``t_m = |k - m| s_n``, ``s_n = dz sqrt(1 + |q_n|^2)`` the line's length
+per layer.  Hence, with ``A = diag + 2 hh``:
+
+* *reached, conservatively.*  If the ray reaches ``X``, its point at ``t_m`` back up the ray is free
+  (or above the volume), so the distance from ``c_m`` into the solid is at most
+  ``A + t_m a_n``.  The bake credits ``n`` to ``c`` when ``F_lb(c_m) <= A + t_m a_n`` for all
+  layers ``m > k`` (``F_lb``: an EDT lower bound of the distance to free space) — every true reach
+  passes (a superset; crediting more directions can only lower the minimum).
+* *hit distance, from below.*  The first hit ``Y* = X + t* d'`` has a nearest line sample ``m*``
+  (``|t_{m*} - t*| <= s_n / 2``), where ``E_lb(c_{m*}) <= A + s_n / 2 + (t_{m*} + s_n / 2) a_n``.
+  The bake takes the first layer ``m_f <= k`` passing that test, so ``t_{m_f} <= t_{m*}`` and
+  ``t* >= t_{m_f} - s_n / 2``: the stored value is ``max((k - m_f - 1/2) s_n, 0)``.
+
+``R`` is not Lipschitz in space or direction, so these fattened tests (a neighbourhood of one voxel
+and the direction's whole cell) replace the single margin that suffices for ``E``.  Finally the
+stored value is ``max(R_lb, E_safe)`` — both are safe lower bounds for a reached point, so their
+maximum is too, and ``R >= E`` holds voxel by voxel.  A voxel that no direction reaches stores
+``E_safe``: the argument above shows that no ray in ``Omega`` ever reads it (all eight corners
+around a reached point are credited), and a ray outside ``Omega`` uses the Euclidean map, so any
+safe value would do; ``E`` also keeps the map meaningful for tools that display it.  uint8 storage
+rounds down (range ``depth * sqrt(1 + Q^2)``, the longest possible step).
+
+Clamp addressing: the bake runs on the clamped surface beyond the tile; a tracer point outside the
+tile reads the Euclidean map (whose clamped reads stay safe there), see
+``parallax/methods/_distance_trace.pyx``.
+
+The textbook construction (``safe=False``)
+------------------------------------------
+Centre flags (a voxel is solid when its centre is), a digital line is "reached" when every voxel on
+it from the top down to and including ``c`` is free, ``t`` = the drop to the first solid voxel below
+times the direction's secant, no neighbourhood, no direction cells; unreached free voxels store the
+largest value (the paper's "nothing ever steps there"), solid ones 0.  It overstates distances
+between voxels and between directions and is kept to show that (``test_overshoot.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .distance_map import STORAGES, DistanceMap, quantise
+from .euclidean import map_grid, volume_bounds
+from ._refined_bake import sweep_directions
+
+__all__ = ["direction_samples", "bake_refined", "refined_params"]
+
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+
+def direction_samples(n: int, max_angle_deg: float, grid_points: int = 401):
+    """``(q, rho)``: ``n`` sunflower slopes ``q`` (n, 2) in the disc ``|q| <= tan(max_angle)`` and
+    each one's covering radius ``rho`` (n,) (see the module docstring)."""
+    from scipy.spatial import cKDTree
+
+    Q = math.tan(math.radians(max_angle_deg))
+    idx = np.arange(n, dtype=np.float64)
+    r = Q * np.sqrt(idx / max(n - 1, 1))
+    a = idx * GOLDEN_ANGLE
+    q = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    # Dense test points: a square grid clipped to the disc, plus the rim.
+    g = np.linspace(-Q, Q, grid_points)
+    spacing = g[1] - g[0] if grid_points > 1 else Q
+    X, Y = np.meshgrid(g, g)
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= Q]
+    rim = np.linspace(0, 2 * math.pi, 8 * grid_points, endpoint=False)
+    pts = np.vstack([pts, Q * np.column_stack([np.cos(rim), np.sin(rim)])])
+    dist, owner = cKDTree(q).query(pts)
+    rho = np.zeros(n)
+    np.maximum.at(rho, owner, dist)
+    rho += spacing / math.sqrt(2.0)
+    return q, rho
+
+
+def refined_params(map_size, storage: str, safe: bool, directions: int, max_angle: float) -> dict:
+    return {
+        "map_size": list(map_size),
+        "storage": storage,
+        "safe": bool(safe),
+        "directions": int(directions),
+        "max_angle": float(max_angle),
+    }
+
+
+def bake_refined(
+    heightfield,
+    map_size=(256, 256, 16),
+    storage: str = "float32",
+    safe: bool = True,
+    directions: int = 256,
+    max_angle: float = 70.0,
+    num_threads: int | None = None,
+    progress: bool | None = None,
+) -> DistanceMap:
+    """Bake ``R`` (see the module docstring); ``map_size`` is ``(W, H, D)``, ``max_angle`` degrees.
+
+    ``progress=None`` shows a tqdm bar only on a terminal.  Identical results for any thread count.
+    """
+    from tqdm import tqdm
+
+    from raster.threads import resolve_threads
+
+    if storage not in STORAGES:
+        raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+    if not (0.0 <= max_angle < 90.0):
+        raise ValueError(f"max_angle must be in [0, 90) degrees, got {max_angle!r}")
+    if directions < 1:
+        raise ValueError(f"directions must be >= 1, got {directions!r}")
+    if heightfield.depth <= 0:
+        raise ValueError("a distance map needs depth > 0 (depth = 0 is plain texture mapping)")
+    threads = resolve_threads(num_threads)
+    start = time.perf_counter()
+    grid = map_grid(heightfield, map_size)
+    W, H, D = grid.W, grid.H, grid.D
+    du, dv, dz = grid.du, grid.dv, grid.dz
+    q, rho = direction_samples(directions, max_angle)
+    qn = np.hypot(q[:, 0], q[:, 1])
+    Q = math.tan(math.radians(max_angle))
+    drop = (D - 1 - np.arange(D)) * dz  # vertical drop from the top layer to layer k
+    dx = np.rint(drop[None, :] * q[:, 0:1] / du).astype(np.int32)
+    dy = np.rint(drop[None, :] * q[:, 1:2] / dv).astype(np.int32)
+    pad = int(max(np.abs(dx).max(), np.abs(dy).max()))
+
+    step = dz * np.sqrt(1.0 + qn**2)  # line length per layer
+    if safe:
+        b = volume_bounds(heightfield, grid, pad, safe=True)
+        L = np.ascontiguousarray(b["E_lb"], dtype=np.float32)
+        F = np.ascontiguousarray(b["F_lb"], dtype=np.float32)
+        # float32 rounding of the bounds must not raise them: nudge down one ulp where it did.
+        for arr, src in ((L, b["E_lb"]), (F, b["F_lb"])):
+            over = arr.astype(np.float64) > src
+            arr[over] = np.nextafter(arr[over], np.float32(-1))
+        e_safe = b["E_safe"][:, pad : pad + H, pad : pad + W]
+        hh = 0.5 * math.hypot(du, dv)
+        ang = rho / np.sqrt(1.0 + np.maximum(qn - rho, 0.0) ** 2)
+        grow = step * ang
+        a_reach = np.full(directions, grid.diag + 2.0 * hh)
+        a_hit = a_reach + 0.5 * step + 0.5 * grow
+        reach_self, slack = 0, 0.5
+    else:
+        b = volume_bounds(heightfield, grid, pad, safe=False)
+        solid = b["solid_centres"]
+        L = np.ascontiguousarray(np.where(solid, 0.0, 1.0), dtype=np.float32)
+        F = np.ascontiguousarray(np.where(solid, 1.0, 0.0), dtype=np.float32)
+        a_reach = a_hit = grow = np.zeros(directions)
+        reach_self, slack = 1, 0.0
+        solid_tile = solid[:, pad : pad + H, pad : pad + W]
+
+    out = np.full((D, H, W), np.inf, dtype=np.float32)
+    chunk = max(1, directions // 32)
+    args = [np.ascontiguousarray(a, dtype=np.float64) for a in (grow, a_reach, a_hit, step)]
+    with tqdm(total=directions, desc=f"refined map {W}x{H}x{D}", unit="dir", disable=None if progress is None else not progress, leave=False) as bar:
+        for s0 in range(0, directions, chunk):
+            s1 = min(directions, s0 + chunk)
+            sweep_directions(L, F, out, dx, dy, *args, s0, s1, pad, reach_self, slack, threads)
+            bar.update(s1 - s0)
+    value_range = float(heightfield.depth) * math.sqrt(1.0 + Q * Q)
+    out = out.astype(np.float64)
+    if safe:
+        dist = np.where(np.isfinite(out), np.maximum(out, e_safe), e_safe)
+    else:
+        dist = np.where(np.isfinite(out), out, value_range)
+        dist[solid_tile] = 0.0
+    values, scale = quantise(dist, storage, value_range)
+    return DistanceMap(
+        values=values,
+        kind="refined",
+        params=refined_params((W, H, D), storage, safe, directions, max_angle),
+        scale=scale,
+        bake_seconds=time.perf_counter() - start,
+        heightfield_digest=heightfield.digest(),
+        extra={"max_slope": Q, "reached_fraction": float(np.isfinite(out).mean())},
+    )
