@@ -91,12 +91,18 @@ cdef inline void bilinear4(const Level* L, double u, double v, bint repeat, floa
     cdef const float* t10 = L.texels + (<Py_ssize_t>j0 * L.width + i1) * 4
     cdef const float* t01 = L.texels + (<Py_ssize_t>j1 * L.width + i0) * 4
     cdef const float* t11 = L.texels + (<Py_ssize_t>j1 * L.width + i1) * 4
-    cdef float w00 = (1.0 - fx) * (1.0 - fy) * weight
-    cdef float w10 = fx * (1.0 - fy) * weight
-    cdef float w01 = (1.0 - fx) * fy * weight
+    cdef float one = 1.0  # a float, so that the weights are computed in single precision
+    cdef float gx = one - fx
+    cdef float gy = one - fy
+    cdef float w00 = gx * gy * weight
+    cdef float w10 = fx * gy * weight
+    cdef float w01 = gx * fy * weight
     cdef float w11 = fx * fy * weight
-    for c in range(4):
-        acc[c] = acc[c] + w00 * t00[c] + w10 * t10[c] + w01 * t01[c] + w11 * t11[c]
+    # Four explicit lanes (not a loop over an array) so that gcc keeps them in one vector register.
+    acc[0] += w00 * t00[0] + w10 * t10[0] + w01 * t01[0] + w11 * t11[0]
+    acc[1] += w00 * t00[1] + w10 * t10[1] + w01 * t01[1] + w11 * t11[1]
+    acc[2] += w00 * t00[2] + w10 * t10[2] + w01 * t01[2] + w11 * t11[2]
+    acc[3] += w00 * t00[3] + w10 * t10[3] + w01 * t01[3] + w11 * t11[3]
 
 
 cdef struct Pyramid:
@@ -116,10 +122,14 @@ cdef inline Level level(const Pyramid* p, int l) noexcept nogil:
     return L
 
 
-cdef inline void store(float* acc, float* out, int channels) noexcept nogil:
-    cdef int c
-    for c in range(channels):
-        out[c] = acc[c]
+cdef inline void store(const float* acc, float* out, int channels) noexcept nogil:
+    out[0] = acc[0]
+    if channels > 1:
+        out[1] = acc[1]
+    if channels > 2:
+        out[2] = acc[2]
+    if channels > 3:
+        out[3] = acc[3]
 
 
 cdef inline void sample_nearest(const Pyramid* p, double u, double v, float* out, int channels) noexcept nogil:
