@@ -23,7 +23,7 @@ a canonical order (upper endpoint first), bit-identically in both triangles that
 
 cimport cython
 from cython.parallel cimport prange
-from libc.math cimport ceil, sqrt, fabs
+from libc.math cimport ceil, sqrt, sqrtf, fabs
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
@@ -408,12 +408,22 @@ cdef inline void lerp3(const double* a, int i0, int i1, int i2, double b0, doubl
 
 
 cdef inline void store_unit(float* dst, double* v) noexcept nogil:
-    cdef double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if n > 0.0:
-        n = 1.0 / n
-    dst[0] = <float>(v[0] * n)
-    dst[1] = <float>(v[1] * n)
-    dst[2] = <float>(v[2] * n)
+    """Normalise in single precision (the stored result is float32 anyway; half the latency)."""
+    cdef float x = <float>v[0], y = <float>v[1], z = <float>v[2]
+    cdef float n = sqrtf(x * x + y * y + z * z)
+    cdef float zero = 0.0, one = 1.0, big = 1.0e30
+    cdef double nd
+    if not (n < big):  # overflowed in single precision (absurdly large scenes): do it in double
+        nd = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        dst[0] = <float>(v[0] / nd)
+        dst[1] = <float>(v[1] / nd)
+        dst[2] = <float>(v[2] / nd)
+        return
+    if n > zero:
+        n = one / n
+    dst[0] = x * n
+    dst[1] = y * n
+    dst[2] = z * n
 
 
 cdef struct Attributes:
