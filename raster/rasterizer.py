@@ -6,6 +6,8 @@ interpolation run in the Cython kernels of :mod:`raster._raster`, without the GI
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from . import _raster
@@ -23,6 +25,22 @@ MAX_PIXELS = 1 << 27
 FRAGMENTS = declare_counter(
     "raster/fragments", "fragments scan-converted at the pixel, hidden ones included (overdraw)", __name__
 )
+
+
+_scratch = threading.local()
+
+
+def _visibility_buffers(pixels: int):
+    """The z-buffer and triangle-id buffer, reset; kept per thread between frames of one size,
+    since fresh multi-megabyte allocations cost a page fault per 4 KiB on every frame."""
+    cached = getattr(_scratch, "buffers", None)
+    if cached is None or cached[0].shape[0] != pixels:
+        cached = (np.empty(pixels, dtype=np.float32), np.empty(pixels, dtype=np.int32))
+        _scratch.buffers = cached
+    zbuf, tid = cached
+    zbuf.fill(2.0)  # beyond the far plane: every fragment in [0, 1] passes the first test
+    tid.fill(-1)
+    return zbuf, tid
 
 
 def _check_size(width, height):
@@ -141,8 +159,7 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
     items = _as_items(meshes)
     vs = _vertex_stage(items, camera)
 
-    zbuf = np.full(width * height, 2.0, dtype=np.float32)
-    tid = np.full(width * height, -1, dtype=np.int32)
+    zbuf, tid = _visibility_buffers(width * height)
     if counters is not None:
         if (counters.width, counters.height) != (width, height):
             raise ValueError(f"rasterize: counters are {counters.width}x{counters.height}, frame is {width}x{height}")
