@@ -1,0 +1,324 @@
+"""Distance-map bakers: the Euclidean map E, the refined map R, storage, and the on-disk cache.
+
+Expected values are computed here independently: brute-force distances over explicit point sets and
+a per-voxel, per-direction march (the definition of R), all in NumPy.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.spatial import cKDTree
+
+from parallax import HeightField
+from parallax.bakers.cache import cache_path, cached_bake
+from parallax.bakers.distance_map import DistanceMap, quantise
+from parallax.bakers.euclidean import bake_euclidean, map_grid
+from parallax.bakers.refined import bake_refined, direction_samples
+
+from _distance_helpers import bundled, trilinear
+
+
+def tiny_field(addressing="repeat", seed=3, W=6, H=5, depth=0.4):
+    rng = np.random.default_rng(seed)
+    return HeightField(rng.random((H, W)), depth, addressing)
+
+
+def centres(W, H, D, i_range=None, j_range=None, k_range=None):
+    i = np.arange(W) if i_range is None else i_range
+    j = np.arange(H) if j_range is None else j_range
+    k = np.arange(D) if k_range is None else k_range
+    K, J, I = np.meshgrid(k, j, i, indexing="ij")
+    return np.stack([(I + 0.5) / W, (J + 0.5) / H, (K + 0.5) / D], axis=-1)
+
+
+def physical(uvw, depth):
+    p = np.array(uvw, dtype=np.float64, copy=True)
+    p[..., 2] *= depth
+    return p
+
+
+def surface_samples(hf, per_texel=8, reach=1.0):
+    """Dense points of the bilinear surface graph over ``[-reach, 1 + reach]^2`` (addressing applied),
+    and the sampling error bound ``eps`` (no surface point is farther than ``eps`` from a sample)."""
+    H, W = hf.shape
+    nu = int(round((1 + 2 * reach) * W * per_texel)) + 1
+    nv = int(round((1 + 2 * reach) * H * per_texel)) + 1
+    u = np.linspace(-reach, 1 + reach, nu)
+    v = np.linspace(-reach, 1 + reach, nv)
+    U, V = np.meshgrid(u, v)
+    h = hf.sample(np.stack([U, V], axis=-1))
+    pts = np.column_stack([U.ravel(), V.ravel(), h.ravel() * hf.depth])
+    heights = hf.heights.astype(np.float64)
+    slope = hf.depth * (np.abs(np.diff(heights, axis=1)).max(initial=0) * W + np.abs(np.diff(heights, axis=0)).max(initial=0) * H)
+    if hf.addressing == "repeat":
+        slope = max(slope, hf.depth * (np.abs(heights[:, 0] - heights[:, -1]).max() * W + np.abs(heights[0] - heights[-1]).max() * H))
+    s = max(u[1] - u[0], v[1] - v[0])
+    eps = s * math.sqrt(2) / 2 * math.sqrt(1 + slope**2)
+    return pts, eps
+
+
+def true_distance(hf, uvw, pts):
+    """Distance from points (N, 3) in (u, v, w) to the solid; 0 inside."""
+    d, _ = cKDTree(pts).query(physical(uvw, hf.depth))
+    inside = uvw[:, 2] <= hf.sample(uvw[:, :2])
+    return np.where(inside, 0.0, d)
+
+
+# -- E ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+def test01_textbook_E_is_the_EDT_between_centres(addressing):
+    """safe=False: Donnelly's map = brute-force distance from each centre to the nearest solid centre
+    (centres of the tile and, for repeat, its periodic images; for clamp, the clamped surface beyond)."""
+    hf = tiny_field(addressing)
+    W, H, D = 6, 5, 4
+    dm = bake_euclidean(hf, (W, H, D), safe=False)
+    c = centres(W, H, D).reshape(-1, 3)
+    # candidate solid centres over three tiles each way, plus the floor layer below w = 0
+    ext = centres(W, H, D, np.arange(-W, 2 * W), np.arange(-H, 2 * H), np.arange(-1, D)).reshape(-1, 3)
+    solid = (ext[:, 2] <= hf.sample(ext[:, :2])) | (ext[:, 2] < 0)
+    cand = physical(ext[solid], hf.depth)
+    d, _ = cKDTree(cand).query(physical(c, hf.depth))
+    np.testing.assert_allclose(dm.distances().reshape(-1), d, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+@pytest.mark.parametrize("map_size", [(6, 5, 4), (4, 7, 3)])
+def test02_safe_E_never_overstates_under_trilinear_reads(addressing, map_size):
+    """Safe E, read trilinearly anywhere (centres, random points, beyond the outermost centres),
+    is at most the true distance to the continuous bilinear solid, and not needlessly small."""
+    hf = tiny_field(addressing)
+    dm = bake_euclidean(hf, map_size, safe=True)
+    pts, eps = surface_samples(hf)
+    rng = np.random.default_rng(0)
+    X = np.vstack([centres(*map_size).reshape(-1, 3), rng.random((3000, 3))])
+    if addressing == "clamp":
+        X = np.vstack([X, rng.uniform(-0.3, 1.3, (1000, 3)) * [1, 1, 0] + rng.random((1000, 1)) * [0, 0, 1]])
+    brute = true_distance(hf, X, pts)  # >= true distance, by at most eps
+    read = trilinear(dm.values, dm.scale, X, addressing == "repeat")
+    assert np.all(read <= np.maximum(brute - eps, 0) + 1e-9), (read - brute).max()
+    hd = map_grid(hf, map_size).half_diag
+    at_centres = dm.distances().reshape(-1)
+    brute_c = brute[: at_centres.size]
+    assert np.all(at_centres >= brute_c - eps - 4 * hd - 1e-9)
+
+
+def test03_E_wraps_for_repeat_and_not_for_clamp():
+    """A single tall spike in column 0: the voxel column at the far edge (u near 1) is one voxel away
+    from it through the tile edge with repeat; with clamp the spike is a whole tile away."""
+    h = np.zeros((8, 8))
+    h[:, 0] = 1.0
+    for addressing, near in (("repeat", True), ("clamp", False)):
+        dm = bake_euclidean(HeightField(h, 0.5, addressing), (8, 8, 4), safe=False)
+        d_edge = dm.distances()[-1, :, -1]  # top layer, last column
+        if near:
+            np.testing.assert_allclose(d_edge, 1.0 / 8, rtol=1e-6)
+        else:
+            assert np.all(d_edge > 3.0 / 8)  # the floor below, not the spike across the edge
+
+
+# -- storage -----------------------------------------------------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0, 0.5, allow_nan=False), min_size=1, max_size=50), st.floats(0.01, 1.0))
+def test04_quantisation_never_overstates(dist, value_range):
+    d = np.asarray(dist)
+    for storage in ("float32", "uint8"):
+        values, scale = quantise(d, storage, value_range)
+        stored = values.astype(np.float64) * scale
+        assert np.all(stored <= d)
+        if storage == "uint8":
+            assert np.all(stored >= np.minimum(d, value_range) - scale * (1 + 1e-9))
+
+
+def test05_uint8_maps_are_below_float32_maps_by_at_most_one_quantum():
+    hf = bundled("rock_ambientcg", 32)
+    for bake in (lambda s: bake_euclidean(hf, (32, 32, 8), s), lambda s: bake_refined(hf, (32, 32, 8), s, directions=32, progress=False)):
+        f, b = bake("float32"), bake("uint8")
+        assert b.nbytes * 4 == f.nbytes
+        df, db = f.distances(), b.distances()
+        assert np.all(db <= df)
+        assert np.all(db >= np.minimum(df, 255 * b.scale) - b.scale * 1.0001)
+
+
+# -- R -----------------------------------------------------------------------------------------------
+def direction_vectors(q):
+    v = np.column_stack([q, -np.ones(len(q))])
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def march(hf, P, d, steps=400):
+    """Per point ``P`` (N, 3) (u, v, w) and physical unit direction ``d`` (N, 3) (z = physical height):
+    ``(reached, t)``: the segment from w = 1 down to P is free, and the distance to the first hit
+    (fine march + bisection)."""
+    z = P[:, 2] * hf.depth
+    s_top = (hf.depth - z) / -d[:, 2]
+    frac = np.linspace(0, 1, steps)[None, :]
+
+    def solid_at(s):  # s: (N, k) along-ray distances from P
+        u = P[:, 0:1] + s * d[:, 0:1]
+        v = P[:, 1:2] + s * d[:, 1:2]
+        zz = z[:, None] + s * d[:, 2:3]
+        return zz <= hf.sample(np.stack([u, v], axis=-1)) * hf.depth
+
+    up = solid_at(-(frac * s_top[:, None]))
+    reached = ~up.any(axis=1)
+    s_bottom = z / -d[:, 2] + 1e-9
+    s = frac * s_bottom[:, None]
+    down = solid_at(s)
+    first = np.argmax(down, axis=1)
+    lo = s[np.arange(len(P)), np.maximum(first - 1, 0)]
+    hi = s[np.arange(len(P)), first]
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        inside = solid_at(mid[:, None])[:, 0]
+        hi = np.where(inside, mid, hi)
+        lo = np.where(inside, lo, mid)
+    return reached, np.where(first == 0, 0.0, hi)
+
+
+def test06_R_is_at_least_E_and_identical_for_any_thread_count():
+    hf = bundled("bricks_ambientcg", 32, depth=0.1)
+    e = bake_euclidean(hf, (32, 32, 16))
+    r1 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=1, progress=False)
+    r2 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=2, progress=False)
+    np.testing.assert_array_equal(r1.values, r2.values)
+    assert np.all(r1.distances() >= e.distances())
+    u1 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=1, safe=False, progress=False)
+    u2 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=2, safe=False, progress=False)
+    np.testing.assert_array_equal(u1.values, u2.values)
+
+
+def test07_R_equals_E_over_a_flat_patch():
+    """Over a flat floor the straight-down ray (a direction sample) reaches every point: R = E."""
+    hf = HeightField(np.full((16, 16), 0.3), 0.2)
+    for safe in (True, False):
+        e = bake_euclidean(hf, (16, 16, 8), safe=safe).distances()
+        r = bake_refined(hf, (16, 16, 8), safe=safe, directions=32, progress=False).distances()
+        free = e > 0
+        np.testing.assert_allclose(r[free], e[free], rtol=1e-6)
+
+
+def test08_R_against_the_definition_by_brute_force():
+    """Per voxel and per sampled direction: march up (reached?) and down (distance to the hit).
+    Safe R is at most the definition's minimum everywhere; the textbook R follows it closely."""
+    hf = tiny_field("repeat", seed=5, W=8, H=8, depth=0.3)
+    W, H, D, n = 8, 8, 6, 24
+    safe = bake_refined(hf, (W, H, D), directions=n, max_angle=50, progress=False).distances().reshape(-1)
+    text = bake_refined(hf, (W, H, D), directions=n, max_angle=50, safe=False, progress=False).distances().reshape(-1)
+    q, _ = direction_samples(n, 50)
+    P = centres(W, H, D).reshape(-1, 3)
+    R = np.full(len(P), np.inf)
+    for d in direction_vectors(q):
+        reached, t = march(hf, P, np.repeat(d[None], len(P), axis=0))
+        R = np.where(reached, np.minimum(R, t), R)
+    ok = np.isfinite(R)
+    assert ok.mean() > 0.3
+    assert np.all(safe[ok] <= R[ok] + 1e-9)
+    # the textbook map works on centres only: close to the definition, but not conservative
+    voxel = math.sqrt((1 / W) ** 2 + (1 / H) ** 2 + (hf.depth / D) ** 2)
+    both = ok & (text < 0.99 * 0.3 * math.sqrt(1 + math.tan(math.radians(50)) ** 2))
+    assert np.median(np.abs(text[both] - R[both])) < voxel
+
+
+def test09_R_read_anywhere_never_exceeds_the_hit_distance_of_a_ray_that_got_there():
+    """The property the tracer relies on: for random points X and random directions in Omega (not
+    only the samples), when the ray reaches X unblocked, trilinear R at X <= its distance to the hit."""
+    hf = bundled("terrain_raylib", 32, depth=0.15)
+    max_angle = 60.0
+    dm = bake_refined(hf, (32, 32, 8), directions=48, max_angle=max_angle, progress=False)
+    rng = np.random.default_rng(7)
+    N = 6000
+    X = rng.random((N, 3))
+    r = math.tan(math.radians(max_angle)) * np.sqrt(rng.random(N))
+    a = rng.uniform(0, 2 * math.pi, N)
+    d = direction_vectors(np.column_stack([r * np.cos(a), r * np.sin(a)]))
+    above = X[:, 2] > hf.sample(X[:, :2])
+    X, d = X[above], d[above]
+    reached, t = march(hf, X, d)
+    read = trilinear(dm.values, dm.scale, X, True)
+    assert reached.sum() > 1000
+    assert np.all(read[reached] <= t[reached] + 1e-9)
+
+
+# -- cache -------------------------------------------------------------------------------------------
+class CountingBake:
+    def __init__(self, hf):
+        self.hf = hf
+        self.calls = 0
+
+    def __call__(self):
+        self.calls += 1
+        return bake_euclidean(self.hf, (8, 8, 4))
+
+
+PARAMS = {"map_size": [8, 8, 4], "storage": "float32", "safe": True}
+
+
+def test10_cache_hit_returns_identical_data(tmp_path, monkeypatch):
+    monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
+    hf = tiny_field()
+    bake = CountingBake(hf)
+    a = cached_bake(hf, "euclidean", PARAMS, bake)
+    b = cached_bake(hf, "euclidean", PARAMS, bake)
+    assert bake.calls == 1
+    np.testing.assert_array_equal(a.values, b.values)
+    assert b.heightfield_digest == hf.digest() and b.params == PARAMS and b.scale == a.scale
+    assert cache_path(hf.digest(), "euclidean", PARAMS).parent == tmp_path
+    assert not list(tmp_path.glob("*.tmp"))  # atomic write leaves no temporary behind
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "stale", "garbage"])
+def test11_damaged_or_stale_cache_entries_are_detected_and_rebuilt(tmp_path, monkeypatch, caplog, damage):
+    monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
+    hf = tiny_field()
+    bake = CountingBake(hf)
+    good = cached_bake(hf, "euclidean", PARAMS, bake)
+    path = cache_path(hf.digest(), "euclidean", PARAMS)
+    data = bytearray(path.read_bytes())
+    if damage == "flip":
+        mid = len(data) // 2
+        data[mid : mid + 8] = bytes(b ^ 0xFF for b in data[mid : mid + 8])
+    elif damage == "truncate":
+        data = data[: len(data) // 3]
+    elif damage == "garbage":
+        data = bytearray(b"not a distance map")
+    else:  # a valid file for another height field at this key
+        other = bake_euclidean(tiny_field(seed=99), (8, 8, 4))
+        data = bytearray(other.to_bytes())
+    path.write_bytes(bytes(data))
+    with caplog.at_level(logging.WARNING, logger="parallax.bakers.cache"):
+        again = cached_bake(hf, "euclidean", PARAMS, bake)
+    assert bake.calls == 2
+    assert "rejected" in caplog.text
+    np.testing.assert_array_equal(again.values, good.values)
+    # and the rebuilt entry is good again
+    np.testing.assert_array_equal(DistanceMap.load(path).values, good.values)
+
+
+def test12_every_parameter_changes_the_key():
+    hf = tiny_field()
+    base = cache_path(hf.digest(), "refined", {"map_size": [8, 8, 4], "storage": "float32", "safe": True, "directions": 16, "max_angle": 60.0})
+    variants = [
+        ("refined", {"map_size": [8, 8, 5], "storage": "float32", "safe": True, "directions": 16, "max_angle": 60.0}),
+        ("refined", {"map_size": [8, 8, 4], "storage": "uint8", "safe": True, "directions": 16, "max_angle": 60.0}),
+        ("refined", {"map_size": [8, 8, 4], "storage": "float32", "safe": False, "directions": 16, "max_angle": 60.0}),
+        ("refined", {"map_size": [8, 8, 4], "storage": "float32", "safe": True, "directions": 17, "max_angle": 60.0}),
+        ("refined", {"map_size": [8, 8, 4], "storage": "float32", "safe": True, "directions": 16, "max_angle": 61.0}),
+        ("euclidean", {"map_size": [8, 8, 4], "storage": "float32", "safe": True, "directions": 16, "max_angle": 60.0}),
+    ]
+    keys = {base} | {cache_path(hf.digest(), k, p) for k, p in variants}
+    assert len(keys) == len(variants) + 1
+    assert cache_path(hf.with_depth(0.5).digest(), "refined", variants[0][1]) != cache_path(hf.digest(), "refined", variants[0][1])
+
+
+def test13_save_load_round_trip(tmp_path):
+    dm = bake_refined(tiny_field(), (6, 5, 4), directions=8, progress=False)
+    dm.save(tmp_path / "m.npz")
+    back = DistanceMap.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(back.values, dm.values)
+    assert (back.kind, back.params, back.scale, back.extra) == (dm.kind, dm.params, dm.scale, dm.extra)
+    assert back.nbytes == dm.values.nbytes and "refined" in repr(back)
