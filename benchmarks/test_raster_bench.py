@@ -23,8 +23,8 @@ def bench_scene():
 
 def render_frame(mesh, camera, albedo, threads):
     fragments = raster.rasterize(mesh, camera, WIDTH, HEIGHT, attributes=("uv",), num_threads=threads)
-    colour = raster.shade(fragments, albedo, num_threads=threads)
-    return fragments, raster.to_srgb8(fragments, colour, background=(0.0, 0.0, 0.0), num_threads=threads)
+    # The unlit path: bilinear albedo encoded straight into the RGB8 frame (no colour buffer).
+    return fragments, raster.albedo_to_srgb8(fragments, albedo, background=(0.0, 0.0, 0.0), num_threads=threads)
 
 
 @pytest.mark.parametrize("threads", [1, 2])

@@ -16,7 +16,7 @@ from . import transform  # noqa: E402
 __all__ += ["Camera", "Mesh", "MeshError", "rasterize", "transform"]
 
 from .texture import Texture  # noqa: E402
-from .shading import DirectionalLight, compose, encode_srgb8, shade, to_srgb8  # noqa: E402
+from .shading import DirectionalLight, albedo_to_srgb8, compose, encode_srgb8, shade, to_srgb8  # noqa: E402
 from .io import write_png  # noqa: E402
 
-__all__ += ["Texture", "DirectionalLight", "shade", "compose", "encode_srgb8", "to_srgb8", "write_png"]
+__all__ += ["Texture", "DirectionalLight", "albedo_to_srgb8", "shade", "compose", "encode_srgb8", "to_srgb8", "write_png"]

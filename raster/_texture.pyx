@@ -24,20 +24,6 @@ cdef struct Level:
     int height
 
 
-cdef inline int address(long long i, int n, bint repeat) noexcept nogil:
-    cdef long long r
-    if repeat:
-        r = i % n
-        if r < 0:
-            r += n
-        return <int>r
-    if i < 0:
-        return 0
-    if i >= n:
-        return n - 1
-    return <int>i
-
-
 cdef inline double wrap_coordinate(double u, bint repeat) noexcept nogil:
     """Bring u into a range where the integer conversion cannot overflow (periodic or clamped)."""
     if repeat:
@@ -103,6 +89,14 @@ cdef inline void bilinear4(const Level* L, double u, double v, bint repeat, floa
     acc[1] += w00 * t00[1] + w10 * t10[1] + w01 * t01[1] + w11 * t11[1]
     acc[2] += w00 * t00[2] + w10 * t10[2] + w01 * t01[2] + w11 * t11[2]
     acc[3] += w00 * t00[3] + w10 * t10[3] + w01 * t01[3] + w11 * t11[3]
+
+
+cdef inline unsigned char encode(float x, const unsigned char* table, float top) noexcept nogil:
+    if not (x > 0.0):  # also catches NaN
+        x = 0.0
+    elif x > 1.0:
+        x = 1.0
+    return table[<Py_ssize_t>(x * top + 0.5)]
 
 
 cdef struct Pyramid:
@@ -232,7 +226,6 @@ def encode_scatter(const int[::1] pixel, const float[:, ::1] colour, const unsig
     cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
     cdef int C = colour.shape[1], c
     cdef float top = lut.shape[0] - 1
-    cdef float x
     if image.shape[1] != C:
         raise ValueError("encode_scatter: image and colours have different channel counts")
     if P == 0:
@@ -255,9 +248,64 @@ def encode_scatter(const int[::1] pixel, const float[:, ::1] colour, const unsig
     pix = &pixel[0]
     for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
         for c in range(C):
-            x = col[n * C + c]
-            if not (x > 0.0):  # also catches NaN
-                x = 0.0
-            elif x > 1.0:
-                x = 1.0
-            img[<Py_ssize_t>pix[n] * C + c] = table[<Py_ssize_t>(x * top + 0.5)]
+            img[<Py_ssize_t>pix[n] * C + c] = encode(col[n * C + c], table, top)
+
+
+cdef inline void encode_texel(const Pyramid* p, int filter, double u, double v, double dudx, double dvdx,
+                              double dudy, double dvdy, const unsigned char* table, float top,
+                              unsigned char* out) noexcept nogil:
+    cdef float texel[4]
+    if filter == TRILINEAR:
+        sample_trilinear(p, u, v, dudx, dvdx, dudy, dvdy, texel, 3)
+    elif filter == BILINEAR:
+        sample_bilinear(p, u, v, texel, 3)
+    else:
+        sample_nearest(p, u, v, texel, 3)
+    out[0] = encode(texel[0], table, top)
+    out[1] = encode(texel[1], table, top)
+    out[2] = encode(texel[2], table, top)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def sample_encode(const float[::1] packed, const long long[::1] level_offset, const int[::1] level_width,
+                  const int[::1] level_height, const int[::1] pixel, const float[:, ::1] uv,
+                  const float[:, ::1] duv_dx, const float[:, ::1] duv_dy, int filter, bint repeat,
+                  const unsigned char[::1] lut, const unsigned char[::1] background,
+                  unsigned char[:, ::1] image, int num_threads):
+    """The unlit path in one pass: ``image[pixel[n]] = lut(tex(uv[n]))`` (RGB), background elsewhere.
+
+    Same filters as :func:`sample` (the same inline helpers); no colour buffer is written, which is
+    what an unlit frame saves.  ``image`` is the flat ``(H * W, 3)`` uint8 frame.
+    """
+    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
+    cdef Pyramid p
+    cdef float top = lut.shape[0] - 1
+    if image.shape[1] != 3 or background.shape[0] != 3:
+        raise ValueError("sample_encode writes RGB frames")
+    if P == 0:
+        return
+    cdef unsigned char* img = &image[0, 0]
+    cdef const unsigned char* table = &lut[0]
+    cdef const unsigned char* bg = &background[0]
+    for q in prange(P, nogil=True, num_threads=num_threads, schedule="static"):
+        img[3 * q] = bg[0]
+        img[3 * q + 1] = bg[1]
+        img[3 * q + 2] = bg[2]
+    if N == 0:
+        return
+    if filter == TRILINEAR and (duv_dx.shape[0] != N or duv_dy.shape[0] != N):
+        raise ValueError("trilinear sampling needs uv derivatives for every sample")
+    p.packed = &packed[0]
+    p.level_offset = &level_offset[0]
+    p.level_width = &level_width[0]
+    p.level_height = &level_height[0]
+    p.levels = level_offset.shape[0]
+    p.repeat = repeat
+    cdef const float* uvp = &uv[0, 0]
+    cdef const int* pix = &pixel[0]
+    for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
+        encode_texel(&p, filter, uvp[2 * n], uvp[2 * n + 1],
+                     duv_dx[n, 0] if filter == TRILINEAR else 0.0, duv_dx[n, 1] if filter == TRILINEAR else 0.0,
+                     duv_dy[n, 0] if filter == TRILINEAR else 0.0, duv_dy[n, 1] if filter == TRILINEAR else 0.0,
+                     table, top, img + 3 * <Py_ssize_t>pix[n])

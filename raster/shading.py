@@ -9,10 +9,10 @@ import numpy as np
 
 from . import _texture
 from .fragments import Fragments
-from .texture import SRGB8_LUT, Texture
+from .texture import FILTERS, SRGB8_LUT, Texture
 from .threads import resolve_threads
 
-__all__ = ["DirectionalLight", "shade", "compose", "to_srgb8", "encode_srgb8"]
+__all__ = ["DirectionalLight", "shade", "compose", "to_srgb8", "encode_srgb8", "albedo_to_srgb8"]
 
 
 @dataclass(frozen=True)
@@ -93,9 +93,32 @@ def encode_srgb8(image: np.ndarray, num_threads=None) -> np.ndarray:
 
 def to_srgb8(fragments: Fragments, colours: np.ndarray, background=(0.0, 0.0, 0.0), num_threads=None) -> np.ndarray:
     """:func:`compose` and :func:`encode_srgb8` in one pass: an (H, W, 3) uint8 sRGB frame."""
-    bg = _colour3(background, "to_srgb8: background").clip(0.0, 1.0)
-    bg8 = SRGB8_LUT[np.round(bg * (len(SRGB8_LUT) - 1)).astype(np.intp)]
+    bg8 = _background8(background)
     image = np.empty((fragments.height * fragments.width, 3), dtype=np.uint8)
     colours = np.ascontiguousarray(colours, dtype=np.float32)
     _texture.encode_scatter(fragments.pixel, colours, SRGB8_LUT, bg8, image, resolve_threads(num_threads))
     return image.reshape(fragments.height, fragments.width, 3)
+
+
+def albedo_to_srgb8(fragments: Fragments, albedo: Texture, filter: str = "bilinear", background=(0.0, 0.0, 0.0),
+                    uv=None, num_threads=None) -> np.ndarray:
+    """The unlit frame in one pass: ``to_srgb8(fragments, shade(fragments, albedo))`` without the
+    intermediate colour buffer (same filters, same encoding, identical bytes)."""
+    uv = fragments.uv if uv is None else uv
+    if uv is None:
+        raise ValueError("albedo_to_srgb8: a textured albedo needs the fragments' 'uv' attribute")
+    if albedo.channels < 3:
+        return to_srgb8(fragments, shade(fragments, albedo, filter=filter, uv=uv, num_threads=num_threads),
+                        background, num_threads)
+    uv, dx, dy, kernel_inputs = albedo.kernel_inputs(uv, filter, fragments.duv_dx, fragments.duv_dy,
+                                                     dtype=np.float32)
+    image = np.empty((fragments.height * fragments.width, 3), dtype=np.uint8)
+    _texture.sample_encode(*kernel_inputs, fragments.pixel, uv, dx, dy, FILTERS[filter],
+                           albedo.addressing == "repeat", SRGB8_LUT, _background8(background), image,
+                           resolve_threads(num_threads))
+    return image.reshape(fragments.height, fragments.width, 3)
+
+
+def _background8(background) -> np.ndarray:
+    bg = _colour3(background, "background").clip(0.0, 1.0)
+    return SRGB8_LUT[np.round(bg * (len(SRGB8_LUT) - 1)).astype(np.intp)]

@@ -154,10 +154,20 @@ class Texture:
 
         ``trilinear`` needs ``duv_dx`` and ``duv_dy`` (N, 2): the screen derivatives of uv per pixel.
         """
+        uv, dx, dy, kernel_inputs = self.kernel_inputs(uv, filter, duv_dx, duv_dy)
+        out = np.empty((uv.shape[0], self.channels), dtype=np.float32)
+        _texture.sample(*kernel_inputs, uv, dx, dy, out, FILTERS[filter], self.addressing == "repeat",
+                        resolve_threads(num_threads))
+        return out
+
+    def kernel_inputs(self, uv, filter: str, duv_dx=None, duv_dy=None, dtype=None):
+        """Checked ``(uv, duv_dx, duv_dy)`` arrays and the packed pyramid ``(texels, level offsets,
+        level widths, level heights)`` that the sampling kernels take."""
         if filter not in FILTERS:
             raise ValueError(f"unknown texture filter {filter!r}; choose one of {', '.join(FILTERS)}")
         uv = np.asarray(uv)
-        dtype = np.float32 if uv.dtype == np.float32 else np.float64
+        if dtype is None:
+            dtype = np.float32 if uv.dtype == np.float32 else np.float64
         uv = np.ascontiguousarray(uv, dtype=dtype)
         if uv.ndim != 2 or uv.shape[1] != 2:
             raise ValueError(f"Texture.sample: uv must have shape (N, 2), got {uv.shape}")
@@ -173,11 +183,7 @@ class Texture:
         else:
             levels = 1
             dx = dy = np.zeros((0, 2), dtype=dtype)
-        packed, offsets, widths, heights = self._pack(levels)
-        out = np.empty((uv.shape[0], self.channels), dtype=np.float32)
-        _texture.sample(packed, offsets, widths, heights, uv, dx, dy, out, FILTERS[filter],
-                        self.addressing == "repeat", resolve_threads(num_threads))
-        return out
+        return uv, dx, dy, self._pack(levels)
 
     def __repr__(self) -> str:
         H, W, C = self.shape

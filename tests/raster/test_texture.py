@@ -141,3 +141,17 @@ def test11_float32_and_float64_uv_agree():
     a = t.sample(p)
     b = t.sample(p.astype(np.float32))
     assert np.abs(a - b).max() < 1e-4
+
+
+@pytest.mark.parametrize("filter", ["nearest", "bilinear", "trilinear"])
+def test12_unlit_one_pass_equals_shade_then_encode(filter):
+    import raster
+
+    rng = np.random.default_rng(1)
+    tex = Texture(rng.random((32, 48, 3)))
+    cam = raster.Camera(eye=(0.2, -1.2, 0.8), target=(0, 0, 0), up=(0, 0, 1), fov_y=50, aspect=80 / 60)
+    fr = raster.rasterize(raster.Mesh.plane(tiles=3), cam, 80, 60, attributes=("uv", "uv_derivatives"))
+    two_pass = raster.to_srgb8(fr, raster.shade(fr, tex, filter=filter), background=(0.1, 0.2, 0.3))
+    one_pass = raster.albedo_to_srgb8(fr, tex, filter=filter, background=(0.1, 0.2, 0.3))
+    assert np.array_equal(one_pass, two_pass)
+    assert (one_pass[0, 0] == raster.to_srgb8(fr, np.zeros((fr.count, 3), np.float32), (0.1, 0.2, 0.3))[0, 0]).all()
