@@ -1,0 +1,295 @@
+"""The ``raster`` command line (``raster --help``; ``python -m raster``).
+
+Commands: ``render`` a scene file, ``compare`` the methods on one, list the bundled ``scenes``,
+``bake`` and ``inspect`` distance maps, and the built-in ``example``.  Bad input (a bad scene, a
+bad option, a missing file) gives one line on stderr and exit code 2, never a traceback; success
+is exit code 0.  Every output is written atomically (a temporary file renamed over the target),
+so a failed or interrupted command never leaves a truncated file or replaces a good one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+__all__ = ["main", "build_parser", "bundled_scenes_dir", "UsageError"]
+
+
+class UsageError(Exception):
+    """Bad input detected by the command line itself (one line, printed on stderr)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line on stderr and a :class:`UsageError`."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def bundled_scenes_dir() -> Path:
+    """The repository's ``scenes/`` folder (the package is used from a source checkout)."""
+    return Path(__file__).resolve().parent.parent / "scenes"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+    return value
+
+
+def _key_value(text: str):
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (e.g. materials.bricks.depth=0.05)")
+    return key.strip(), value.strip()
+
+
+def _heatmap_arg(text: str):
+    counter, sep, path = text.rpartition(":")
+    if not sep or not counter or not path:
+        raise argparse.ArgumentTypeError(f"{text!r} is not COUNTER:PNG (e.g. parallax/iterations:iters.png)")
+    return counter, Path(path)
+
+
+def _check_output(path: Path, what: str) -> None:
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise UsageError(f"{path}: {what}: directory {directory} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{path}: {what}: is a directory")
+
+
+# -- commands -------------------------------------------------------------------------------------
+def _example(args) -> int:
+    import numpy as np
+
+    from raster import Camera, DirectionalLight, Mesh, Texture, rasterize, shade, to_srgb8, write_png
+
+    albedo_path = bundled_scenes_dir() / "textures" / "bricks_ambientcg" / "Bricks076C_diffuse.png"
+    width, height = args.width, args.height
+    _check_output(args.output, "output image")
+    cam = Camera(eye=(0.0, -0.9, 0.52), target=(0.0, 0.0, 0.0), up=(0, 0, 1), fov_y=30.0, aspect=width / height)
+    t0 = time.perf_counter()
+    tex = Texture.from_image(albedo_path)
+    fr = rasterize(Mesh.plane(size=1.0), cam, width, height, attributes=("uv", "normal"), num_threads=args.threads)
+    colour = shade(fr, tex, light=DirectionalLight(direction=(0.3, 0.5, -1.0)), ambient=0.15, num_threads=args.threads)
+    image = to_srgb8(fr, colour, background=(0.02, 0.02, 0.03), num_threads=args.threads)
+    write_png(args.output, image)
+    print(f"wrote {args.output} ({width}x{height}, {fr.count} fragments, {1e3 * (time.perf_counter() - t0):.0f} ms)")
+    return 0 if np.isfinite(colour).all() else 1
+
+
+def _render(args) -> int:
+    from raster import write_png
+
+    from .pipeline import Pipeline
+    from .scene import load_scene
+
+    _check_output(args.output, "output image")
+    if args.counters is not None:
+        _check_output(args.counters, "counters JSON")
+    for _, png in args.heatmap:
+        _check_output(png, "heat map")
+    scene = load_scene(args.scene, overrides=args.set, method=args.method)
+    pipeline = Pipeline(scene, num_threads=args.threads)
+    runs = []
+    from tqdm import tqdm
+
+    for _ in tqdm(range(args.repeat), desc="renders", unit="render", disable=None if args.repeat > 1 else True,
+                  leave=False):
+        runs.append(pipeline.render(progress=args.repeat == 1))
+    result = runs[-1]
+    for counter, _ in args.heatmap:
+        if counter not in result.counters:
+            names = result.counters.names()
+            close = difflib.get_close_matches(counter, names, n=1, cutoff=0.6)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UsageError(f"--heatmap: counter {counter!r} was not counted in this render{hint}; "
+                             f"counted: {', '.join(names) or 'none'}")
+    write_png(args.output, result.srgb8(num_threads=args.threads))
+    if args.counters is not None:
+        result.counters.to_json(args.counters)
+    for counter, png in args.heatmap:
+        result.counters.heatmap(counter, png)
+    out = scene.output
+    print(f"wrote {args.output} ({out.width}x{out.height}, {result.fragments.count} fragments, "
+          f"{result.timings['total']:.0f} ms)")
+    if args.repeat > 1:
+        print(_timings_table(runs))
+    return 0
+
+
+def _timings_table(runs) -> str:
+    import numpy as np
+
+    names = list(runs[0].timings)
+    lines = [f"{'stage':<14}{'min ms':>10}{'median ms':>12}{'max ms':>10}   ({len(runs)} renders)"]
+    for name in names:
+        v = np.array([r.timings[name] for r in runs])
+        lines.append(f"{name:<14}{v.min():>10.1f}{np.median(v):>12.1f}{v.max():>10.1f}")
+    return "\n".join(lines)
+
+
+def _scenes(args) -> int:
+    folder = bundled_scenes_dir()
+    rows = []
+    for path in sorted(folder.glob("*.toml")):
+        try:
+            with open(path, "rb") as f:
+                desc = tomllib.load(f).get("description", "")
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            desc = f"(unreadable: {exc})"
+        rows.append((path.relative_to(folder.parent).as_posix(), str(desc)))
+    width = max((len(r[0]) for r in rows), default=0)
+    for name, desc in rows:
+        print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def _compare(args) -> int:
+    import numpy as np
+
+    import parallax
+    from raster.io import atomic_write_bytes
+
+    from .pipeline import Pipeline
+    from .scene import load_scene
+
+    _check_output(args.output, "output image")
+    names = parallax.methods()
+    if "exact" not in names:
+        raise UsageError("compare: the 'exact' reference method is not registered")
+    order = [n for n in names if n != "exact"] + ["exact"]
+    load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
+    from tqdm import tqdm
+
+    results = {}
+    for name in tqdm(order, desc="methods", unit="method", disable=None, leave=False):
+        scene = load_scene(args.scene, overrides=args.set, method=name)
+        if not any(m.has_parallax for m in scene.materials.values()):
+            raise UsageError(f"{args.scene}: materials: no material has a height map, so there is nothing to compare")
+        results[name] = Pipeline(scene, num_threads=args.threads).render()
+    ref = results["exact"].srgb8().astype(np.float64) / 255.0
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    H, W = ref.shape[:2]
+    cols = len(order)
+    panel_w = 4.0
+    fig = Figure(figsize=(panel_w * cols, 2 * panel_w * H / W + 1.2), dpi=max(100, int(W / panel_w)))
+    for j, name in enumerate(order):
+        r = results[name]
+        img = r.srgb8().astype(np.float64) / 255.0
+        err = np.abs(img - ref).mean(axis=2)
+        mse = float(np.mean((img - ref) ** 2))
+        psnr = "inf" if mse == 0 else f"{10 * np.log10(1.0 / mse):.1f}"
+        it = r.counters.stats("parallax/iterations")["mean"] if "parallax/iterations" in r.counters else 0.0
+        ms = r.timings.get("parallax", 0.0)
+        ax = fig.add_subplot(2, cols, j + 1)
+        ax.imshow(img, interpolation="nearest")
+        ax.set_title(f"{name}: {it:.1f} iterations/px, {ms:.0f} ms", fontsize=9)
+        ax.set_axis_off()
+        ax = fig.add_subplot(2, cols, cols + j + 1)
+        ax.imshow(err, cmap="magma", vmin=0.0, vmax=0.25, interpolation="nearest")
+        ax.set_title(f"|{name} - exact| (PSNR {psnr} dB)", fontsize=9)
+        ax.set_axis_off()
+    fig.suptitle(f"{Path(args.scene).name}: parallax stage time and mean iterations per covered pixel", fontsize=10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    atomic_write_bytes(args.output, buf.getvalue())
+    for name in order:
+        r = results[name]
+        it = r.counters.stats("parallax/iterations")["mean"] if "parallax/iterations" in r.counters else 0.0
+        print(f"{name:<10} {it:8.2f} iterations/px  {r.timings.get('parallax', 0.0):8.1f} ms parallax  "
+              f"{r.timings['total']:8.1f} ms total")
+    print(f"wrote {args.output}")
+    return 0
+
+
+# -- the parser -----------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    from raster import __version__
+
+    parser = _Parser(prog="raster", description="Reference software rasterizer for parallax mapping.")
+    parser.add_argument("--version", action="version", version=f"raster {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    ex = sub.add_parser("example", help="render the built-in example (a lit brick plane) to a PNG")
+    ex.add_argument("-o", "--output", required=True, type=Path, help="PNG file to write")
+    ex.add_argument("--width", type=_positive_int, default=960)
+    ex.add_argument("--height", type=_positive_int, default=540)
+    ex.add_argument("--threads", type=_positive_int, default=None, help="kernel threads (default: all cores)")
+    ex.set_defaults(run=_example)
+
+    def scene_options(p):
+        p.add_argument("--set", action="append", default=[], type=_key_value, metavar="KEY=VALUE",
+                       help="override a scene key with a TOML value (materials.bricks.depth=0.05); repeatable")
+        p.add_argument("--threads", type=_positive_int, default=None, help="kernel threads (default: all cores)")
+
+    rd = sub.add_parser("render", help="render a scene file to a PNG")
+    rd.add_argument("scene", type=Path, help="scene file (TOML, see docs/scenes.md)")
+    rd.add_argument("-o", "--output", required=True, type=Path, help="PNG file to write")
+    rd.add_argument("--counters", type=Path, default=None, metavar="JSON", help="write the per-pixel counters' report")
+    rd.add_argument("--heatmap", action="append", default=[], type=_heatmap_arg, metavar="COUNTER:PNG",
+                    help="write a heat map of one counter (e.g. parallax/iterations:iters.png); repeatable")
+    rd.add_argument("--method", default=None, metavar="NAME", help="use this parallax method for every material")
+    rd.add_argument("--repeat", type=_positive_int, default=1, metavar="N",
+                    help="render N times and print per-stage timings")
+    scene_options(rd)
+    rd.set_defaults(run=_render)
+
+    sc = sub.add_parser("scenes", help="list the bundled scenes")
+    sc.set_defaults(run=_scenes)
+
+    cp = sub.add_parser("compare", help="render a scene with every method and write a labelled grid with error images")
+    cp.add_argument("scene", type=Path)
+    cp.add_argument("-o", "--output", required=True, type=Path, help="PNG file to write")
+    scene_options(cp)
+    cp.set_defaults(run=_compare)
+
+    from . import bake as _bake
+
+    _bake.add_commands(sub, _positive_int)
+    return parser
+
+
+def main(argv=None) -> int:
+    from .scene import SceneError
+
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help and --version exit 0 through argparse
+        return int(exc.code or 0)
+    if not getattr(args, "run", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return args.run(args)
+    except KeyboardInterrupt:
+        print("raster: interrupted", file=sys.stderr)
+        return 130
+    except SceneError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    except UsageError as exc:
+        print(f"raster {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, TypeError, KeyError, OSError, MemoryError) as exc:
+        print(f"raster {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
