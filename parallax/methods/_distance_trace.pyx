@@ -238,6 +238,7 @@ def distance_trace(
     cdef bint use_primary, here_primary, done
     cdef CellStep cs
     cdef double tol_w = tolerance / (depth * texel_scale)  # tolerance in w units
+    cdef double min_advance = 1e-7 / texel_scale
     for i in prange(n, nogil=True, num_threads=num_threads, schedule="guided"):
         ray_path = path_base + i * capacity * 3 if recording else NULL
         recorded = 0
@@ -291,9 +292,14 @@ def distance_trace(
                     t = t + cs.step
                     done = True
                     record_point(ray_path, capacity, &recorded, u0 + t * du_dt, v0 + t * dv_dt, 1.0 + t * dw_dt)
-                elif dist < cs.step:
-                    t = t + cs.step
                 else:
+                    # Both steps are safe: take the longer.  A ray sitting on a cell edge (to
+                    # rounding) next to the surface could get two steps below t's resolution and
+                    # stall: advance at least min_advance (1e-7 texel).
+                    if cs.step > dist:
+                        dist = cs.step
+                    if dist < min_advance:
+                        dist = min_advance
                     t = t + dist
             else:
                 t = t + dist

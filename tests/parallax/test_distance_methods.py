@@ -1,0 +1,159 @@
+"""``donnelly`` and ``refined``: parameters, the shared kernel's contract, and accuracy against ``exact``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import parallax
+from parallax import HeightField, ParameterError, RayBuffers
+
+from _distance_helpers import bundled, random_rays, overshoot
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
+
+
+def height_above(hf, result):
+    """The answer's height above the surface, texels (the adaptive stopping rule's measure)."""
+    return (result.w - hf.sample(result.uv)) * hf.depth * hf.texel_scale
+
+
+# -- test01: parameters ------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["donnelly", "refined"])
+def test01_parameters(name):
+    m = parallax.get(name)
+    assert m.params.map_size == (256, 256, 16) and m.params.iterations == 16 and m.params.stop == "fixed"
+    assert parallax.get(name, map_size=[32, 16, 8]).params.map_size == (32, 16, 8)  # a TOML list
+    assert parallax.get(name, map_size="match").params.map_size == "match"
+    for bad in ([32, 16], [32, 16, 0], [32, 16, 8.5], "big", 7, [True, 2, 2]):
+        with pytest.raises(ParameterError, match="map_size"):
+            parallax.get(name, map_size=bad)
+    for key, bad in (("stop", "early"), ("tolerance", 0.0), ("iterations", 0), ("storage", "float16"), ("safe", 1)):
+        with pytest.raises(ParameterError, match=key):
+            parallax.get(name, **{key: bad})
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        parallax.get(name, iteration=3)
+    assert name in repr(m)
+
+
+def test01b_refined_parameters():
+    for key, bad in (("directions", 0), ("max_angle", 89.5), ("max_angle", -1.0)):
+        with pytest.raises(ParameterError, match=key):
+            parallax.get("refined", **{key: bad})
+    with pytest.raises(ParameterError, match="directions"):
+        parallax.get("donnelly", directions=64)
+
+
+# -- test02: accuracy at equal tolerance ---------------------------------------------------------------
+@pytest.mark.parametrize("hmap", ["terrain_himalaya", "bricks_ambientcg"])
+def test02_refined_needs_no_more_iterations_and_both_land_within_tolerance(hmap):
+    """Random sweep, map-independent stop at a quarter texel: per ray refined <= donnelly iterations on
+    >= 99 % of rays; every answer is within the tolerance above the surface and never beyond the exact
+    first hit (by more than half a texel); and it is where exact's hit is (to a texel) on most rays."""
+    hf = bundled(hmap, 48, depth=0.1)
+    uv0, view = random_rays(4000, 70.0, seed=2)
+    kw = dict(map_size=(48, 48, 16), stop="adaptive", iterations=2000, tolerance=0.25)
+    d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
+    r = parallax.get("refined", directions=64, max_angle=70.0, **kw).trace(hf, uv0, view)
+    ex = parallax.get("exact").trace(hf, uv0, view)
+    assert np.mean(r.iterations <= d.iterations) >= 0.99
+    ts = hf.texel_scale
+    for res in (d, r):
+        assert res.hit.all() and (res.iterations < 2000).all()
+        assert np.all(height_above(hf, res) <= 0.25 + 1e-6)
+        assert not overshoot(res, ex, hf).any()
+        err = np.linalg.norm((res.point() - ex.point()) * [ts, ts, ts * hf.depth], axis=1)
+        assert np.mean(err <= 1.0) >= 0.9
+
+
+# -- test03: the kernel's contract ------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["donnelly", "refined"])
+def test03_fixed_mode_takes_exactly_the_iterations_and_records_its_path(name):
+    hf = bundled("rock_ambientcg", 32)
+    uv0, view = random_rays(300, 75.0, seed=3)
+    m = parallax.get(name, map_size="match", iterations=7, **({"directions": 16} if name == "refined" else {}))
+    res = m.trace(hf, uv0, view, record=True)
+    assert (res.iterations == 7).all() and (res.map_fetches == 7).all() and (res.height_fetches == 0).all()
+    for i, p in enumerate(res.path):
+        assert p.shape == (8, 3)  # 7 samples and the answer
+        np.testing.assert_allclose(p[0], [uv0[i, 0], uv0[i, 1], 1.0])
+        np.testing.assert_allclose(p[-1], [res.uv[i, 0], res.uv[i, 1], res.w[i]])
+        assert np.all(np.diff(p[:, 2]) <= 1e-12)  # the ray only descends
+    ad = parallax.get(name, map_size="match", iterations=40, stop="adaptive", **({"directions": 16} if name == "refined" else {}))
+    res = ad.trace(hf, uv0, view, record=True)
+    assert (res.height_fetches == res.iterations).all() and (res.map_fetches == res.iterations).all()
+    assert all(len(p) in (k, k + 1) for p, k in zip(res.path, res.iterations))
+
+
+@pytest.mark.parametrize("name", ["donnelly", "refined"])
+@pytest.mark.parametrize("stop", ["fixed", "adaptive"])
+def test04_identical_results_for_any_thread_count(name, stop):
+    hf = bundled("roof_tiles_polyhaven", 32)
+    uv0, view = random_rays(2000, 80.0, seed=4)
+    m = parallax.get(name, map_size="match", stop=stop, iterations=64)
+    a = m.trace(hf, uv0, view, num_threads=1)
+    b = m.trace(hf, uv0, view, num_threads=2)
+    for f in ("uv", "w", "t", "hit", "iterations", "height_fetches", "map_fetches"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+@pytest.mark.parametrize("storage", ["float32", "uint8"])
+def test05_float32_rays_agree_with_float64_rays(storage):
+    """``resolve`` hands the kernel float32 rays; the kernel computes in double either way."""
+    hf = bundled("panel_bevy", 32)
+    uv0, view = random_rays(1000, 60.0, seed=5)
+    m = parallax.get("refined", map_size="match", stop="adaptive", iterations=200, storage=storage, directions=16)
+    ref = m.trace(hf, uv0, view)
+    rays = RayBuffers.allocate(uv0.astype(np.float32), view.astype(np.float32))
+    m.run(m.prepared(hf), hf, rays, 2)
+    assert rays.uv.dtype == np.float32
+    close = np.abs(rays.t - ref.t) < 1e-3
+    assert close.mean() > 0.99
+
+
+def test06_rays_outside_omega_trace_the_euclidean_map():
+    """With Omega = 30 degrees, rays at 40-80 degrees give exactly donnelly's answers."""
+    hf = bundled("bricks_godot", 32)
+    uv0, view = random_rays(1000, 80.0, seed=6, min_angle_deg=40.0)
+    kw = dict(map_size="match", stop="adaptive", iterations=300)
+    d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
+    r = parallax.get("refined", max_angle=30.0, directions=16, **kw).trace(hf, uv0, view)
+    np.testing.assert_array_equal(r.t, d.t)
+    np.testing.assert_array_equal(r.iterations, d.iterations)
+
+
+@pytest.mark.parametrize("name", ["donnelly", "refined"])
+def test07_rays_that_do_not_descend(name):
+    h = np.full((8, 8), 0.5)
+    h[2, 3] = 1.0
+    hf = HeightField(h, 0.1)
+    uv0 = np.array([[3.5 / 8, 2.5 / 8], [0.1, 0.9], [0.3, 0.3]])
+    view = np.array([[0.3, 0.0, 0.2], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    res = parallax.get(name, map_size=(8, 8, 4), **({"directions": 4} if name == "refined" else {})).trace(hf, uv0, view)
+    np.testing.assert_array_equal(res.hit, [True, False, False])
+    np.testing.assert_array_equal(res.t, 0.0)
+    np.testing.assert_array_equal(res.uv, uv0)
+
+
+def test08_depth_zero_is_plain_texture_mapping():
+    hf = bundled("rock_ambientcg", 16).with_depth(0.0)
+    uv0, view = random_rays(50, 60.0)
+    res = parallax.get("refined").trace(hf, uv0, view)  # no bake, no kernel
+    np.testing.assert_array_equal(res.uv, uv0)
+    assert (res.iterations == 0).all() and (res.map_fetches == 0).all()
+
+
+def test09_clamp_addressing_is_safe_outside_the_tile():
+    """Grazing rays entering near the edges leave the tile; the clamped surface is traced there."""
+    hf = bundled("terrain_jacksboro", 32, depth=0.15, addressing="clamp")
+    uv0, view = random_rays(3000, 80.0, seed=9)
+    ex = parallax.get("exact").trace(hf, uv0, view)
+    for name in ("donnelly", "refined"):
+        res = parallax.get(name, map_size="match", stop="adaptive", iterations=2000).trace(hf, uv0, view)
+        outside = (np.abs(res.uv - 0.5) > 0.5).any(axis=1)
+        assert outside.sum() > 50
+        assert not overshoot(res, ex, hf).any()
+        assert np.all(height_above(hf, res) <= 0.25 + 1e-6)
