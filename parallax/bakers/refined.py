@@ -66,7 +66,8 @@ The textbook construction (``safe=False``)
 Centre flags (a voxel is solid when its centre is), a digital line is "reached" when every voxel on
 it from the top down to and including ``c`` is free, ``t`` = the drop to the first solid voxel below
 times the direction's secant, no neighbourhood, no direction cells; unreached free voxels store the
-largest value (the paper's "nothing ever steps there"), solid ones 0.  It overstates distances
+largest value (the paper's "nothing ever steps there"), solid ones 0, and the textbook Euclidean
+map is a floor (``R >= E``, which line rounding could otherwise break).  It overstates distances
 between voxels and between directions and is kept to show that (``test_overshoot.py``).
 """
 
@@ -200,6 +201,9 @@ def bake_refined(
     else:
         dist = np.where(np.isfinite(out), out, value_range)
         dist[solid_tile] = 0.0
+        # R >= E holds for the continuous definition; on digital lines the rounding of the line's
+        # offsets can make a drop look shorter than the distance between the centres, so restore it.
+        dist = np.maximum(dist, b["E_centres"][:, pad : pad + H, pad : pad + W])
     values, scale = quantise(dist, storage, value_range)
     return DistanceMap(
         values=values,
