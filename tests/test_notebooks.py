@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 EXPECTED = [
     "01_rasterization",
+    "02_offset_limited",
 ]
 CELL_TIMEOUT = 120
 
