@@ -167,7 +167,12 @@ def _compare(args) -> int:
     names = parallax.methods()
     if "exact" not in names:
         raise UsageError("compare: the 'exact' reference method is not registered")
-    order = [n for n in names if n != "exact"] + ["exact"]
+    if args.methods:
+        chosen = [m.strip() for m in args.methods.split(",") if m.strip()]
+        for m in chosen:
+            parallax.method_class(m)  # an unknown name fails with the known ones
+        names = chosen
+    order = [n for n in dict.fromkeys(names) if n != "exact"] + ["exact"]
     load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
     from tqdm import tqdm
 
@@ -256,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("compare", help="render a scene with every method and write a labelled grid with error images")
     cp.add_argument("scene", type=Path)
     cp.add_argument("-o", "--output", required=True, type=Path, help="PNG file to write")
+    cp.add_argument("--methods", default=None, metavar="A,B", help="only these methods (default: every registered one)")
     scene_options(cp)
     cp.set_defaults(run=_compare)
 

@@ -74,7 +74,7 @@ def test06_raster_entry_points_still_work(tmp_path, capsys):
 def test07_compare_writes_a_grid(tmp_path, capsys):
     out = tmp_path / "grid.png"
     rc = main(["compare", str(SCENES / "bench.toml"), "-o", str(out), "--set", "output.width=48",
-               "--set", "output.height=27"])
+               "--set", "output.height=27", "--methods", "offset,layered"])
     text = capsys.readouterr().out
     assert rc == 0
     assert iio.imread(out).shape[1] > 200
