@@ -21,6 +21,7 @@ NOTEBOOKS = ROOT / "notebooks"
 EXPECTED = [
     "01_rasterization",
     "02_offset_limited",
+    "03_layered",
 ]
 CELL_TIMEOUT = 120
 
