@@ -200,7 +200,8 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         flat(out["object_id"], np.int32), flat(out["triangle_id"], np.int32), threads,
     )
     if counters is not None:
-        covered = np.zeros(width * height, dtype=bool)
-        covered[pixel] = True
-        counters.covered = covered.reshape(height, width)
+        # Accumulate, so that a frame rasterized in several passes (one per object) covers them all.
+        if counters.covered is None:
+            counters.covered = np.zeros((height, width), dtype=bool)
+        counters.covered.reshape(-1)[pixel] = True
     return Fragments(width=width, height=height, pixel=pixel, depth=depth, attributes=attributes, **out)
