@@ -22,6 +22,7 @@ EXPECTED = [
     "01_rasterization",
     "02_offset_limited",
     "03_layered",
+    "04_donnelly",
 ]
 CELL_TIMEOUT = 120
 
