@@ -1,12 +1,12 @@
 """Bake time of the distance maps, and how it grows when the voxels or the directions double.
 
-Full run (``--benchmark-only``): the Bricks076C height map at the bench depth; the Euclidean and
+Full run (``--benchmark-enable``): the Bricks076C height map at the bench depth; the Euclidean and
 refined maps at 256 x 256 x 16 voxels with 256 directions, then 256 x 256 x 32 (twice the voxels)
 and 512 directions (twice the directions); 2 threads; one round each (a bake takes seconds).
 With ``--benchmark-disable`` the same bakes run once on a 32 x 32 x 8 grid with 16 directions (a
 smoke test).  Sizes, voxel x direction counts and seconds go into ``extra_info``.
 
-    python -m pytest benchmarks/test_bake_bench.py --benchmark-only
+    python -m pytest benchmarks/test_bake_bench.py --benchmark-enable
 """
 
 import pytest

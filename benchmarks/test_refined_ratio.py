@@ -8,7 +8,7 @@ maps, 256 directions over 70 degrees.  ``--benchmark-disable``: 5 000 rays, maps
 mean hit error and overshoot rate against ``exact`` go into ``extra_info`` and are printed, for the
 safe maps and for the textbook (``safe=False``) ones.
 
-    python -m pytest benchmarks/test_refined_ratio.py --benchmark-only -s
+    python -m pytest benchmarks/test_refined_ratio.py --benchmark-enable -s
 """
 
 from pathlib import Path

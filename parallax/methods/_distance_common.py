@@ -42,8 +42,26 @@ def check_common(params) -> None:
         raise ValueError(f"storage must be one of {STORAGES}, got {params.storage!r}")
 
 
+def kernel_maps(primary, fallback=None):
+    """What :meth:`run` needs: the maps stacked ``(M, D, H, W)`` (primary first, then the fallback if
+    any), their scales ``(M,)``, and (for the caller) nothing else — one array, so the kernel picks a
+    ray's map by an offset."""
+    maps = [primary] if fallback is None else [primary, fallback]
+    if any(m.values.shape != primary.values.shape or m.values.dtype != primary.values.dtype for m in maps):
+        raise ValueError("primary and fallback maps must have the same shape and storage")
+    shape = (len(maps),) + primary.values.shape
+    # 4 spare bytes after the data: the kernel reads uint8 voxels through 32-bit loads
+    flat = np.zeros(int(np.prod(shape)) * primary.values.itemsize + 4, dtype=np.uint8)
+    values = flat[: flat.size - 4].view(primary.values.dtype).reshape(shape)
+    for k, m in enumerate(maps):
+        values[k] = m.values
+    scales = np.array([m.scale for m in maps], dtype=np.float64)
+    return values, scales
+
+
 class DistanceMapMethod(ParallaxMethod):
-    """Base of the two distance-map methods: :meth:`maps` gives ``(primary, fallback, max_slope)``."""
+    """Base of the two distance-map methods; :meth:`prepare` returns ``(maps, scales, max_slope)``
+    (see :func:`kernel_maps`)."""
 
     def euclidean_map(self, heightfield: HeightField):
         p = self.params
@@ -56,7 +74,7 @@ class DistanceMapMethod(ParallaxMethod):
         return self.params.iterations + 2
 
     def run(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
-        primary, fallback, max_slope = prepared
+        maps, scales, max_slope = prepared
         p = self.params
         distance_trace(
             rays.uv0,
@@ -72,10 +90,8 @@ class DistanceMapMethod(ParallaxMethod):
             heightfield.addressing == "repeat",
             float(heightfield.depth),
             float(heightfield.texel_scale),
-            primary.values,
-            float(primary.scale),
-            fallback.values,
-            float(fallback.scale),
+            maps,
+            scales,
             float(max_slope),
             int(p.iterations),
             p.stop == "adaptive",

@@ -42,8 +42,8 @@ cdef struct VolumeMap:
     double scale
 
 
-cdef inline double trilinear(const mapval* m, const VolumeMap* g, double u, double v, double w) noexcept nogil:
-    """Trilinear read of the map at (u, v, w), times its scale (texture units)."""
+cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
+    """Trilinear read at (u, v, w) of the map starting at ``m + off``, in stored units."""
     cdef double x, y, z, fx, fy, fz, x0, y0, z0
     cdef long long i0, j0, k0, i1, j1, k1
     cdef int W = g.W, H = g.H, D = g.D
@@ -91,7 +91,7 @@ cdef inline double trilinear(const mapval* m, const VolumeMap* g, double u, doub
         j1 = j0 + 1 if j0 + 1 < H else H - 1
     k1 = k0 + 1 if k0 + 1 < D else D - 1
     cdef long long plane = <long long>W * H
-    cdef long long a = k0 * plane, b = k1 * plane
+    cdef long long a = off + k0 * plane, b = off + k1 * plane
     cdef long long r0 = j0 * W, r1 = j1 * W
     cdef double c00 = m[a + r0 + i0] * (1.0 - fx) + m[a + r0 + i1] * fx
     cdef double c10 = m[a + r1 + i0] * (1.0 - fx) + m[a + r1 + i1] * fx
@@ -99,7 +99,16 @@ cdef inline double trilinear(const mapval* m, const VolumeMap* g, double u, doub
     cdef double c11 = m[b + r1 + i0] * (1.0 - fx) + m[b + r1 + i1] * fx
     cdef double c0 = c00 * (1.0 - fy) + c10 * fy
     cdef double c1 = c01 * (1.0 - fy) + c11 * fy
-    return (c0 * (1.0 - fz) + c1 * fz) * g.scale
+    return c0 * (1.0 - fz) + c1 * fz
+
+
+cdef inline double fetch(const mapval* m, long long idx) noexcept nogil:
+    """One stored value.  uint8 maps are read as the low byte of a 32-bit load (so a vectorised
+    loop can gather them; ``kernel_maps`` pads the array by 4 bytes so the load stays inside)."""
+    if mapval is float:
+        return m[idx]
+    else:
+        return (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
 
 
 cdef struct CellStep:
@@ -181,6 +190,192 @@ cdef inline CellStep cell_step(
             r.crosses = True
     return r
 
+DEF TILE = 256
+
+
+cdef inline void steps_repeat(
+    const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
+    const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
+    int count, int iterations,
+) noexcept nogil:
+    """The fixed-mode steps of one tile for ``repeat`` addressing without recording: the same
+    arithmetic as :func:`trilinear`, written branch-free (wraps and clamps as min/max and integer
+    selects) so that the loop over the tile vectorises, with gathers for the eight voxel reads."""
+    cdef int it, r
+    cdef int W = g.W, H = g.H, D = g.D
+    cdef double Wd = W, Hd = H, Dd = D, Dm1 = D - 1
+    cdef long long plane = <long long>W * H
+    cdef double t, u, v, w, x, y, z, x0, y0, z0, fx, fy, fz, c00, c10, c01, c11, c0, c1
+    cdef long long i0, i1, j0, j1, k0, k1, a, b, r0, r1
+    for it in range(iterations):
+        for r in range(count):
+            t = tt[r]
+            u = ou[r] + t * du[r]
+            v = ov[r] + t * dv[r]
+            w = 1.0 + t * dw[r]
+            u = u - floor(u)
+            v = v - floor(v)
+            x = u * Wd - 0.5
+            y = v * Hd - 0.5
+            z = w * Dd - 0.5  # clamp with compares, not fmin/fmax (their NaN rules block vectorising)
+            if z < 0.0:
+                z = 0.0
+            if z > Dm1:
+                z = Dm1
+            x0 = floor(x)
+            y0 = floor(y)
+            z0 = floor(z)
+            fx = x - x0
+            fy = y - y0
+            fz = z - z0
+            i0 = <long long>x0
+            j0 = <long long>y0
+            k0 = <long long>z0
+            i0 = i0 + W * (i0 < 0)
+            j0 = j0 + H * (j0 < 0)
+            i1 = i0 + 1
+            i1 = i1 - W * (i1 >= W)
+            j1 = j0 + 1
+            j1 = j1 - H * (j1 >= H)
+            k1 = k0 + 1
+            k1 = k1 - (k1 >= D)
+            a = off[r] + k0 * plane
+            b = off[r] + k1 * plane
+            r0 = j0 * W
+            r1 = j1 * W
+            c00 = fetch(m, a + r0 + i0) * (1.0 - fx) + fetch(m, a + r0 + i1) * fx
+            c10 = fetch(m, a + r1 + i0) * (1.0 - fx) + fetch(m, a + r1 + i1) * fx
+            c01 = fetch(m, b + r0 + i0) * (1.0 - fx) + fetch(m, b + r0 + i1) * fx
+            c11 = fetch(m, b + r1 + i0) * (1.0 - fx) + fetch(m, b + r1 + i1) * fx
+            c0 = c00 * (1.0 - fy) + c10 * fy
+            c1 = c01 * (1.0 - fy) + c11 * fy
+            tt[r] = t + (c0 * (1.0 - fz) + c1 * fz) * sc[r]
+
+
+cdef inline void steps_general(
+    const mapval* base, const VolumeMap* g, const double* ou, const double* ov, const double* du,
+    const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
+    int count, int iterations, long long fb_off, double fb_scale, double* path_base, int capacity,
+    Py_ssize_t start,
+) noexcept nogil:
+    """The fixed-mode steps of one tile, any addressing, with recording (the scalar form)."""
+    cdef int it, r
+    cdef double t, u, v, w, ss
+    cdef long long o
+    cdef bint repeat = g.repeat
+    cdef double* rp
+    for it in range(iterations):
+        for r in range(count):
+            t = tt[r]
+            u = ou[r] + t * du[r]
+            v = ov[r] + t * dv[r]
+            w = 1.0 + t * dw[r]
+            o = off[r]
+            ss = sc[r]
+            if not repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
+                o = fb_off
+                ss = fb_scale
+            if path_base != NULL and it < capacity:
+                rp = path_base + ((start + r) * capacity + it) * 3
+                rp[0] = u
+                rp[1] = v
+                rp[2] = w
+            tt[r] = t + trilinear(base, o, g, u, v, w) * ss
+
+
+cdef void fixed_tile(
+    const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
+    int* iterations_out, int* height_fetches_out, int* map_fetches_out,
+    const HeightMap* hm, const mapval* base, const VolumeMap* g, long long fb_off, double p_scale,
+    double fb_scale, double max_slope, double depth, int iterations,
+    double* path_base, int capacity, int* path_len, Py_ssize_t start, int count,
+) noexcept nogil:
+    """``stop = "fixed"`` for rays ``start .. start + count - 1`` (count <= TILE), step-major.
+
+    The tile's state lives in small arrays (struct of arrays) and the inner loop advances every ray
+    of the tile by one step: a branch-free body over contiguous data that the compiler vectorises
+    (gathers for the eight voxel reads), as ``performance.md`` measures.  Per ray the arithmetic is
+    the per-ray loop's: ``t += dist(P(t))``, ``iterations`` times.
+    """
+    cdef double ou[TILE]
+    cdef double ov[TILE]
+    cdef double du[TILE]
+    cdef double dv[TILE]
+    cdef double dw[TILE]
+    cdef double tt[TILE]
+    cdef double sc[TILE]
+    cdef long long off[TILE]
+    cdef unsigned char desc[TILE]
+    cdef int r, k
+    cdef Py_ssize_t i
+    cdef Vec3 d
+    cdef double u, v, w, t, sl, h
+    cdef bint use_p
+    cdef double* rp
+    for r in range(count):
+        i = start + r
+        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+        ou[r] = uv0[2 * i]
+        ov[r] = uv0[2 * i + 1]
+        tt[r] = 0.0
+        if d.z < 0.0:
+            du[r] = d.x
+            dv[r] = d.y
+            dw[r] = d.z / depth
+            sl = sqrt(d.x * d.x + d.y * d.y) / (-d.z)
+            use_p = sl <= max_slope
+            off[r] = 0 if use_p else fb_off
+            sc[r] = p_scale if use_p else fb_scale
+            desc[r] = 1
+        else:  # handled after the loop; the lane idles at its entry point
+            du[r] = 0.0
+            dv[r] = 0.0
+            dw[r] = 0.0
+            off[r] = fb_off
+            sc[r] = 0.0
+            desc[r] = 0
+    if g.repeat and path_base == NULL:
+        steps_repeat(base, g, ou, ov, du, dv, dw, tt, off, sc, count, iterations)
+    else:
+        steps_general(base, g, ou, ov, du, dv, dw, tt, off, sc, count, iterations, fb_off, fb_scale, path_base, capacity, start)
+    for r in range(count):
+        i = start + r
+        if desc[r]:
+            t = tt[r]
+            u = ou[r] + t * du[r]
+            v = ov[r] + t * dv[r]
+            w = 1.0 + t * dw[r]
+            uv_out[2 * i] = <real>u
+            uv_out[2 * i + 1] = <real>v
+            w_out[i] = <real>w
+            t_out[i] = <real>t
+            hit_out[i] = 1
+            iterations_out[i] = iterations
+            height_fetches_out[i] = 0
+            map_fetches_out[i] = iterations
+            k = iterations
+        else:
+            h = bilinear_height(hm, ou[r], ov[r])
+            u = ou[r]
+            v = ov[r]
+            w = 1.0
+            uv_out[2 * i] = <real>u
+            uv_out[2 * i + 1] = <real>v
+            w_out[i] = 1.0
+            t_out[i] = 0.0
+            hit_out[i] = 1 if h >= 1.0 else 0
+            iterations_out[i] = 1
+            height_fetches_out[i] = 1
+            map_fetches_out[i] = 0
+            k = 0
+        if path_base != NULL:
+            if k < capacity:
+                rp = path_base + (i * capacity + k) * 3
+                rp[0] = u
+                rp[1] = v
+                rp[2] = w
+            path_len[i] = k + 1 if k + 1 < capacity else capacity
+
 
 def distance_trace(
     const real[:, ::1] uv0,
@@ -196,10 +391,8 @@ def distance_trace(
     bint repeat,
     double depth,
     double texel_scale,
-    const mapval[:, :, ::1] primary,
-    double primary_scale,
-    const mapval[:, :, ::1] fallback,
-    double fallback_scale,
+    const mapval[:, :, :, ::1] maps,
+    const double[::1] scales,
     double max_slope,
     int iterations,
     bint adaptive,
@@ -215,19 +408,19 @@ def distance_trace(
     hm.width = heights.shape[1]
     hm.height = heights.shape[0]
     hm.repeat = repeat
-    cdef VolumeMap gp, gf
-    gp.D = primary.shape[0]
-    gp.H = primary.shape[1]
-    gp.W = primary.shape[2]
-    gp.repeat = repeat
-    gp.scale = primary_scale
-    gf.D = fallback.shape[0]
-    gf.H = fallback.shape[1]
-    gf.W = fallback.shape[2]
-    gf.repeat = repeat
-    gf.scale = fallback_scale
-    cdef const mapval* pm = &primary[0, 0, 0]
-    cdef const mapval* fm = &fallback[0, 0, 0]
+    if maps.shape[0] < 1 or maps.shape[0] > 2 or scales.shape[0] != maps.shape[0]:
+        raise ValueError("distance_trace: maps must be (1 or 2, D, H, W) with one scale each")
+    cdef VolumeMap g
+    g.D = maps.shape[1]
+    g.H = maps.shape[2]
+    g.W = maps.shape[3]
+    g.repeat = repeat
+    g.scale = 1.0
+    cdef long long volume = <long long>g.D * g.H * g.W
+    cdef const mapval* base = &maps[0, 0, 0, 0]
+    # primary = maps[0], fallback = maps[M - 1] (the same map for donnelly)
+    cdef long long fb_off = (maps.shape[0] - 1) * volume
+    cdef double p_scale = scales[0], fb_scale = scales[maps.shape[0] - 1]
     cdef bint recording = path is not None
     cdef int capacity = path.shape[1] if recording else 0
     cdef double* path_base = &path[0, 0, 0] if recording else NULL
@@ -239,6 +432,20 @@ def distance_trace(
     cdef CellStep cs
     cdef double tol_w = tolerance / (depth * texel_scale)  # tolerance in w units
     cdef double min_advance = 1e-7 / texel_scale
+    cdef Py_ssize_t ntiles = (n + TILE - 1) // TILE, tile
+    cdef int* path_len_ptr = &path_len[0] if recording and n > 0 else NULL
+    if n == 0:
+        return
+    if not adaptive:
+        for tile in prange(ntiles, nogil=True, num_threads=num_threads, schedule="static"):
+            fixed_tile(
+                &uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit_out[0],
+                &iterations_out[0], &height_fetches_out[0], &map_fetches_out[0],
+                &hm, base, &g, fb_off, p_scale, fb_scale, max_slope, depth, iterations,
+                path_base, capacity, path_len_ptr, tile * TILE,
+                TILE if (tile + 1) * TILE <= n else <int>(n - tile * TILE),
+            )
+        return
     for i in prange(n, nogil=True, num_threads=num_threads, schedule="guided"):
         ray_path = path_base + i * capacity * 3 if recording else NULL
         recorded = 0
@@ -278,36 +485,31 @@ def distance_trace(
             if not repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
                 here_primary = False
             if here_primary:
-                dist = trilinear(pm, &gp, u, v, w)
+                dist = trilinear(base, 0, &g, u, v, w) * p_scale
             else:
-                dist = trilinear(fm, &gf, u, v, w)
+                dist = trilinear(base, fb_off, &g, u, v, w) * fb_scale
             mf = mf + 1
             it = it + 1
-            if adaptive:
-                cs = cell_step(&hm, u, v, w, du_dt, dv_dt, dw_dt)
-                hf = hf + 1
-                if cs.above <= tol_w:
-                    done = True
-                elif cs.crosses:
-                    t = t + cs.step
-                    done = True
-                    record_point(ray_path, capacity, &recorded, u0 + t * du_dt, v0 + t * dv_dt, 1.0 + t * dw_dt)
-                else:
-                    # Both steps are safe: take the longer.  A ray sitting on a cell edge (to
-                    # rounding) next to the surface could get two steps below t's resolution and
-                    # stall: advance at least min_advance (1e-7 texel).
-                    if cs.step > dist:
-                        dist = cs.step
-                    if dist < min_advance:
-                        dist = min_advance
-                    t = t + dist
+            cs = cell_step(&hm, u, v, w, du_dt, dv_dt, dw_dt)
+            hf = hf + 1
+            if cs.above <= tol_w:
+                done = True
+            elif cs.crosses:
+                t = t + cs.step
+                done = True
+                record_point(ray_path, capacity, &recorded, u0 + t * du_dt, v0 + t * dv_dt, 1.0 + t * dw_dt)
             else:
+                # Both steps are safe: take the longer.  A ray sitting on a cell edge (to
+                # rounding) next to the surface could get two steps below t's resolution and
+                # stall: advance at least min_advance (1e-7 texel).
+                if cs.step > dist:
+                    dist = cs.step
+                if dist < min_advance:
+                    dist = min_advance
                 t = t + dist
         u = u0 + t * du_dt
         v = v0 + t * dv_dt
         w = 1.0 + t * dw_dt
-        if not adaptive:
-            record_point(ray_path, capacity, &recorded, u, v, w)
         uv_out[i, 0] = <real>u
         uv_out[i, 1] = <real>v
         w_out[i] = <real>w

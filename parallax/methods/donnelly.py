@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 from ..heightfield import HeightField
 from ..registry import register
-from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common
+from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps
 
 __all__ = ["DonnellyParallax"]
 
@@ -70,5 +70,5 @@ class DonnellyParallax(DistanceMapMethod):
             check_common(self)
 
     def prepare(self, heightfield: HeightField):
-        e = self.euclidean_map(heightfield)
-        return (e, e, math.inf)
+        maps, scales = kernel_maps(self.euclidean_map(heightfield))
+        return (maps, scales, math.inf)

@@ -54,7 +54,7 @@ from ..bakers.euclidean import resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
 from ..registry import register
-from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common
+from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps
 
 __all__ = ["RefinedParallax"]
 
@@ -91,6 +91,5 @@ class RefinedParallax(DistanceMapMethod):
         )
 
     def prepare(self, heightfield: HeightField):
-        r = self.refined_map(heightfield)
-        e = self.euclidean_map(heightfield)
-        return (r, e, math.tan(math.radians(self.params.max_angle)))
+        maps, scales = kernel_maps(self.refined_map(heightfield), self.euclidean_map(heightfield))
+        return (maps, scales, math.tan(math.radians(self.params.max_angle)))
