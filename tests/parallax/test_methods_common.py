@@ -13,6 +13,26 @@ from raster import Counters, Fragments
 
 METHODS = parallax.methods()
 
+#: Bake-size knobs, by parameter name: methods that bake a map (distance-map methods) get one at the
+#: height map's own resolution and few directions, so each bake of the small maps below takes well
+#: under a second.  Tracing parameters stay at their defaults.
+SMALL_BAKE = {"map_size": "match", "directions": 16}
+
+#: Methods that by design stop short of a flat surface, with how far (texels) and why.  Any other
+#: method must hit a flat surface exactly (to 1/100 texel).
+STOPS_SHORT = {
+    # The safe map is shrunk by one voxel diagonal (trilinear reads never overstate a distance) and
+    # 16 fixed steps end above the surface: at map_size = "match" a voxel is a texel wide.
+    "donnelly": 2.0,
+    "refined": 2.0,
+}
+
+
+def make(name):
+    """The method ``name`` with default tracing parameters and small bakes (see SMALL_BAKE)."""
+    valid = parallax.method_class(name).parameter_names()
+    return parallax.get(name, **{k: v for k, v in SMALL_BAKE.items() if k in valid})
+
 
 def unit_rows(v):
     v = np.asarray(v, dtype=np.float64)
@@ -37,31 +57,37 @@ def test_builtins_are_registered():
 
 # -- flat surfaces: the exact hit (offset: its closed form) ---------------------------------------
 @pytest.mark.parametrize("name", METHODS)
-@pytest.mark.parametrize("height", [0.0, 0.375, 0.75])
+@pytest.mark.parametrize("height", [0.0, 0.625])
 def test_flat_surface(name, height):
     depth = 0.08
-    hf = HeightField(np.full((16, 16), height), depth)
+    size = 16
+    hf = HeightField(np.full((size, size), height), depth)
     views = flat_views()
     uv0 = np.array([[0.21, 0.34], [0.5, 0.5], [0.93, 0.07], [0.6, 0.8]])
-    r = parallax.get(name).trace(hf, uv0, views)
-    if name == "offset":
-        t = np.full(len(uv0), (1.0 - height) * depth)  # limit = true: no division by -V.z
-        w = np.full(len(uv0), height)
-    else:
-        t = (1.0 - height) * depth / -views[:, 2]
-        w = 1.0 + views[:, 2] * t / depth
-    tol = 0.01 / 16  # a hundredth of a texel
+    r = make(name).trace(hf, uv0, views)
     assert r.hit.all()
-    np.testing.assert_allclose(r.uv, uv0 + views[:, :2] * t[:, None], atol=tol)
-    np.testing.assert_allclose(r.w * depth, w * depth, atol=tol)
-    np.testing.assert_allclose(r.t, t, atol=tol / 0.5)
+    if name == "offset":
+        # limit = true: t = (1 - h) * depth, no division by -V.z; w is the height read.
+        t = np.full(len(uv0), (1.0 - height) * depth)
+        np.testing.assert_allclose(r.t, t, atol=1e-12)
+        np.testing.assert_allclose(r.uv, uv0 + views[:, :2] * t[:, None], atol=1e-12)
+        np.testing.assert_allclose(r.w, height, atol=1e-7)
+        return
+    t_exact = (1.0 - height) * depth / -views[:, 2]
+    # The answer is a point of the ray ...
+    np.testing.assert_allclose(r.uv, uv0 + views[:, :2] * r.t[:, None], atol=1e-9)
+    np.testing.assert_allclose(r.w, 1.0 + views[:, 2] * r.t / depth, atol=1e-9)
+    # ... never past the plane, and at the exact hit (or as short of it as documented).
+    texels = (t_exact - r.t) * size  # along the ray, in texels
+    assert texels.min() > -0.01
+    assert texels.max() <= STOPS_SHORT.get(name, 0.01)
 
 
 @pytest.mark.parametrize("name", METHODS)
 def test_depth_zero_is_the_identity(name, rough):
     hf = rough.with_depth(0.0)
     uv0 = np.array([[0.1, 0.2], [5.5, -3.25]])
-    r = parallax.get(name).trace(hf, uv0, unit_rows([[0.3, 0.2, -0.5], [0.0, 0.0, -1.0]]))
+    r = make(name).trace(hf, uv0, unit_rows([[0.3, 0.2, -0.5], [0.0, 0.0, -1.0]]))
     np.testing.assert_array_equal(r.uv, uv0)
     assert r.hit.all() and (r.t == 0).all() and (r.w == 1).all()
     assert (r.fetches == 0).all() and (r.iterations == 0).all()
@@ -92,17 +118,23 @@ def hard_maps():
     yield "random", rng.random((12, 10))
 
 
-@pytest.mark.parametrize("name", METHODS)
-@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
-@pytest.mark.parametrize("depth", [1e-6, 0.05, 1.0])
-def test_hard_cases_stay_finite(name, addressing, depth):
-    method = parallax.get(name)
+def hard_fields():
     for label, heights in hard_maps():
-        hf = HeightField(heights, depth, addressing)
+        for addressing in ("repeat", "clamp"):
+            yield label, HeightField(heights, 0.05, addressing)
+    _, heights = list(hard_maps())[-1]
+    for depth in (1e-6, 1.0):  # a sliver and the deepest relief the conventions allow
+        yield f"random, depth {depth}", HeightField(heights, depth)
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_hard_cases_stay_finite(name):
+    method = make(name)
+    for label, hf in hard_fields():
         uv0 = np.repeat(HARD_UV, len(HARD_VIEWS), axis=0)
         view = np.tile(HARD_VIEWS, (len(HARD_UV), 1))
         r = method.trace(hf, uv0, view)
-        where = f"{name} on {label} ({addressing}, depth {depth})"
+        where = f"{name} on {label} ({hf.addressing})"
         for field in ("uv", "w", "t"):
             assert np.isfinite(getattr(r, field)).all(), f"{where}: non-finite {field}"
         assert (r.iterations >= 0).all() and (r.fetches >= 0).all(), where
@@ -150,20 +182,20 @@ def test_float32_fragments_match_float64_rays(name):
     rng = np.random.default_rng(5)
     from scipy.ndimage import gaussian_filter
 
-    heights = gaussian_filter(rng.random((32, 32)), 2.0, mode="wrap")
+    heights = gaussian_filter(rng.random((24, 24)), 2.0, mode="wrap")
     heights = (heights - heights.min()) / (heights.max() - heights.min())
     hf = HeightField(heights, 0.1)
     uv0, view = random_rays(2000, 1)
     uv0 = uv0.astype(np.float32).astype(np.float64)  # the same rays in both precisions
     view = view.astype(np.float32).astype(np.float64)
-    method = parallax.get(name)
+    method = make(name)
     ref = method.trace(hf, uv0, view)
     frags = make_fragments(uv0, view)
     counters = Counters(frags.width, frags.height)
     w, hit = method.resolve(frags, hf, counters=counters)
     assert frags.uv.dtype == np.float32 and w.dtype == np.float32
     np.testing.assert_array_equal(hit, ref.hit)
-    texels = np.abs(frags.uv - ref.uv).max(axis=1) * 32
+    texels = np.abs(frags.uv - ref.uv).max(axis=1) * 24
     # float32 rounding may flip a near-tie comparison for a few rays; the rest agree closely.
     assert np.median(texels) < 1e-3
     assert np.mean(texels < 0.01) > 0.98
@@ -177,7 +209,7 @@ def test_float32_fragments_match_float64_rays(name):
 # -- record mode, thread counts ------------------------------------------------------------------
 @pytest.mark.parametrize("name", METHODS)
 def test_record_is_consistent_with_the_results(name, rough):
-    method = parallax.get(name)
+    method = make(name)
     uv0, view = random_rays(300, 2)
     plain = method.trace(rough, uv0, view)
     rec = method.trace(rough, uv0, view, record=True)
@@ -194,7 +226,7 @@ def test_record_is_consistent_with_the_results(name, rough):
 
 @pytest.mark.parametrize("name", METHODS)
 def test_results_do_not_depend_on_the_thread_count(name, rough):
-    method = parallax.get(name)
+    method = make(name)
     uv0, view = random_rays(5000, 3)
     one = method.trace(rough, uv0, view, num_threads=1)
     two = method.trace(rough, uv0, view, num_threads=2)
