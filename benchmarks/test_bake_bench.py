@@ -33,7 +33,7 @@ def bricks():
 
 
 def _case(request, label, size, directions):
-    if request.config.getoption("benchmark_disable"):
+    if (request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable")):
         return SMOKE[label]
     return size, directions
 

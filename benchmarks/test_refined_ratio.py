@@ -43,7 +43,7 @@ def _downsample(h, n):
 @pytest.mark.parametrize("safe", [True, False], ids=["safe", "textbook"])
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
 def test_refined_over_donnelly_iterations(benchmark, request, name, safe):
-    smoke = request.config.getoption("benchmark_disable")
+    smoke = (request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
     rel, invert = HEIGHT_MAPS[name]
     heights = load_height_image(TEXTURES / rel, invert=invert)
     if smoke:

@@ -77,6 +77,8 @@ def test03_fixed_mode_takes_exactly_the_iterations_and_records_its_path(name):
     m = parallax.get(name, map_size="match", iterations=7, **({"directions": 16} if name == "refined" else {}))
     res = m.trace(hf, uv0, view, record=True)
     assert (res.iterations == 7).all() and (res.map_fetches == 7).all() and (res.height_fetches == 0).all()
+    plain = m.trace(hf, uv0, view)  # the vectorised tile loop; recording takes the scalar one
+    np.testing.assert_allclose(plain.t, res.t, rtol=1e-12, atol=1e-15)
     for i, p in enumerate(res.path):
         assert p.shape == (8, 3)  # 7 samples and the answer
         np.testing.assert_allclose(p[0], [uv0[i, 0], uv0[i, 1], 1.0])
