@@ -191,3 +191,31 @@ def test11_hit_is_the_first_solid_point(seed, addressing, shape, u0, v0, angle, 
     w = 1.0 + v[2] * ts / depth
     h = hf.sample(np.column_stack([u0 + v[0] * ts, v0 + v[1] * ts]))
     assert np.all(w - h > -1e-9)
+
+
+# -- test12: the pyramid's skipping changes nothing --------------------------------------------------
+def test12_pyramid_walk_matches_the_plain_cell_walk_on_a_real_map():
+    # repeat addressing walks the max pyramid; clamp addressing visits every cell.  Inside the map
+    # (rays that start and end away from the borders) both trace the same surface.
+    import imageio.v3 as iio
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scenes" / "textures" / "rock_ambientcg" / "Rock20_height.png"
+    heights = iio.imread(path).astype(np.float64)[::4, ::4] / 255.0  # 256^2
+    rep = HeightField(heights, 0.08, "repeat")
+    cla = HeightField(heights, 0.08, "clamp")
+    rng = np.random.default_rng(8)
+    n = 4000
+    uv0 = rng.uniform(0.2, 0.8, (n, 2))
+    tilt = np.radians(rng.uniform(0, 80, n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    view = np.column_stack([np.sin(tilt) * np.cos(phi), np.sin(tilt) * np.sin(phi), -np.cos(tilt)])
+    exact = parallax.get("exact")
+    a = exact.trace(rep, uv0, view)
+    b = exact.trace(cla, uv0, view)
+    inside = ((a.uv > 0.05) & (a.uv < 0.95)).all(axis=1)
+    assert inside.mean() > 0.9
+    np.testing.assert_allclose(a.t[inside], b.t[inside], atol=1e-12)
+    np.testing.assert_allclose(a.uv[inside], b.uv[inside], atol=1e-12)
+    # and the pyramid saves work: fewer cells solved than the plain walk visits
+    assert a.height_fetches[inside].mean() < 0.5 * b.height_fetches[inside].mean()
