@@ -23,6 +23,7 @@ EXPECTED = [
     "02_offset_limited",
     "03_layered",
     "04_donnelly",
+    "05_refined",
 ]
 CELL_TIMEOUT = 120
 
