@@ -24,6 +24,7 @@ EXPECTED = [
     "03_layered",
     "04_donnelly",
     "05_refined",
+    "06_accuracy_vs_time",
 ]
 CELL_TIMEOUT = 120
 
