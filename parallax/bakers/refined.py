@@ -205,6 +205,8 @@ def bake_refined(
         # offsets can make a drop look shorter than the distance between the centres, so restore it.
         dist = np.maximum(dist, b["E_centres"][:, pad : pad + H, pad : pad + W])
     values, scale = quantise(dist, storage, value_range)
+    e_floor = e_safe if safe else b["E_centres"][:, pad : pad + H, pad : pad + W]
+    free = e_floor > 0
     return DistanceMap(
         values=values,
         kind="refined",
@@ -212,5 +214,11 @@ def bake_refined(
         scale=scale,
         bake_seconds=time.perf_counter() - start,
         heightfield_digest=heightfield.digest(),
-        extra={"max_slope": Q, "reached_fraction": float(np.isfinite(out).mean())},
+        extra={
+            "max_slope": Q,
+            # diagnostics: voxels some direction reaches; free voxels where R exceeds E, and by how much
+            "reached_fraction": float(np.isfinite(out).mean()),
+            "above_euclidean_fraction": float((dist[free] > e_floor[free]).mean()) if free.any() else 0.0,
+            "mean_over_euclidean": float(dist[free].mean() / e_floor[free].mean()) if free.any() else 1.0,
+        },
     )
