@@ -2,9 +2,9 @@
 
 100 000 analytic bench-view rays (``bench_view.bench_rays``) against the Bricks076C height map at
 the bench depth; the mean iterations and fetches per ray go into ``extra_info``.  With
-``--benchmark-disable`` each method runs once: a smoke test.
+``--benchmark-disable`` (the project's default ``addopts``) each method runs once: a smoke test.
 
-    python -m pytest benchmarks/test_rays_bench.py --benchmark-only
+    python -m pytest benchmarks/test_rays_bench.py --benchmark-enable --benchmark-only
 """
 
 import numpy as np
