@@ -1,6 +1,7 @@
 """The ``raster`` command line (``raster --help``; ``python -m raster``).
 
-Commands: ``render`` a scene file, ``compare`` the methods on one, list the bundled ``scenes``,
+Commands: ``render`` a scene file, ``compare`` the methods on one, ``tradeoff`` (sweep every
+method's quality knob against ``exact``: :mod:`renderer.tradeoff`), list the bundled ``scenes``,
 ``bake`` and ``inspect`` distance maps, and the built-in ``example``.  Bad input (a bad scene, a
 bad option, a missing file) gives one line on stderr and exit code 2, never a traceback; success
 is exit code 0.  Every output is written atomically (a temporary file renamed over the target),
@@ -223,6 +224,44 @@ def _compare(args) -> int:
     return 0
 
 
+def _map_xy(text: str):
+    parts = text.lower().replace(",", "x").split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WxH (e.g. 256x256)") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: both sizes must be positive")
+    return w, h
+
+
+def _tradeoff(args) -> int:
+    import parallax
+
+    from . import tradeoff
+    from .scene import load_scene
+
+    methods = None
+    if args.methods is not None:
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        if not methods:
+            raise UsageError("--methods: no method named")
+        for m in methods:
+            parallax.method_class(m)  # an unknown name fails with the known ones
+    out = args.output
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: output folder: exists and is not a directory")
+    load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
+    result = tradeoff.run_sweep(args.scene, overrides=args.set, methods=methods, repeat=args.repeat,
+                                threads=args.threads, quick=args.quick, map_xy=args.map_size, progress=True,
+                                log=print)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = tradeoff.write_outputs(result, out)
+    print(f"wrote {paths['csv']}, {paths['png']}, {paths['md']} ({len(result.rows)} points, "
+          f"{result.seconds:.0f} s)")
+    return 0
+
+
 # -- the parser -----------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from raster import __version__
@@ -264,6 +303,22 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--methods", default=None, metavar="A,B", help="only these methods (default: every registered one)")
     scene_options(cp)
     cp.set_defaults(run=_compare)
+
+    tr = sub.add_parser("tradeoff", help="sweep every method's quality knob against exact: CSV, Pareto plot, table")
+    tr.add_argument("scene", type=Path, help="scene file (TOML, see docs/scenes.md)")
+    tr.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
+                    help="folder for tradeoff.csv, tradeoff.png and tradeoff.md (created if missing)")
+    tr.add_argument("--methods", default=None, metavar="A,B",
+                    help="only these methods (default: every registered one; exact is always the reference)")
+    tr.add_argument("--repeat", type=_positive_int, default=5, metavar="N",
+                    help="timed renders per point (median; after one warm-up render), default 5")
+    tr.add_argument("--set", action="append", default=[], type=_key_value, metavar="KEY=VALUE",
+                    help="override a scene key with a TOML value (output.width=640); repeatable")
+    tr.add_argument("--threads", type=_positive_int, default=2, help="kernel threads (default: 2)")
+    tr.add_argument("--quick", action="store_true", help="two points per curve (smoke tests)")
+    tr.add_argument("--map-size", type=_map_xy, default=(256, 256), metavar="WxH",
+                    help="distance maps' texels per layer for donnelly/refined (default 256x256, Donnelly's)")
+    tr.set_defaults(run=_tradeoff)
 
     from . import bake as _bake
 

@@ -1,0 +1,202 @@
+"""``raster tradeoff`` and :mod:`renderer.tradeoff`: the sweep's outputs, its measures on hand-made
+data (PSNR, SSIM, hit error, overshoot, the Pareto front) and the command line's bad input."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from renderer import tradeoff
+from renderer.cli import main
+from renderer_helpers import SCENES
+
+BENCH = SCENES / "bench.toml"
+TINY = ["--set", "output.width=64", "--set", "output.height=36"]
+
+
+# -- the sweep end to end --------------------------------------------------------------------------
+TINY_SCENE = """format = 1
+description = "the bench view's camera on a 64 x 64 height map with steep walls (fast bakes)"
+[output]
+width = 64
+height = 36
+[camera]
+eye = [0.0, -0.9090142896287468, 0.5248196448143735]
+fov_y = 30.0
+[materials.m]
+albedo = "albedo.png"
+height = "height.png"
+depth = 0.08
+method = "layered"
+[[objects]]
+shape = "plane"
+material = "m"
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_scene(tmp_path_factory):
+    import imageio.v3 as iio
+
+    d = tmp_path_factory.mktemp("tiny")
+    j, i = np.indices((64, 64))
+    blocks = ((i // 8 + j // 16) % 2 == 0) & (i % 8 != 0) & (j % 16 != 0)  # bricks with mortar grooves
+    height = np.where(blocks, 1.0, 0.2) * (0.9 + 0.1 * np.sin(i / 5.0))
+    iio.imwrite(d / "height.png", np.round(height * 255).astype(np.uint8))
+    albedo = np.stack([(i * 4) % 256, (j * 4) % 256, ((i ^ j) * 8) % 256], axis=-1).astype(np.uint8)
+    iio.imwrite(d / "albedo.png", albedo)
+    path = d / "tiny.toml"
+    path.write_text(TINY_SCENE)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tiny_scene):
+    # One thread: on a busy machine, OpenMP's spinning workers can cost more than a tiny frame.
+    out = tiny_scene.parent / "out"  # created by the command
+    rc = main(["tradeoff", str(tiny_scene), "-o", str(out), "--quick", "--repeat", "1", "--threads", "1",
+               "--map-size", "32x32"])
+    assert rc == 0
+    return out
+
+
+def _rows(out):
+    with open(out / "tradeoff.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        return reader.fieldnames, list(reader)
+
+
+def test01_outputs_have_the_columns(sweep_dir):
+    header, rows = _rows(sweep_dir)
+    assert tuple(header) == tradeoff.COLUMNS
+    curves = {(r["method"], r["mode"]) for r in rows}
+    for m in ("donnelly", "refined"):
+        for mode in ("fixed", "adaptive", "slices-fixed16", "slices-adaptive", "textbook-fixed"):
+            assert (m, mode) in curves
+    assert {("layered", "none"), ("layered", "linear"), ("layered", "binary"), ("offset", "limited"),
+            ("exact", "")} <= curves
+    assert len(rows) == len(tradeoff.sweep_points(["offset", "layered", "donnelly", "refined", "exact"], quick=True))
+    for r in rows:
+        assert float(r["ms_per_frame"]) > 0
+        assert int(r["rays"]) > 0
+        assert 0.0 <= float(r["overshoot_rate"]) <= 1.0
+        assert float(r["hit_error_p95"]) >= 0.0
+    dist = [r for r in rows if r["method"] in ("donnelly", "refined")]
+    assert all(float(r["map_mib"]) > 0 and float(r["bake_seconds"]) >= 0 for r in dist)
+    fixed16 = [r for r in dist if r["mode"] == "fixed" and r["value"] == "16"]
+    assert all(float(r["iterations_mean"]) == 16.0 for r in fixed16)
+    assert any(r["pareto"] == "True" for r in rows)
+    assert (sweep_dir / "tradeoff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (sweep_dir / "tradeoff.md").read_text()
+    table = [line for line in md.splitlines() if line.startswith("|")]
+    assert len(table) == 2 + len(rows)
+    assert "ms/frame" in table[0] and "PSNR dB" in table[0] and "SSIM" in table[0]
+
+
+def test02_exact_against_itself_is_exact(sweep_dir):
+    _, rows = _rows(sweep_dir)
+    (ex,) = [r for r in rows if r["method"] == "exact"]
+    assert float(ex["hit_error_mean"]) == 0.0 and float(ex["hit_error_p95"]) == 0.0
+    assert float(ex["overshoot_rate"]) == 0.0
+    assert math.isinf(float(ex["psnr_db"])) and float(ex["ssim"]) == 1.0
+    assert ex["pareto"] == "True"  # error 0: nothing beats it on error
+
+
+def test03_csv_round_trip(sweep_dir):
+    rows = tradeoff.read_csv(sweep_dir / "tradeoff.csv")
+    assert tradeoff.csv_text(rows) == (sweep_dir / "tradeoff.csv").read_text()
+
+
+# -- the measures on hand-made data ----------------------------------------------------------------
+def test04_psnr_closed_form():
+    a = np.full((16, 16, 3), 0.5)
+    assert math.isinf(tradeoff.psnr(a, a))
+    noise = np.where((np.indices((16, 16)).sum(0) % 2 == 0)[..., None], 0.1, -0.1)  # |e| = 0.1 everywhere
+    assert tradeoff.psnr(a + noise, a) == pytest.approx(20.0, abs=1e-9)  # 10 log10(1 / 0.01)
+    rng = np.random.default_rng(1)
+    e = rng.normal(0.0, 0.05, size=(64, 64))
+    assert tradeoff.psnr(e, np.zeros_like(e)) == pytest.approx(10 * math.log10(1 / np.mean(e ** 2)))
+
+
+def test05_ssim_closed_forms():
+    rng = np.random.default_rng(2)
+    x = rng.random((40, 40, 3))
+    assert tradeoff.ssim(x, x) == 1.0
+    # Two constant images: sigma = 0, so SSIM = (2ab + C1) / (a^2 + b^2 + C1) everywhere.
+    a, b, c1 = 0.5, 0.6, 0.01 ** 2
+    assert tradeoff.ssim(np.full((30, 30), a), np.full((30, 30), b)) == pytest.approx((2 * a * b + c1) / (a * a + b * b + c1))
+    # Equal means, y = mean - (x - mean): covariance = -variance, so the structure term is negative.
+    g = 0.5 + 0.2 * np.where(np.indices((30, 30)).sum(0) % 2 == 0, 1.0, -1.0)
+    assert tradeoff.ssim(g, 1.0 - g) < 0.0
+    # RGB goes through Rec. 709 luminance.
+    rgb = rng.random((20, 20, 3))
+    assert tradeoff.ssim(rgb, rgb * 0.9) == pytest.approx(tradeoff.ssim(tradeoff.luminance(rgb), tradeoff.luminance(rgb) * 0.9))
+
+
+def test06_pareto_front_by_hand():
+    #        0    1    2    3    4    5    6
+    cost = [1.0, 2.0, 3.0, 2.5, 5.0, 1.0, 3.0]
+    err = [9.0, 5.0, 5.0, 6.0, 0.0, 9.0, 1.0]
+    # 1 beats 2 (same error, cheaper) and 3; 5 duplicates 0 (first kept); 6 and 4 improve error.
+    assert tradeoff.pareto_front(cost, err) == {0, 1, 6, 4}
+    assert tradeoff.pareto_front([1.0], [1.0]) == {0}
+    assert tradeoff.pareto_front([], []) == set()
+
+
+def test07_hit_error_and_overshoot_units():
+    from parallax import TraceResult
+
+    def tr(uv, w, t, hit=True):
+        n = len(w)
+        z = np.zeros(n, dtype=np.int32)
+        return TraceResult(np.array(uv, float), np.array(w, float), np.array(t, float), np.full(n, hit), z, z, z)
+
+    ts, depth = 256.0, 0.08
+    ref = tr([[0.5, 0.5]] * 3, [0.5] * 3, [0.1] * 3)
+    res = tr([[0.5 + 3 / ts, 0.5 + 4 / ts], [0.5, 0.5], [0.5, 0.5]], [0.5, 0.5 + 2 / (depth * ts), 0.5],
+             [0.1, 0.1 + 0.4 / ts, 0.1 + 0.6 / ts])
+    err, over = tradeoff.hit_errors(res, ref, ts, depth)
+    np.testing.assert_allclose(err, [5.0, 2.0, 0.0], atol=1e-9)  # 3-4-5 in uv; 2 texels of height
+    assert over.tolist() == [False, False, True]  # 0.4 texel beyond is not overshoot, 0.6 is
+    _, over = tradeoff.hit_errors(res, tr([[0.5, 0.5]] * 3, [0.5] * 3, [0.1] * 3, hit=False), ts, depth)
+    assert not over.any()  # no reference hit, no overshoot
+
+
+def test08_knob_ranges():
+    pts = tradeoff.sweep_points(["layered", "donnelly", "refined", "exact"])
+    for refine in ("none", "linear", "binary"):
+        layers = [p.value for p in pts if p.method == "layered" and p.mode == refine]
+        assert min(layers) == 4 and max(layers) == 256
+    for m in ("donnelly", "refined"):
+        its = [p.value for p in pts if p.method == m and p.mode == "fixed"]
+        assert min(its) == 1 and max(its) == 64
+        depths = [p.params["map_size"][2] for p in pts if p.method == m and p.mode.startswith("slices")]
+        assert min(depths) == 8 and max(depths) == 64
+        assert len([p for p in pts if p.method == m and p.mode == "adaptive"]) >= 5
+    # The default layered point (max 32, min 8) is on the curve: the bench view's setting.
+    assert any(p.params == {"max_layers": 32, "min_layers": 8, "refine": "linear"} for p in pts)
+
+
+# -- bad input -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("argv, needle", [
+    (["tradeoff", str(BENCH), "-o", "OUT", "--methods", "donelly"], "unknown parallax method 'donelly'"),
+    (["tradeoff", "no/such/scene.toml", "-o", "OUT"], "scene file not found"),
+    (["tradeoff", str(BENCH), "-o", "OUT", "--repeat", "0"], "--repeat"),
+    (["tradeoff", str(BENCH), "-o", "OUT", "--map-size", "big"], "--map-size"),
+    (["tradeoff", str(BENCH), "-o", "OUT", "--set", "output.width=-3"], "output.width"),
+    (["tradeoff", str(BENCH)], "-o"),
+])
+def test09_bad_input_one_line_exit_2(argv, needle, tmp_path, capsys):
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err
+    assert not (tmp_path / "out").exists()  # nothing written on bad input
+
+
+def test10_output_is_a_file(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["tradeoff", str(BENCH), "-o", str(f), "--quick", *TINY]) == 2
+    assert "not a directory" in capsys.readouterr().err
