@@ -16,7 +16,8 @@ the frame's own rays exactly (the reference hits), then, for every point of ever
   frame size, ``uv_scale`` applied) are traced in float64 by the point's method and by ``exact``
   (:meth:`parallax.ParallaxMethod.trace`).  Hit error (texels) = distance between the two hit points
   ``(u, v, w)`` with ``u, v`` times ``texel_scale`` and ``w`` times ``depth * texel_scale``
-  (``docs/conventions.md``); mean and p95 over every ray.  Overshoot rate = the fraction of rays
+  (``docs/conventions.md``); mean and p95 over every ray (and the mean of the ``u, v`` part alone,
+  the measure of the llvmpipe figures in ``performance.md``).  Overshoot rate = the fraction of rays
   whose exact ray hits and whose hit lies more than 0.5 texel beyond the exact first hit along the
   ray (``(t - t_exact) * texel_scale > 0.5``);
 * **accuracy of the image**: PSNR (dB, over RGB) and SSIM (:func:`ssim`, on luminance) of the
@@ -62,7 +63,7 @@ COLUMNS = (
     "ms_per_frame", "ms_min", "ms_max", "ms_parallax", "repeat", "threads", "rays",
     "iterations_mean", "iterations_p95", "fetches_mean", "fetches_p95",
     "height_fetches_mean", "map_fetches_mean",
-    "hit_error_mean", "hit_error_p95", "overshoot_rate", "miss_rate",
+    "hit_error_mean", "hit_error_p95", "uv_error_mean", "overshoot_rate", "miss_rate",
     "psnr_db", "ssim", "bake_seconds", "map_mib", "pareto",
 )
 
@@ -331,7 +332,7 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
     hf_ = _counter_sample(last, "parallax/height_fetches", per)
     mf = _counter_sample(last, "parallax/map_fetches", per)
     fetch = hf_ + mf
-    errors, over, hits = [], [], []
+    errors, over, hits, uv_err = [], [], [], []
     for fr_rays, ref in zip(rays, references):
         # The pipeline's own method instance (the point's parameters, its maps already loaded), on
         # the pipeline's height field of that material (the same data as the reference's).
@@ -340,11 +341,13 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
         tr = res.method.trace(hf, fr_rays.uv0, fr_rays.view, num_threads=threads)
         e, o = hit_errors(tr, ref, hf.texel_scale, hf.depth)
         errors.append(e)
+        uv_err.append(np.hypot(*((tr.uv - ref.uv) * hf.texel_scale).T))
         over.append(o)
         hits.append(tr.hit)
     errors = np.concatenate(errors) if errors else np.zeros(0)
     over = np.concatenate(over) if over else np.zeros(0, dtype=bool)
     hits = np.concatenate(hits) if hits else np.zeros(0, dtype=bool)
+    uv_err = np.concatenate(uv_err) if uv_err else np.zeros(0)
     img = last.srgb8(num_threads=threads).astype(np.float64) / 255.0
     return {
         "method": point.method,
@@ -367,6 +370,7 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
         "map_fetches_mean": float(mf.mean()) if mf.size else 0.0,
         "hit_error_mean": float(errors.mean()) if errors.size else 0.0,
         "hit_error_p95": _percentile(errors, 95),
+        "uv_error_mean": float(uv_err.mean()) if uv_err.size else 0.0,
         "overshoot_rate": float(over.mean()) if over.size else 0.0,
         "miss_rate": float((~hits).mean()) if hits.size else 0.0,
         "psnr_db": psnr(img, exact_srgb),

@@ -1,0 +1,270 @@
+"""Regenerate ``docs/tradeoff.md`` and ``docs/tradeoff/`` (plots and CSVs) from fresh sweeps.
+
+    python -m renderer.tradeoff_report            # every report scene, ~15-20 min on 2 cores
+    python -m renderer.tradeoff_report --from-csv # rebuild the Markdown from docs/tradeoff/*.csv
+
+Each scene of :data:`REPORT_SCENES` goes through :func:`renderer.tradeoff.run_sweep` (exactly what
+``raster tradeoff SCENE -o DIR`` runs, with the overrides listed there), writing
+``docs/tradeoff/<scene>.csv``, ``.png`` and ``.md``.  The report then adds, per scene, the
+comparisons of ``refined`` with ``donnelly`` at equal accuracy (the cheapest point of each that
+reaches a mean hit error) and at equal step count (the same fixed budget; the same adaptive
+tolerance), the bench view's figures beside the issue's targets and the llvmpipe figures, and the
+hand-written discussion kept in ``docs/tradeoff/discussion.md`` (spliced in verbatim: it is
+written against the data of the run it describes, so read it with the run's date in mind).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from . import tradeoff
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: (scene file, overrides, repeat): the bench view as is (5 renders a point); the other height maps
+#: with self-shadowing off (so that the time is that of the view rays' parallax) and 3 renders.
+REPORT_SCENES = (
+    ("scenes/bench.toml", (), 5),
+    ("scenes/rock.toml", (("effects.self_shadow", "false"),), 3),
+    ("scenes/roof.toml", (("effects.self_shadow", "false"),), 3),
+    ("scenes/panel.toml", (("effects.self_shadow", "false"),), 3),
+)
+SAFE_MODES = ("fixed", "adaptive", "slices-fixed16", "slices-adaptive")
+THRESHOLDS = (2.0, 1.0, 0.5, 0.25)
+
+#: Issue 5's targets (this project, bench view, 2 threads) and the llvmpipe run of ``performance.md``.
+TARGETS = [
+    # label, how to pick our row, target ms, llvmpipe ms, llvmpipe uv error, llvmpipe dB
+    ("offset (limited)", dict(method="offset", mode="limited"), 7, 8.7, 32.3, None),
+    ("layered 32 (POM, linear)", dict(method="layered", mode="linear", value=32), 40, 50.9, 0.98, 26.1),
+    ("Donnelly 16, 256x256x16 (safe map)", dict(method="donnelly", mode="fixed", value=16), 40, 49.6, 5.86, 18.7),
+    ("Donnelly 16, 256x256x16 (textbook map)", dict(method="donnelly", mode="textbook-fixed", value=16), 40, 49.6,
+     5.86, 18.7),
+    ("exact", dict(method="exact"), 200, 680, None, None),
+]
+
+
+def _pick(rows, **want):
+    for r in rows:
+        if all((r[k] == v) if not isinstance(v, (int, float)) else (float(r[k]) == float(v)) for k, v in want.items()):
+            return r
+    return None
+
+
+def cheapest(rows, method, threshold, key="ms_per_frame", modes=SAFE_MODES):
+    """The row of ``method`` (in ``modes``) with the least ``key`` whose mean hit error is <= ``threshold``."""
+    ok = [r for r in rows if r["method"] == method and r["mode"] in modes and r["hit_error_mean"] <= threshold]
+    return min(ok, key=lambda r: r[key]) if ok else None
+
+
+def _f(v, d=1):
+    if v is None:
+        return "—"
+    if isinstance(v, float) and v == float("inf"):
+        return "∞"
+    return f"{v:.{d}f}"
+
+
+def _point(r):
+    if r is None:
+        return "not reached"
+    value = f"{r['value']:g}" if isinstance(r["value"], float) else r["value"]
+    return f"{r['mode']} {r['knob']}={value}"
+
+
+def equal_accuracy_table(rows) -> str:
+    lines = ["| mean error ≤ (texel) | donnelly: cheapest point | ms | iter | refined: cheapest point | ms | iter "
+             "| refined/donnelly ms | fewest iterations: donnelly | refined |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for thr in THRESHOLDS:
+        d, r = cheapest(rows, "donnelly", thr), cheapest(rows, "refined", thr)
+        di, ri = cheapest(rows, "donnelly", thr, "iterations_mean"), cheapest(rows, "refined", thr, "iterations_mean")
+        ratio = _f(r["ms_per_frame"] / d["ms_per_frame"], 2) if d and r else "—"
+        lines.append(f"| {thr:g} | {_point(d)} | {_f(d and d['ms_per_frame'])} | {_f(d and d['iterations_mean'])} "
+                     f"| {_point(r)} | {_f(r and r['ms_per_frame'])} | {_f(r and r['iterations_mean'])} | {ratio} "
+                     f"| {_f(di and di['iterations_mean'])} | {_f(ri and ri['iterations_mean'])} |")
+    return "\n".join(lines)
+
+
+def equal_steps_table(rows) -> str:
+    lines = ["| budget | donnelly error (texel) | refined error | donnelly overshoot % | refined overshoot % "
+             "| donnelly ms | refined ms |", "|---|---|---|---|---|---|---|"]
+    for mode in ("fixed", "textbook-fixed"):
+        ks = sorted({r["value"] for r in rows if r["method"] == "donnelly" and r["mode"] == mode})
+        for k in ks:
+            d = _pick(rows, method="donnelly", mode=mode, value=k)
+            r = _pick(rows, method="refined", mode=mode, value=k)
+            if d is None or r is None:
+                continue
+            lines.append(f"| {mode} {k:g} steps | {_f(d['hit_error_mean'], 3)} | {_f(r['hit_error_mean'], 3)} "
+                         f"| {_f(100 * d['overshoot_rate'], 2)} | {_f(100 * r['overshoot_rate'], 2)} "
+                         f"| {_f(d['ms_per_frame'])} | {_f(r['ms_per_frame'])} |")
+    return "\n".join(lines)
+
+
+def equal_tolerance_table(rows) -> str:
+    lines = ["| adaptive stop at (texel above the surface) | donnelly iter mean / p95 | refined iter mean / p95 "
+             "| refined/donnelly iterations | donnelly error | refined error |", "|---|---|---|---|---|---|"]
+    for mode in ("adaptive", "textbook-adaptive"):
+        tols = sorted({r["value"] for r in rows if r["method"] == "donnelly" and r["mode"] == mode}, reverse=True)
+        for tol in tols:
+            d = _pick(rows, method="donnelly", mode=mode, value=tol)
+            r = _pick(rows, method="refined", mode=mode, value=tol)
+            if d is None or r is None:
+                continue
+            ratio = r["iterations_mean"] / d["iterations_mean"] if d["iterations_mean"] else float("nan")
+            lines.append(f"| {mode} {tol:g} | {_f(d['iterations_mean'])} / {_f(d['iterations_p95'], 0)} "
+                         f"| {_f(r['iterations_mean'])} / {_f(r['iterations_p95'], 0)} | {_f(ratio, 3)} "
+                         f"| {_f(d['hit_error_mean'], 3)} | {_f(r['hit_error_mean'], 3)} |")
+    return "\n".join(lines)
+
+
+def front_list(rows) -> str:
+    front = sorted((r for r in rows if r["pareto"]), key=lambda r: r["ms_per_frame"])
+    return ", ".join(f"{r['method']} {_point(r) if r['mode'] else ''} ({_f(r['ms_per_frame'])} ms, "
+                     f"{_f(r['hit_error_mean'], 3)} texel)".replace("  ", " ") for r in front)
+
+
+def targets_table(rows) -> str:
+    lines = ["| method (bench view) | ours ms/frame | target ms | llvmpipe ms | ours mean hit error (texel) "
+             "| ours mean uv error | llvmpipe mean uv error | ours PSNR dB | llvmpipe dB |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, want, target, lp_ms, lp_err, lp_db in TARGETS:
+        r = _pick(rows, **want)
+        if r is None:
+            continue
+        lines.append(f"| {label} | {_f(r['ms_per_frame'])} | ≤ {target} | {lp_ms} | {_f(r['hit_error_mean'], 2)} "
+                     f"| {_f(r['uv_error_mean'], 2)} | {_f(lp_err, 2)} | {_f(r['psnr_db'])} | {_f(lp_db)} |")
+    ad = [r for r in rows if r["method"] == "refined" and r["mode"] == "adaptive"]
+    best = min((r for r in ad if r["hit_error_mean"] <= 1.0), key=lambda r: r["ms_per_frame"], default=None)
+    if best is not None:
+        lines.append(f"| refined adaptive, cheapest at mean error ≤ 1 texel ({_point(best)}) | "
+                     f"{_f(best['ms_per_frame'])} | ≤ 25 | — | {_f(best['hit_error_mean'], 2)} "
+                     f"| {_f(best['uv_error_mean'], 2)} | — | {_f(best['psnr_db'])} | — |")
+    else:
+        lines.append("| refined adaptive at mean error ≤ 1 texel | not reached | ≤ 25 | — | — | — | — | — | — |")
+    return "\n".join(lines)
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def build_markdown(per_scene, meta) -> str:
+    out = ["# What accuracy costs in time", "",
+           "Generated by `python -m renderer.tradeoff_report` (the sweep of `raster tradeoff SCENE -o DIR`, run on "
+           "each scene below; data in [`docs/tradeoff/`](tradeoff/)). Do not edit by hand except "
+           "[`docs/tradeoff/discussion.md`](tradeoff/discussion.md), which is spliced in.", "",
+           "## How it was measured", "",
+           f"- Run: {meta['date']}, commit `{meta['commit']}`, {meta['machine']}; total {meta['seconds'] / 60:.1f} "
+           f"min. Load average (1 min) before / after: {meta['load_before']} / {meta['load_after']} — "
+           "the machine was shared with other work, so times carry that noise (see the discussion).",
+           "- Time: median of N full renders through the pipeline (N per scene below) after one warm-up render, "
+           "2 threads, ms per frame including rasterization, albedo and composition; `parallax ms` in the tables "
+           "is the parallax stage alone.",
+           "- Accuracy at ray level: the frame's own rays (fragment uv and tangent-space view before parallax), "
+           "traced in float64 by each point and by `exact`; hit error = 3-D distance of the hit points in texels "
+           "(u, v × texel_scale; w × depth × texel_scale), mean and p95 over every ray; overshoot = hit more than "
+           "0.5 texel beyond exact's first hit along the ray. PSNR (RGB) and SSIM (Wang et al. 2004, 11×11 "
+           "gaussian σ = 1.5, on Rec. 709 luma) of the sRGB8 frame against the `exact` frame.",
+           "- Knobs: layered `max_layers` 4…256 (`min_layers` = max/4) per refine mode; donnelly/refined "
+           "`iterations` 1…64 (fixed), `tolerance` 4…0.1 texel (adaptive, ≤ 64 steps), map depth 8…64 slices (at "
+           "fixed 16 and at adaptive 0.25), and the textbook (`safe = false`) maps; 256×256 maps; refined with "
+           "its defaults (256 directions, 70°). Bake times are those recorded when each map was baked.", ""]
+    bench = next((rows for name, rows, _ in per_scene if name == "bench.toml"), None)
+    if bench is not None:
+        out += ["## The bench view beside the targets and llvmpipe", "",
+                "Our figures are from this run; the targets are issue 5's; the llvmpipe figures are from "
+                "another run (Mesa 22.3.6 llvmpipe, 2 threads, `docs` performance note), whose error is the mean "
+                "**uv** error against a 1024-step march — compare it with our uv column.", "",
+                targets_table(bench), ""]
+    discussion = ROOT / "docs" / "tradeoff" / "discussion.md"
+    if discussion.exists():
+        out += [discussion.read_text().rstrip(), ""]
+    for name, rows, info in per_scene:
+        stem = Path(name).stem
+        out += [f"## `{name}`", "",
+                f"{info}", "", f"![{stem}](tradeoff/{stem}.png)", "",
+                f"**Pareto front (error against time):** {front_list(rows)}.", "",
+                "**Refined vs Donnelly at equal accuracy** (safe maps; any mode; cheapest by time, and fewest mean "
+                "iterations):", "", equal_accuracy_table(rows), "",
+                "**At equal step count** (fixed budget, no early exit):", "", equal_steps_table(rows), "",
+                "**At equal map-independent stopping rule** (adaptive, same tolerance):", "",
+                equal_tolerance_table(rows), "",
+                f"Every point: [`tradeoff/{stem}.md`](tradeoff/{stem}.md) (CSV: [`tradeoff/{stem}.csv`]"
+                f"(tradeoff/{stem}.csv)).", ""]
+    return "\n".join(out) + "\n"
+
+
+def _load():
+    try:
+        return f"{os.getloadavg()[0]:.2f}"
+    except OSError:
+        return "?"
+
+
+def main(argv=None) -> int:
+    from raster.io import atomic_write_text
+
+    ap = argparse.ArgumentParser(prog="python -m renderer.tradeoff_report", description=__doc__.splitlines()[0])
+    ap.add_argument("--from-csv", action="store_true", help="only rebuild the Markdown from docs/tradeoff/*.csv")
+    ap.add_argument("--scenes", default=None, help="comma-separated subset of the report scenes (file stems)")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    folder = ROOT / "docs" / "tradeoff"
+    folder.mkdir(parents=True, exist_ok=True)
+    chosen = REPORT_SCENES
+    if args.scenes:
+        keep = set(args.scenes.split(","))
+        chosen = [s for s in REPORT_SCENES if Path(s[0]).stem in keep]
+    meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "commit": _git_commit(),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+            "load_before": _load()}
+    t0 = time.perf_counter()
+    per_scene = []
+    for path, overrides, repeat in chosen:
+        stem = Path(path).stem
+        csv_path = folder / f"{stem}.csv"
+        info_path = folder / f"{stem}.info"
+        if not args.from_csv:
+            print(f"sweeping {path} ...", file=sys.stderr, flush=True)
+            res = tradeoff.run_sweep(ROOT / path, overrides=overrides, repeat=repeat, threads=args.threads,
+                                     progress=True)
+            tradeoff.write_outputs(res, folder, stem=stem)
+            sets = " ".join(f"--set {k}={v}" for k, v in overrides)
+            W, H = res.frame
+            info = (f"`raster tradeoff {path} -o DIR --repeat {repeat}{' ' + sets if sets else ''}`: {W}×{H}, "
+                    f"{res.rays} rays, {len(res.rows)} points, median of {repeat} renders, {res.threads} threads, "
+                    f"{res.seconds:.0f} s (load average {_load()} at the end).")
+            atomic_write_text(info_path, info + "\n")
+            print(f"  {res.seconds:.0f} s", file=sys.stderr, flush=True)
+        if csv_path.exists():
+            info = info_path.read_text().strip() if info_path.exists() else ""
+            per_scene.append((Path(path).name, tradeoff.read_csv(csv_path), info))
+    meta["seconds"] = time.perf_counter() - t0
+    meta["load_after"] = _load()
+    if args.from_csv:
+        old = (ROOT / "docs" / "tradeoff" / "run.info")
+        if old.exists():
+            meta.update(dict(line.split("=", 1) for line in old.read_text().splitlines() if "=" in line))
+            meta["seconds"] = float(meta["seconds"])
+    else:
+        atomic_write_text(folder / "run.info", "".join(f"{k}={v}\n" for k, v in meta.items()))
+    atomic_write_text(ROOT / "docs" / "tradeoff.md", build_markdown(per_scene, meta))
+    print(f"wrote docs/tradeoff.md ({meta['seconds'] / 60:.1f} min)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
