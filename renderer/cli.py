@@ -310,8 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder for tradeoff.csv, tradeoff.png and tradeoff.md (created if missing)")
     tr.add_argument("--methods", default=None, metavar="A,B",
                     help="only these methods (default: every registered one; exact is always the reference)")
-    tr.add_argument("--repeat", type=_positive_int, default=5, metavar="N",
-                    help="timed renders per point (median; after one warm-up render), default 5")
+    tr.add_argument("--repeat", type=_positive_int, default=3, metavar="N",
+                    help="timed renders per point (median; after one warm-up render), default 3")
     tr.add_argument("--set", action="append", default=[], type=_key_value, metavar="KEY=VALUE",
                     help="override a scene key with a TOML value (output.width=640); repeatable")
     tr.add_argument("--threads", type=_positive_int, default=2, help="kernel threads (default: 2)")

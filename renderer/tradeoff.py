@@ -380,7 +380,7 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
     }, img
 
 
-def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 5, threads: int = 2, quick: bool = False,
+def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 3, threads: int = 2, quick: bool = False,
               map_xy=(256, 256), progress: bool = False, log=None) -> SweepResult:
     """Sweep ``methods`` (default: every registered one) on the scene file ``scene_path``.
 

@@ -28,13 +28,14 @@ from . import tradeoff
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: (scene file, overrides, repeat): the bench view as is (5 renders a point); the other height maps
-#: with self-shadowing off (so that the time is that of the view rays' parallax) and 3 renders.
+#: (scene file, overrides, repeat): the bench view as is (3 renders a point); the other height maps
+#: with self-shadowing off (so that the time is that of the view rays' parallax), at 640 pixels wide
+#: (their own aspect) and 2 renders a point, to keep the whole report near 20 minutes on 2 cores.
 REPORT_SCENES = (
-    ("scenes/bench.toml", (), 5),
-    ("scenes/rock.toml", (("effects.self_shadow", "false"),), 3),
-    ("scenes/roof.toml", (("effects.self_shadow", "false"),), 3),
-    ("scenes/panel.toml", (("effects.self_shadow", "false"),), 3),
+    ("scenes/bench.toml", (), 3),
+    ("scenes/rock.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 2),
+    ("scenes/roof.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 2),
+    ("scenes/panel.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "480")), 2),
 )
 SAFE_MODES = ("fixed", "adaptive", "slices-fixed16", "slices-adaptive")
 THRESHOLDS = (2.0, 1.0, 0.5, 0.25)
