@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["DistanceMap", "quantise", "FORMAT_VERSION", "STORAGES"]
 
 #: Bumped whenever a bake's construction or the file layout changes: old cache entries go stale.
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 STORAGES = ("float32", "uint8")
 
 

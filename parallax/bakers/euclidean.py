@@ -23,14 +23,21 @@ the centres, ``E_lb``.
 
 Safety under trilinear reads (method.md §3)
 -------------------------------------------
-The tracer reads the map trilinearly at arbitrary points ``X``.  ``E`` is 1-Lipschitz, so for every
-corner ``c`` of the cell that contains ``X``, ``E(c) <= E(X) + |X - c| <= E(X) + diag`` (``diag``:
-the full voxel diagonal; the same bound holds in the half voxel beyond the outermost centres, where
-the read is clamped, and — for ``clamp`` addressing — beyond the tile, where the clamped surface is
-invariant along the outward normal so ``E`` can only grow outward).  Storing
-``max(E_lb - diag, 0) = max(EDT - 1.5 diag, 0)`` therefore makes every corner value, and so every
-convex combination of them, at most ``E(X)``: a sphere-tracing step never passes the surface.
-uint8 storage rounds down (``distance_map.quantise``), which keeps the bound.
+The tracer reads the map trilinearly at arbitrary points ``X``; the read is a convex combination of
+the eight corners ``c`` of the cell around ``X``, so it never overstates when every corner's value
+is at most ``E(X)`` for every ``X`` within one voxel of ``c`` along each axis.  Let ``Q`` be the solid
+point nearest to such an ``X`` and ``n`` the offset, in voxels, from ``Q``'s (flagged) cell to ``c``.
+Per axis ``|X - Q| >= max(|n| - 1.5, 0) h`` (``h`` the spacing), while the EDT from ``c`` to the flags
+*dilated by one voxel along every axis* (a 3 x 3 x 3 dilation) is at most the norm of
+``max(|n| - 1, 0) h``; the two vectors differ by at most ``h / 2`` per axis, so
+``E(X) >= EDT_dilated(c) - hd``.  The stored value is ``max(EDT_dilated - hd, 0)``.  Compared with the
+plain 1-Lipschitz margin (``EDT - hd - diag``) this gives back up to one voxel when the nearest solid
+lies along an axis (a floor below, a wall beside) and equals it on the diagonal.  The same bound
+holds in the half voxel beyond the outermost centres, where the read is clamped, and — for ``clamp``
+addressing — beyond the tile, where the clamped surface is invariant along the outward normal so
+``E`` only grows outward.  Each corner value is safe on its own (not only their combination), which
+is what lets the refined map take ``max(R, E)`` voxel by voxel.  uint8 storage rounds down
+(``distance_map.quantise``), which keeps the bound.
 
 Wrapping
 --------
@@ -156,8 +163,8 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True) -
     all ``k``; arrays ``(D, H + 2 pad, W + 2 pad)`` float64.
 
     ``safe=True``: ``"E_lb"`` (lower bound of the distance to the solid), ``"F_lb"`` (lower bound of
-    the distance to free space; 0 in free cells) and ``"E_safe"`` (``E_lb`` minus one voxel
-    diagonal, clipped at 0: safe under trilinear reads).  ``safe=False``: ``"E_centres"`` (Donnelly's
+    the distance to free space; 0 in free cells) and ``"E_safe"`` (the EDT to the flags dilated by
+    one voxel, minus half a voxel diagonal, clipped at 0: safe under trilinear reads).  ``safe=False``: ``"E_centres"`` (Donnelly's
     EDT between centres) and ``"solid_centres"`` (bool: the centre is in the solid).
     """
     e = edt_pad(grid)
@@ -173,10 +180,13 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True) -
         hd = grid.half_diag
         edt_solid = ndimage.distance_transform_edt(~solid, sampling=sampling)
         edt_free = ndimage.distance_transform_edt(~free, sampling=sampling)
+        # the flags dilated by one voxel along every axis (3 x 3 x 3): see "Safety" above
+        grown = ndimage.binary_dilation(solid, structure=np.ones((3, 3, 3), dtype=bool))
+        edt_grown = ndimage.distance_transform_edt(~grown, sampling=sampling)
         crop = (slice(1, D + 1), slice(e, e + grid.H + 2 * pad), slice(e, e + grid.W + 2 * pad))
         out["E_lb"] = np.maximum(edt_solid[crop] - hd, 0.0)
         out["F_lb"] = np.maximum(edt_free[crop] - hd, 0.0)
-        out["E_safe"] = np.maximum(edt_solid[crop] - 3.0 * hd, 0.0)
+        out["E_safe"] = np.maximum(edt_grown[crop] - hd, 0.0)
     else:
         hc = _centre_heights(heightfield, grid.W, grid.H, p)
         solid = ((k + 0.5) / D) <= hc[None]
