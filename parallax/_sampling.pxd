@@ -44,9 +44,15 @@ cdef inline double texel(const HeightMap* m, long long i, long long j) noexcept 
 
 
 cdef inline double bilinear_height(const HeightMap* m, double u, double v) noexcept nogil:
-    """h(u, v): bilinear height at texture coordinates (u, v), in [0, 1]."""
+    """h(u, v): bilinear height at texture coordinates (u, v), in [0, 1].
+
+    The neighbour indices are found with compares (cmov), not integer division: after the wrap
+    below, the left/top texel index lies in [-1, n - 1] (repeat) or [-n - 2, 2n] (clamp).
+    Identical, bit for bit, to ``texel()`` on the four corners.
+    """
     cdef double x, y, fx, fy, x0, y0
-    cdef long long i0, j0
+    cdef int W = m.width, H = m.height
+    cdef int i0, i1, j0, j1
     if m.repeat:
         # Wrap first so that uv far outside [0, 1] never overflows the integer conversion.
         u = u - floor(u)
@@ -60,16 +66,30 @@ cdef inline double bilinear_height(const HeightMap* m, double u, double v) noexc
             v = -1.0
         elif v > 2.0:
             v = 2.0
-    x = u * m.width - 0.5
-    y = v * m.height - 0.5
+    x = u * W - 0.5
+    y = v * H - 0.5
     x0 = floor(x)
     y0 = floor(y)
     fx = x - x0
     fy = y - y0
-    i0 = <long long>x0
-    j0 = <long long>y0
-    cdef double h00 = texel(m, i0, j0)
-    cdef double h10 = texel(m, i0 + 1, j0)
-    cdef double h01 = texel(m, i0, j0 + 1)
-    cdef double h11 = texel(m, i0 + 1, j0 + 1)
+    i0 = <int>x0
+    j0 = <int>y0
+    i1 = i0 + 1
+    j1 = j0 + 1
+    if m.repeat:
+        i0 = i0 + W if i0 < 0 else i0
+        j0 = j0 + H if j0 < 0 else j0
+        i1 = i1 - W if i1 >= W else i1
+        j1 = j1 - H if j1 >= H else j1
+    else:
+        i0 = 0 if i0 < 0 else (W - 1 if i0 >= W else i0)
+        i1 = 0 if i1 < 0 else (W - 1 if i1 >= W else i1)
+        j0 = 0 if j0 < 0 else (H - 1 if j0 >= H else j0)
+        j1 = 0 if j1 < 0 else (H - 1 if j1 >= H else j1)
+    cdef const float* row0 = m.texels + <Py_ssize_t>j0 * W
+    cdef const float* row1 = m.texels + <Py_ssize_t>j1 * W
+    cdef double h00 = row0[i0]
+    cdef double h10 = row0[i1]
+    cdef double h01 = row1[i0]
+    cdef double h11 = row1[i1]
     return (h00 * (1.0 - fx) + h10 * fx) * (1.0 - fy) + (h01 * (1.0 - fx) + h11 * fx) * fy
