@@ -1,6 +1,14 @@
 """A reference software scanline rasterizer for parallax-mapping research and teaching."""
 
+import os as _os
+
 __version__ = "0.1.0"
+
+# OpenMP threads that spin at the end of each parallel loop starve their partner when the machine
+# is shared (a 2-thread frame measured 5x slower than 1 thread under load); sleeping costs a few
+# microseconds per loop instead.  Only a default: set OMP_WAIT_POLICY=active to override.  It must
+# be set before the first kernel module loads libgomp.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .counters import Counters, declare_counter, declared_counters  # noqa: E402
 from .fragments import ATTRIBUTES, Fragments  # noqa: E402
