@@ -159,3 +159,5 @@ def test09_clamp_addressing_is_safe_outside_the_tile():
         assert outside.sum() > 50
         assert not overshoot(res, ex, hf).any()
         assert np.all(height_above(hf, res) <= 0.25 + 1e-6)
+        fixed = parallax.get(name, map_size="match", iterations=24).trace(hf, uv0, view)
+        assert not overshoot(fixed, ex, hf).any()
