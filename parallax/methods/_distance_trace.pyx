@@ -7,7 +7,7 @@ Per ray (unit view ``V``, ``V.z < 0``; ``dir = (V.x, V.y, V.z / depth)`` per uni
 fetch; the answer is ``P(t)`` after the last step.
 
 ``adaptive``: each iteration reads the map at ``P(t)`` (one trilinear fetch) and the four texels of
-the height-map cell under ``P(t)`` (one bilinear fetch, ``_sampling.texel``).  It stops when the
+the height-map cell under ``P(t)`` (one bilinear fetch, with ``_sampling``'s addressing).  It stops when the
 ray's height above the surface, ``(w - h(u, v)) * depth * texel_scale`` texels, is at most
 ``tolerance`` — a rule that does not depend on the map.  Otherwise, if the ray crosses the bilinear
 patch of that cell, it goes exactly to the crossing and stops (the ray is free up to here, so that
@@ -28,7 +28,7 @@ and clamped in ``w``; a stored value times its ``scale`` is a distance in textur
 from libc.math cimport floor, ceil, sqrt, fabs, INFINITY
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, texel, bilinear_height
+from parallax._sampling cimport HeightMap, bilinear_height, wrap_index, clamp_index
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 ctypedef fused mapval:
@@ -123,7 +123,7 @@ cdef inline CellStep cell_step(
     """Height above the bilinear surface at (u, v, w) and the exact in-cell step along the ray.
 
     The cell is the texel-centre patch the ray is in, chosen by the direction's sign on a boundary
-    so that the step is never zero.  One bilinear fetch (four texels through ``_sampling.texel``).
+    so that the step is never zero.  One bilinear fetch (four texels, ``_sampling``'s addressing).
     """
     cdef CellStep r
     cdef double x = u * hm.width - 0.5
@@ -134,10 +134,26 @@ cdef inline CellStep cell_step(
     cdef double y0 = floor(y) if b >= 0.0 else ceil(y) - 1.0
     cdef double fx = x - x0, fy = y - y0
     cdef long long i0 = <long long>x0, j0 = <long long>y0
-    cdef double h00 = texel(hm, i0, j0)
-    cdef double h10 = texel(hm, i0 + 1, j0)
-    cdef double h01 = texel(hm, i0, j0 + 1)
-    cdef double h11 = texel(hm, i0 + 1, j0 + 1)
+    # The four texels of the cell, with _sampling's addressing (wrap_index / clamp_index), each
+    # index resolved once rather than once per texel as four texel() calls would (eight integer
+    # divisions per fetch for repeat): the same values, read from the same HeightMap.
+    cdef int ia, ib, ja, jb
+    if hm.repeat:
+        ia = wrap_index(i0, hm.width)
+        ja = wrap_index(j0, hm.height)
+        ib = ia + 1 if ia + 1 < hm.width else 0
+        jb = ja + 1 if ja + 1 < hm.height else 0
+    else:
+        ia = clamp_index(i0, hm.width)
+        ib = clamp_index(i0 + 1, hm.width)
+        ja = clamp_index(j0, hm.height)
+        jb = clamp_index(j0 + 1, hm.height)
+    cdef const float* row_a = hm.texels + <Py_ssize_t>ja * hm.width
+    cdef const float* row_b = hm.texels + <Py_ssize_t>jb * hm.width
+    cdef double h00 = row_a[ia]
+    cdef double h10 = row_a[ib]
+    cdef double h01 = row_b[ia]
+    cdef double h11 = row_b[ib]
     cdef double hx = h10 - h00, hy = h01 - h00, hxy = h00 - h10 - h01 + h11
     cdef double h0 = h00 + hx * fx + hy * fy + hxy * fx * fy
     cdef double tau = INFINITY, s, qa, qb, qc, disc, sq, qq, r1, r2, best
