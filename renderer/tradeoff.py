@@ -22,6 +22,9 @@ the frame's own rays exactly (the reference hits), then, for every point of ever
   ray (``(t - t_exact) * texel_scale > 0.5``);
 * **accuracy of the image**: PSNR (dB, over RGB) and SSIM (:func:`ssim`, on luminance) of the
   sRGB8 image against the ``exact`` render's, over the whole frame;
+* **load**: the 1-minute load average when the point's measurement began (``load_avg``: the
+  machine may be shared; points are measured with the methods round-robin,
+  :func:`measurement_order`, so a drifting load does not favour one method's curve);
 * **precomputation**: bake time (as recorded by the baker when the map was built, even when the map
   now comes from the on-disk cache) and map memory (the bytes the method's prepared data holds).
 
@@ -48,6 +51,7 @@ import dataclasses
 import io
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,7 +68,7 @@ COLUMNS = (
     "iterations_mean", "iterations_p95", "fetches_mean", "fetches_p95",
     "height_fetches_mean", "map_fetches_mean",
     "hit_error_mean", "hit_error_p95", "uv_error_mean", "overshoot_rate", "miss_rate",
-    "psnr_db", "ssim", "bake_seconds", "map_mib", "pareto",
+    "psnr_db", "ssim", "bake_seconds", "map_mib", "load_avg", "pareto",
 )
 
 LAYERS = (4, 8, 16, 32, 64, 128, 256)
@@ -409,15 +413,17 @@ def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 3, threads: 
                   for r in rays]
     exact_srgb = ref_pipe.render().srgb8(num_threads=threads).astype(np.float64) / 255.0
     # Every point renders through this one pipeline, its method swapped (:func:`_use_method`).
-    rows = []
+    rows = [None] * len(points)
     exact_image = None
-    for point in tqdm(points, desc=Path(scene_path).name, unit="point", disable=None if progress else True,
-                      leave=False):
+    for i in tqdm(measurement_order(points), desc=Path(scene_path).name, unit="point",
+                  disable=None if progress else True, leave=False):
+        point = points[i]
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         row, img = measure(ref_pipe, point, rays, references, exact_srgb, repeat, threads)
         if point.method == "exact":
             exact_image = img
-        row = {"scene": Path(scene_path).name, **row}
-        rows.append(row)
+        row = {"scene": Path(scene_path).name, **row, "load_avg": load}
+        rows[i] = row
         if log is not None:
             log(f"{point.label:<24} {point.knob}={point.value:<6} {row['ms_per_frame']:8.1f} ms  "
                 f"{row['hit_error_mean']:8.3f} texel  {row['psnr_db']:6.2f} dB")
@@ -427,6 +433,18 @@ def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 3, threads: 
     W, H = ref_pipe.plan.frame
     return SweepResult(Path(scene_path).name, rows, (W, H), sum(r.uv0.shape[0] for r in rays), threads, repeat,
                        time.perf_counter() - t_start, exact_image)
+
+
+def measurement_order(points) -> list[int]:
+    """Indices of ``points`` in the order they are measured: the methods round-robin (the first
+    point of each method, then the second of each, ...), so that a machine whose load drifts during
+    a sweep biases no method's curve against another's (rows keep :func:`sweep_points`' order)."""
+    rank, seen = [], {}
+    for i, p in enumerate(points):
+        k = seen.get(p.method, 0)
+        seen[p.method] = k + 1
+        rank.append((k, p.method, i))
+    return [i for _, _, i in sorted(rank)]
 
 
 def pareto_front(cost, error) -> set:

@@ -200,3 +200,21 @@ def test10_output_is_a_file(tmp_path, capsys):
     f.write_text("x")
     assert main(["tradeoff", str(BENCH), "-o", str(f), "--quick", *TINY]) == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test11_measurement_order_is_round_robin():
+    pts = tradeoff.sweep_points(["layered", "donnelly", "refined", "exact"], quick=True)
+    order = tradeoff.measurement_order(pts)
+    assert sorted(order) == list(range(len(pts)))
+    first = [pts[i].method for i in order[:4]]
+    assert sorted(first) == ["donnelly", "exact", "layered", "refined"]
+
+
+def test12_report_markdown_from_the_csv(sweep_dir):
+    from renderer import tradeoff_report
+
+    rows = tradeoff.read_csv(sweep_dir / "tradeoff.csv")
+    meta = {"date": "today", "commit": "abc", "machine": "m", "load_before": "0", "load_after": "0", "seconds": 60.0}
+    md = tradeoff_report.build_markdown([("tiny.toml", rows, "info")], meta)
+    assert "## `tiny.toml`" in md and "Refined vs Donnelly at equal accuracy" in md
+    assert "| fixed 16 steps |" in md and "| adaptive 0.25 |" in md
