@@ -322,3 +322,15 @@ def test13_save_load_round_trip(tmp_path):
     np.testing.assert_array_equal(back.values, dm.values)
     assert (back.kind, back.params, back.scale, back.extra) == (dm.kind, dm.params, dm.scale, dm.extra)
     assert back.nbytes == dm.values.nbytes and "refined" in repr(back)
+
+
+def test14_R_exceeds_E_in_deep_grooves_under_a_narrow_omega():
+    """Where the definition allows a gain — deep grooves, Omega of 15 degrees — R is larger than E:
+    the textbook map by about 2.5x on average, the safe one still on a sixth of the free voxels."""
+    h = np.ones((64, 64))
+    h[:, (np.arange(64) % 32) < 14] = 0.0  # grooves 14 texels wide, walls 18 wide
+    hf = HeightField(h, 0.5)
+    text = bake_refined(hf, (64, 64, 32), directions=128, max_angle=15.0, safe=False, progress=False)
+    safe = bake_refined(hf, (64, 64, 32), directions=128, max_angle=15.0, progress=False)
+    assert text.extra["mean_over_euclidean"] > 2.0
+    assert safe.extra["above_euclidean_fraction"] > 0.1 and safe.extra["mean_over_euclidean"] > 1.05

@@ -161,3 +161,21 @@ def test09_clamp_addressing_is_safe_outside_the_tile():
         assert np.all(height_above(hf, res) <= 0.25 + 1e-6)
         fixed = parallax.get(name, map_size="match", iterations=24).trace(hf, uv0, view)
         assert not overshoot(fixed, ex, hf).any()
+
+
+def test10_refined_takes_fewer_iterations_in_deep_grooves():
+    """The paper's case: deep grooves, views within a narrow Omega (15 degrees).  The textbook refined
+    map saves a quarter of the iterations; the safe one a little (its margins eat most of the gain)."""
+    h = np.ones((64, 64))
+    h[:, (np.arange(64) % 32) < 14] = 0.0
+    hf = HeightField(h, 0.5)
+    uv0, view = random_rays(5000, 15.0, seed=1)
+    ex = parallax.get("exact").trace(hf, uv0, view)
+    for safe, gain in ((False, 0.8), (True, 1.0)):
+        kw = dict(map_size=(64, 64, 32), stop="adaptive", iterations=4000, safe=safe)
+        d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
+        r = parallax.get("refined", directions=128, max_angle=15.0, **kw).trace(hf, uv0, view)
+        assert r.iterations.mean() < gain * d.iterations.mean()
+        if safe:
+            assert np.mean(r.iterations <= d.iterations) >= 0.99
+            assert not overshoot(r, ex, hf).any()
