@@ -94,6 +94,23 @@ def equal_accuracy_table(rows) -> str:
     return "\n".join(lines)
 
 
+def best_overall_table(rows) -> str:
+    """For each error level, the cheapest point of any method by time and by mean fetches."""
+    lines = ["| mean error ≤ (texel) | fastest point | ms | overshoot % | fewest fetches | fetches/fragment | ms |",
+             "|---|---|---|---|---|---|---|"]
+    for thr in (8.0, 4.0, 2.0, 1.0, 0.5, 0.25):
+        ok = [r for r in rows if r["hit_error_mean"] <= thr and r["method"] != "exact"]
+        if not ok:
+            lines.append(f"| {thr:g} | only exact | — | — | — | — | — |")
+            continue
+        t = min(ok, key=lambda r: r["ms_per_frame"])
+        f = min(ok, key=lambda r: (r["fetches_mean"], r["ms_per_frame"]))
+        lines.append(f"| {thr:g} | {t['method']} {_point(t)} | {_f(t['ms_per_frame'])} | "
+                     f"{_f(100 * t['overshoot_rate'])} | {f['method']} {_point(f)} | {_f(f['fetches_mean'])} "
+                     f"| {_f(f['ms_per_frame'])} |")
+    return "\n".join(lines)
+
+
 def equal_steps_table(rows) -> str:
     lines = ["| budget | donnelly error (texel) | refined error | donnelly overshoot % | refined overshoot % "
              "| donnelly ms | refined ms |", "|---|---|---|---|---|---|---|"]
@@ -134,23 +151,28 @@ def front_list(rows) -> str:
 
 
 def targets_table(rows) -> str:
-    lines = ["| method (bench view) | ours ms/frame | target ms | llvmpipe ms | ours mean hit error (texel) "
-             "| ours mean uv error | llvmpipe mean uv error | ours PSNR dB | llvmpipe dB |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| method (bench view) | ours ms/frame | ours parallax stage ms | target ms | llvmpipe ms "
+             "| ours mean hit error (texel) | ours mean uv error | llvmpipe mean uv error | ours PSNR dB | llvmpipe dB |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label, want, target, lp_ms, lp_err, lp_db in TARGETS:
         r = _pick(rows, **want)
         if r is None:
             continue
-        lines.append(f"| {label} | {_f(r['ms_per_frame'])} | ≤ {target} | {lp_ms} | {_f(r['hit_error_mean'], 2)} "
+        lines.append(f"| {label} | {_f(r['ms_per_frame'])} | {_f(r['ms_parallax'])} | ≤ {target} | {lp_ms} "
+                     f"| {_f(r['hit_error_mean'], 2)} "
                      f"| {_f(r['uv_error_mean'], 2)} | {_f(lp_err, 2)} | {_f(r['psnr_db'])} | {_f(lp_db)} |")
     ad = [r for r in rows if r["method"] == "refined" and r["mode"] == "adaptive"]
     best = min((r for r in ad if r["hit_error_mean"] <= 1.0), key=lambda r: r["ms_per_frame"], default=None)
     if best is not None:
         lines.append(f"| refined adaptive, cheapest at mean error ≤ 1 texel ({_point(best)}) | "
-                     f"{_f(best['ms_per_frame'])} | ≤ 25 | — | {_f(best['hit_error_mean'], 2)} "
+                     f"{_f(best['ms_per_frame'])} | {_f(best['ms_parallax'])} | ≤ 25 | — | {_f(best['hit_error_mean'], 2)} "
                      f"| {_f(best['uv_error_mean'], 2)} | — | {_f(best['psnr_db'])} | — |")
     else:
-        lines.append("| refined adaptive at mean error ≤ 1 texel | not reached | ≤ 25 | — | — | — | — | — | — |")
+        low = min(ad, key=lambda r: r["hit_error_mean"], default=None)
+        note = (f" (lowest: {_f(low['hit_error_mean'], 2)} texel at {_point(low)}, {_f(low['ms_per_frame'])} ms)"
+                if low is not None else "")
+        lines.append(f"| refined adaptive at mean error ≤ 1 texel | not reached{note} | — | ≤ 25 | — | — | — | — | — "
+                     "| — |")
     return "\n".join(lines)
 
 
@@ -198,6 +220,7 @@ def build_markdown(per_scene, meta) -> str:
         out += [f"## `{name}`", "",
                 f"{info}", "", f"![{stem}](tradeoff/{stem}.png)", "",
                 f"**Pareto front (error against time):** {front_list(rows)}.", "",
+                "**Cheapest point at each accuracy** (any method but exact):", "", best_overall_table(rows), "",
                 "**Refined vs Donnelly at equal accuracy** (safe maps; any mode; cheapest by time, and fewest mean "
                 "iterations):", "", equal_accuracy_table(rows), "",
                 "**At equal step count** (fixed budget, no early exit):", "", equal_steps_table(rows), "",
