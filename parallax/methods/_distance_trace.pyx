@@ -4,25 +4,28 @@
 Per ray (unit view ``V``, ``V.z < 0``; ``dir = (V.x, V.y, V.z / depth)`` per unit physical length):
 
 ``fixed`` (GPU style): exactly ``iterations`` steps ``t += dist(P(t))``, no early exit, no height
-fetch; the answer is ``P(t)`` after the last step.
+fetch; the answer is ``P(t)`` after the last step.  Rays go in tiles of ``TILE`` advanced
+step-major (struct-of-arrays state); for ``repeat`` without recording the step body is branch-free
+and vectorises (``steps_repeat``), otherwise the same arithmetic runs in scalar form
+(``steps_general``).
 
 ``adaptive``: each iteration reads the map at ``P(t)`` (one trilinear fetch) and the four texels of
-the height-map cell under ``P(t)`` (one bilinear fetch, with ``_sampling``'s addressing).  It stops when the
-ray's height above the surface, ``(w - h(u, v)) * depth * texel_scale`` texels, is at most
+the height-map cell under ``P(t)`` (one bilinear fetch, with ``_sampling``'s addressing).  It stops
+when the ray's height above the surface, ``(w - h(u, v)) * depth * texel_scale`` texels, is at most
 ``tolerance`` — a rule that does not depend on the map.  Otherwise, if the ray crosses the bilinear
 patch of that cell, it goes exactly to the crossing and stops (the ray is free up to here, so that
 crossing is its first hit); if not, it advances by the larger of two safe steps: the map's distance
-or the exact step to where the ray leaves the cell.  The second step is what
-makes a safe map converge: near the surface a safe map's values shrink to zero (its margin), and a
-pure sphere tracer would stall short of the tolerance; the exact in-cell step cannot pass the
-surface, so both maps stay safe and converge, through the same code.  An exact crossing ends the
-ray on the surface.
+or the exact step to where the ray leaves the cell.  The second step is what makes a safe map
+converge: near the surface a safe map's values shrink to zero (its margin), and a pure sphere tracer
+would stall short of the tolerance; the exact in-cell step cannot pass the surface, so both maps
+stay safe and converge, through the same code.
 
-Map choice: ``primary`` when the ray's slope ``|V.xy| / -V.z`` is at most ``max_slope`` (the
-refined map's ``Omega``), else ``fallback`` (the Euclidean map); with ``clamp`` addressing a point
-outside the tile ``[0, 1]^2`` reads ``fallback`` too.  ``donnelly`` passes its one map as both.
-Maps are read trilinearly, repeat-wrapped in ``u``, ``v`` for ``repeat`` (clamped for ``clamp``)
-and clamped in ``w``; a stored value times its ``scale`` is a distance in texture units.
+Maps: ``maps`` is ``(M, D, H, W)``, ``M = 1`` (donnelly: the Euclidean map) or ``2`` (refined: the
+refined map, then the Euclidean fallback), with one ``scale`` each (texture units per stored unit),
+so a ray picks its map by an offset.  The primary map serves rays whose slope ``|V.xy| / -V.z`` is at
+most ``max_slope`` (the refined map's ``Omega``), the fallback the others; with ``clamp`` addressing
+a point outside the tile ``[0, 1]^2`` reads the fallback too.  Reads are trilinear, repeat-wrapped in
+``u``, ``v`` for ``repeat`` (clamped for ``clamp``) and clamped in ``w``.
 """
 
 from libc.math cimport floor, ceil, sqrt, fabs, INFINITY
@@ -39,7 +42,6 @@ ctypedef fused mapval:
 cdef struct VolumeMap:
     int W, H, D
     bint repeat
-    double scale
 
 
 cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
@@ -431,7 +433,6 @@ def distance_trace(
     g.H = maps.shape[2]
     g.W = maps.shape[3]
     g.repeat = repeat
-    g.scale = 1.0
     cdef long long volume = <long long>g.D * g.H * g.W
     cdef const mapval* base = &maps[0, 0, 0, 0]
     # primary = maps[0], fallback = maps[M - 1] (the same map for donnelly)
