@@ -1,6 +1,6 @@
 """Regenerate ``docs/tradeoff.md`` and ``docs/tradeoff/`` (plots and CSVs) from fresh sweeps.
 
-    python -m renderer.tradeoff_report            # every report scene, ~15-20 min on 2 cores
+    python -m renderer.tradeoff_report            # every report scene, ~7-10 min on 2 cores
     python -m renderer.tradeoff_report --from-csv # rebuild the Markdown from docs/tradeoff/*.csv
 
 Each scene of :data:`REPORT_SCENES` goes through :func:`renderer.tradeoff.run_sweep` (exactly what
@@ -28,14 +28,14 @@ from . import tradeoff
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: (scene file, overrides, repeat): the bench view as is (3 renders a point); the other height maps
+#: (scene file, overrides, repeat): the bench view as is (5 renders a point); the other height maps
 #: with self-shadowing off (so that the time is that of the view rays' parallax), at 640 pixels wide
-#: (their own aspect) and 2 renders a point, to keep the whole report near 20 minutes on 2 cores.
+#: (their own aspect) and 3 renders a point: about 7 minutes on 2 shared cores, 10 at most.
 REPORT_SCENES = (
-    ("scenes/bench.toml", (), 3),
-    ("scenes/rock.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 2),
-    ("scenes/roof.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 2),
-    ("scenes/panel.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "480")), 2),
+    ("scenes/bench.toml", (), 5),
+    ("scenes/rock.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 3),
+    ("scenes/roof.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 3),
+    ("scenes/panel.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "480")), 3),
 )
 SAFE_MODES = ("fixed", "adaptive", "slices-fixed16", "slices-adaptive")
 THRESHOLDS = (2.0, 1.0, 0.5, 0.25)
