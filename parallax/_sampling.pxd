@@ -15,6 +15,16 @@ cdef struct HeightMap:
     bint repeat           # True: repeat addressing; False: clamp
 
 
+cdef inline HeightMap height_map(const float[:, ::1] heights, bint repeat) noexcept:
+    """The kernel view of a ``HeightField.heights`` array (called with the GIL, before a loop)."""
+    cdef HeightMap m
+    m.texels = &heights[0, 0]
+    m.width = <int>heights.shape[1]
+    m.height = <int>heights.shape[0]
+    m.repeat = repeat
+    return m
+
+
 cdef inline int wrap_index(long long i, int n) noexcept nogil:
     """``i`` modulo ``n``, non-negative."""
     cdef long long r = i % n

@@ -31,7 +31,7 @@ a point outside the tile ``[0, 1]^2`` reads the fallback too.  Reads are triline
 from libc.math cimport floor, ceil, sqrt, fabs, INFINITY
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, wrap_index, clamp_index
+from parallax._sampling cimport HeightMap, bilinear_height, wrap_index, clamp_index, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 ctypedef fused mapval:
@@ -421,11 +421,7 @@ def distance_trace(
 ):
     """Trace every ray (see the module docstring); fills the output arrays in place."""
     cdef Py_ssize_t n = uv0.shape[0], i
-    cdef HeightMap hm
-    hm.texels = &heights[0, 0]
-    hm.width = heights.shape[1]
-    hm.height = heights.shape[0]
-    hm.repeat = repeat
+    cdef HeightMap hm = height_map(heights, repeat)
     if maps.shape[0] < 1 or maps.shape[0] > 2 or scales.shape[0] != maps.shape[0]:
         raise ValueError("distance_trace: maps must be (1 or 2, D, H, W) with one scale each")
     cdef VolumeMap g

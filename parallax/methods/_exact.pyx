@@ -11,7 +11,7 @@ corners.  Along the ray, ``x = xs + ax * tau``, ``y = ys + ay * tau``, ``w = ws 
 from libc.math cimport floor, fabs, sqrt, copysign, INFINITY
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, texel
+from parallax._sampling cimport HeightMap, bilinear_height, texel, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 cdef enum:
@@ -344,11 +344,7 @@ def exact_kernel(
     cdef Py_ssize_t n = uv0.shape[0]
     cdef Py_ssize_t i
     cdef int k
-    cdef HeightMap m
-    m.texels = &heights[0, 0]
-    m.width = <int>heights.shape[1]
-    m.height = <int>heights.shape[0]
-    m.repeat = repeat
+    cdef HeightMap m = height_map(heights, repeat)
     cdef Pyramid pyr
     pyr.levels = 0
     pyr.data = NULL

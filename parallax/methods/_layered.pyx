@@ -7,7 +7,7 @@ See ``parallax/methods/layered.py`` for the algorithm and the cost model; this f
 from libc.math cimport floor, fabs
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height
+from parallax._sampling cimport HeightMap, bilinear_height, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 # Refinement modes (the order of ``layered.REFINE_MODES``).
@@ -134,11 +134,7 @@ def layered_kernel(
 ):
     cdef Py_ssize_t n = uv0.shape[0]
     cdef Py_ssize_t i
-    cdef HeightMap m
-    m.texels = &heights[0, 0]
-    m.width = <int>heights.shape[1]
-    m.height = <int>heights.shape[0]
-    m.repeat = repeat
+    cdef HeightMap m = height_map(heights, repeat)
     cdef int capacity = 0
     cdef double* path_base = NULL
     if path is not None and n > 0:

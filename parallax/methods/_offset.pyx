@@ -6,7 +6,7 @@ See ``parallax/methods/offset.py`` for the formulas; this file only evaluates th
 
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height
+from parallax._sampling cimport HeightMap, bilinear_height, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
@@ -34,11 +34,7 @@ def offset_kernel(
 ):
     cdef Py_ssize_t n = uv0.shape[0]
     cdef Py_ssize_t i
-    cdef HeightMap m
-    m.texels = &heights[0, 0]
-    m.width = <int>heights.shape[1]
-    m.height = <int>heights.shape[0]
-    m.repeat = repeat
+    cdef HeightMap m = height_map(heights, repeat)
     cdef int capacity = 0
     cdef double* path_base = NULL
     if path is not None and n > 0:
