@@ -22,7 +22,7 @@ a canonical order (upper endpoint first), bit-identically in both triangles that
 """
 
 cimport cython
-from cython.parallel cimport prange
+from cython.parallel cimport prange, threadid
 from libc.math cimport ceil, sqrt, sqrtf, fabs
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
@@ -295,7 +295,7 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
     cdef Py_ssize_t T = tris.shape[0]
     cdef Py_ssize_t t
     cdef int nbins = (height + ROWS_PER_BIN - 1) // ROWS_PER_BIN
-    cdef int b, k, total, b0, b1
+    cdef int b, k, total, b0, b1, setup_threads
     cdef long long* overdraw_ptr = &overdraw[0] if overdraw.shape[0] > 0 else NULL
     if T == 0:
         return 0
@@ -312,8 +312,10 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
     cdef long long nitems = 0
     cdef Py_ssize_t i
     try:
-        # Pass A: how many screen triangles each triangle becomes (0..7 after clipping).
-        for t in prange(T, nogil=True, num_threads=num_threads, schedule="static"):
+        # Pass A: how many screen triangles each triangle becomes (0..7 after clipping).  A few
+        # triangles are set up serially: waking a thread costs more than clipping them.
+        setup_threads = num_threads if T >= 4096 else 1
+        for t in prange(T, nogil=True, num_threads=setup_threads, schedule="static"):
             counts[t] = make_screen_tris(clip, tris, t, cull_back, width, height, NULL)
         offsets[0] = 0
         for t in range(T):
@@ -325,7 +327,7 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
         if screen == NULL:
             raise MemoryError("rasterize: out of memory for the clipped triangles")
         # Pass B: emit them, each triangle into its own slots (order = triangle id).
-        for t in prange(T, nogil=True, num_threads=num_threads, schedule="static"):
+        for t in prange(T, nogil=True, num_threads=setup_threads, schedule="static"):
             if counts[t] > 0:
                 make_screen_tris(clip, tris, t, cull_back, width, height, &screen[offsets[t]])
         # Bin by rows (serial, in id order, so every bin lists its triangles in id order).
@@ -400,32 +402,6 @@ def compact(const int[::1] tid, int width, int height, int num_threads):
     return pixel_arr, row_start_arr
 
 
-cdef inline void lerp3(const double* a, int i0, int i1, int i2, double b0, double b1, double b2,
-                       double* out) noexcept nogil:
-    cdef int k
-    for k in range(3):
-        out[k] = b0 * a[3 * i0 + k] + b1 * a[3 * i1 + k] + b2 * a[3 * i2 + k]
-
-
-cdef inline void store_unit(float* dst, double* v) noexcept nogil:
-    """Normalise in single precision (the stored result is float32 anyway; half the latency)."""
-    cdef float x = <float>v[0], y = <float>v[1], z = <float>v[2]
-    cdef float n = sqrtf(x * x + y * y + z * z)
-    cdef float zero = 0.0, one = 1.0, big = 1.0e30
-    cdef double nd
-    if not (n < big):  # overflowed in single precision (absurdly large scenes): do it in double
-        nd = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        dst[0] = <float>(v[0] / nd)
-        dst[1] = <float>(v[1] / nd)
-        dst[2] = <float>(v[2] / nd)
-        return
-    if n > zero:
-        n = one / n
-    dst[0] = x * n
-    dst[1] = y * n
-    dst[2] = z * n
-
-
 cdef struct Attributes:
     # Inputs (per vertex, double, row-major) and outputs (per fragment, float32); NULL = not wanted.
     const double* uv
@@ -448,108 +424,144 @@ cdef struct Attributes:
     int* out_triangle
 
 
+cdef inline void lerp_unit_run(const double* attr, int i0, int i1, int i2, const double* B0, const double* B1,
+                               const double* B2, long long n, float* out) noexcept nogil:
+    """out[3k:3k+3] = normalise(sum_i B_i[k] * attr[i]) for a run of one triangle (vectorisable)."""
+    cdef long long k
+    cdef double ax = attr[3 * i0], ay = attr[3 * i0 + 1], az = attr[3 * i0 + 2]
+    cdef double bx = attr[3 * i1], by = attr[3 * i1 + 1], bz = attr[3 * i1 + 2]
+    cdef double cx = attr[3 * i2], cy = attr[3 * i2 + 1], cz = attr[3 * i2 + 2]
+    cdef float x, y, z, nn
+    cdef float zero = 0.0, one = 1.0
+    for k in range(n):
+        x = <float>(B0[k] * ax + B1[k] * bx + B2[k] * cx)
+        y = <float>(B0[k] * ay + B1[k] * by + B2[k] * cy)
+        z = <float>(B0[k] * az + B1[k] * bz + B2[k] * cz)
+        nn = sqrtf(x * x + y * y + z * z)
+        nn = one / nn if nn > zero else zero
+        out[3 * k] = x * nn
+        out[3 * k + 1] = y * nn
+        out[3 * k + 2] = z * nn
+
+
 cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, const int* tid,
                           const float* zbuf, int width, int height, const double* edge, const int* tris,
-                          const Attributes* a, float* out_depth) noexcept nogil:
-    """All requested attributes of the fragments f0..f1-1, which all lie on row ``y``."""
-    cdef long long f
-    cdef int p, t, prev_t = -1, i0 = 0, i1 = 0, i2 = 0
+                          const Attributes* a, float* out_depth, double* scratch) noexcept nogil:
+    """All requested attributes of the fragments f0..f1-1, which all lie on row ``y``.
+
+    The row is cut into runs of fragments of one triangle; per run, the barycentrics go into
+    ``scratch`` (3 x width doubles, this thread's) in one branch-free loop, then each requested
+    attribute is one loop over the run with its vertex values held in registers, so that gcc
+    vectorises every loop.
+    """
+    cdef long long f, r, n, k
+    cdef int t, i0, i1, i2
     cdef Py_ssize_t row_base = <Py_ssize_t>y * width
     cdef double dsx = 2.0 / width, dsy = -2.0 / height
-    cdef double sx, sy = (y + 0.5) * dsy + 1.0
-    cdef double c0 = 0, c1 = 0, c2 = 0, g0 = 0, g1 = 0, g2 = 0
-    cdef double e0, e1, e2, s, inv_s, b0, b1, b2, u, v, sdx, sdy
-    cdef double de0x = 0, de1x = 0, de2x = 0, de0y = 0, de1y = 0, de2y = 0
-    cdef double tmp[3]
-    for f in range(f0, f1):
-        p = pixel[f]
-        t = tid[p]
-        out_depth[f] = zbuf[p]
-        if t != prev_t:
-            # Per triangle and row: e_i = g_i * sx + c_i (the edge functions restricted to this row).
-            prev_t = t
-            g0 = edge[9 * t + 0]
-            g1 = edge[9 * t + 3]
-            g2 = edge[9 * t + 6]
-            c0 = edge[9 * t + 1] * sy + edge[9 * t + 2]
-            c1 = edge[9 * t + 4] * sy + edge[9 * t + 5]
-            c2 = edge[9 * t + 7] * sy + edge[9 * t + 8]
+    cdef double sy = (y + 0.5) * dsy + 1.0
+    cdef double c0, c1, c2, g0, g1, g2, sx, e0, e1, e2, s, sg, inv
+    cdef double de0x, de1x, de2x, de0y, de1y, de2y, sdx, sdy, u0, u1, u2, v0, v1, v2, u, v
+    cdef double* B0 = scratch
+    cdef double* B1 = scratch + width
+    cdef double* B2 = scratch + 2 * width
+    cdef float* out
+    cdef int obj, local
+    f = f0
+    while f < f1:
+        t = tid[pixel[f]]
+        r = f + 1
+        while r < f1 and tid[pixel[r]] == t:
+            r += 1
+        n = r - f
+        # e_i = g_i * ndc_x + c_i: the triangle's edge functions restricted to this row.
+        g0 = edge[9 * t + 0]
+        g1 = edge[9 * t + 3]
+        g2 = edge[9 * t + 6]
+        c0 = edge[9 * t + 1] * sy + edge[9 * t + 2]
+        c1 = edge[9 * t + 4] * sy + edge[9 * t + 5]
+        c2 = edge[9 * t + 7] * sy + edge[9 * t + 8]
+        i0 = tris[3 * t]
+        i1 = tris[3 * t + 1]
+        i2 = tris[3 * t + 2]
+        for k in range(n):
+            sx = (pixel[f + k] - row_base + 0.5) * dsx - 1.0
+            e0 = g0 * sx + c0
+            e1 = g1 * sx + c1
+            e2 = g2 * sx + c2
+            # The pixel centre is inside the triangle, so exact barycentrics lie in [0, 1]: orient
+            # by the sign of the sum, clamp the rounding so nothing is extrapolated, and give a
+            # triangle seen exactly edge-on (sum 0) equal weights so everything stays finite.
+            sg = 1.0 if e0 + e1 + e2 >= 0.0 else -1.0
+            e0 = e0 * sg
+            e1 = e1 * sg
+            e2 = e2 * sg
+            e0 = e0 if e0 > 0.0 else 0.0
+            e1 = e1 if e1 > 0.0 else 0.0
+            e2 = e2 if e2 > 0.0 else 0.0
+            s = e0 + e1 + e2
+            inv = 1.0 / s if s > 0.0 else 0.0
+            B0[k] = e0 * inv if s > 0.0 else 1.0 / 3.0
+            B1[k] = e1 * inv if s > 0.0 else 1.0 / 3.0
+            B2[k] = e2 * inv if s > 0.0 else 1.0 / 3.0
+        for k in range(n):
+            out_depth[f + k] = zbuf[pixel[f + k]]
+        if a.out_uv != NULL or a.out_duv_dx != NULL:
+            u0 = a.uv[2 * i0]
+            u1 = a.uv[2 * i1]
+            u2 = a.uv[2 * i2]
+            v0 = a.uv[2 * i0 + 1]
+            v1 = a.uv[2 * i1 + 1]
+            v2 = a.uv[2 * i2 + 1]
+        if a.out_uv != NULL:
+            out = a.out_uv + 2 * f
+            for k in range(n):
+                out[2 * k] = <float>(B0[k] * u0 + B1[k] * u1 + B2[k] * u2)
+                out[2 * k + 1] = <float>(B0[k] * v0 + B1[k] * v1 + B2[k] * v2)
+        if a.out_duv_dx != NULL:
+            # uv = sum(e_i uv_i) / sum(e_i): d/dx = (sum(e_i' uv_i) - uv sum(e_i')) / sum(e_i),
+            # with the unclamped edge functions (their common sign cancels).
             de0x = g0 * dsx
             de1x = g1 * dsx
             de2x = g2 * dsx
             de0y = edge[9 * t + 1] * dsy
             de1y = edge[9 * t + 4] * dsy
             de2y = edge[9 * t + 7] * dsy
-            i0 = tris[3 * t]
-            i1 = tris[3 * t + 1]
-            i2 = tris[3 * t + 2]
-        sx = (p - row_base + 0.5) * dsx - 1.0
-        e0 = g0 * sx + c0
-        e1 = g1 * sx + c1
-        e2 = g2 * sx + c2
-        s = e0 + e1 + e2
-        # The pixel centre is inside the triangle, so exact barycentrics lie in [0, 1]: clamp the
-        # rounding (on the sign of the sum) so that nothing is extrapolated, then one division.
-        if s < 0.0:
-            e0 = -e0
-            e1 = -e1
-            e2 = -e2
-        if e0 < 0.0:
-            e0 = 0.0
-        if e1 < 0.0:
-            e1 = 0.0
-        if e2 < 0.0:
-            e2 = 0.0
-        s = e0 + e1 + e2
-        if s > 0.0:
-            inv_s = 1.0 / s
-        else:  # a triangle seen exactly edge-on has no interior: stay finite
-            e0 = 1.0
-            e1 = 1.0
-            e2 = 1.0
-            inv_s = 1.0 / 3.0
-        b0 = e0 * inv_s
-        b1 = e1 * inv_s
-        b2 = e2 * inv_s
-        if a.out_uv != NULL or a.out_duv_dx != NULL:
-            u = b0 * a.uv[2 * i0] + b1 * a.uv[2 * i1] + b2 * a.uv[2 * i2]
-            v = b0 * a.uv[2 * i0 + 1] + b1 * a.uv[2 * i1 + 1] + b2 * a.uv[2 * i2 + 1]
-            if a.out_uv != NULL:
-                a.out_uv[2 * f] = <float>u
-                a.out_uv[2 * f + 1] = <float>v
-            if a.out_duv_dx != NULL:
-                # uv = sum(e_i uv_i) / sum(e_i): d/dx = (sum(e_i' uv_i) - uv * sum(e_i')) / sum(e_i),
-                # with the signs of the unclamped edge functions.
-                if (g0 * sx + c0) + (g1 * sx + c1) + (g2 * sx + c2) != 0.0:
-                    inv_s = 1.0 / ((g0 * sx + c0) + (g1 * sx + c1) + (g2 * sx + c2))
-                else:
-                    inv_s = 0.0
-                sdx = de0x + de1x + de2x
-                sdy = de0y + de1y + de2y
-                a.out_duv_dx[2 * f] = <float>(((de0x * a.uv[2 * i0] + de1x * a.uv[2 * i1] + de2x * a.uv[2 * i2]) - u * sdx) * inv_s)
-                a.out_duv_dx[2 * f + 1] = <float>(((de0x * a.uv[2 * i0 + 1] + de1x * a.uv[2 * i1 + 1] + de2x * a.uv[2 * i2 + 1]) - v * sdx) * inv_s)
-                a.out_duv_dy[2 * f] = <float>(((de0y * a.uv[2 * i0] + de1y * a.uv[2 * i1] + de2y * a.uv[2 * i2]) - u * sdy) * inv_s)
-                a.out_duv_dy[2 * f + 1] = <float>(((de0y * a.uv[2 * i0 + 1] + de1y * a.uv[2 * i1 + 1] + de2y * a.uv[2 * i2 + 1]) - v * sdy) * inv_s)
+            sdx = de0x + de1x + de2x
+            sdy = de0y + de1y + de2y
+            for k in range(n):
+                sx = (pixel[f + k] - row_base + 0.5) * dsx - 1.0
+                s = (g0 * sx + c0) + (g1 * sx + c1) + (g2 * sx + c2)
+                inv = 1.0 / s if s != 0.0 else 0.0
+                u = B0[k] * u0 + B1[k] * u1 + B2[k] * u2
+                v = B0[k] * v0 + B1[k] * v1 + B2[k] * v2
+                a.out_duv_dx[2 * (f + k)] = <float>(((de0x * u0 + de1x * u1 + de2x * u2) - u * sdx) * inv)
+                a.out_duv_dx[2 * (f + k) + 1] = <float>(((de0x * v0 + de1x * v1 + de2x * v2) - v * sdx) * inv)
+                a.out_duv_dy[2 * (f + k)] = <float>(((de0y * u0 + de1y * u1 + de2y * u2) - u * sdy) * inv)
+                a.out_duv_dy[2 * (f + k) + 1] = <float>(((de0y * v0 + de1y * v1 + de2y * v2) - v * sdy) * inv)
         if a.out_view != NULL:
-            lerp3(a.view, i0, i1, i2, b0, b1, b2, tmp)
-            store_unit(&a.out_view[3 * f], tmp)
+            lerp_unit_run(a.view, i0, i1, i2, B0, B1, B2, n, a.out_view + 3 * f)
         if a.out_normal != NULL:
-            lerp3(a.normal, i0, i1, i2, b0, b1, b2, tmp)
-            store_unit(&a.out_normal[3 * f], tmp)
+            lerp_unit_run(a.normal, i0, i1, i2, B0, B1, B2, n, a.out_normal + 3 * f)
         if a.out_tangent != NULL:
-            lerp3(a.tangent, i0, i1, i2, b0, b1, b2, tmp)
-            store_unit(&a.out_tangent[3 * f], tmp)
-            lerp3(a.bitangent, i0, i1, i2, b0, b1, b2, tmp)
-            store_unit(&a.out_bitangent[3 * f], tmp)
+            lerp_unit_run(a.tangent, i0, i1, i2, B0, B1, B2, n, a.out_tangent + 3 * f)
+            lerp_unit_run(a.bitangent, i0, i1, i2, B0, B1, B2, n, a.out_bitangent + 3 * f)
         if a.out_position != NULL:
-            lerp3(a.position, i0, i1, i2, b0, b1, b2, tmp)
-            a.out_position[3 * f] = <float>tmp[0]
-            a.out_position[3 * f + 1] = <float>tmp[1]
-            a.out_position[3 * f + 2] = <float>tmp[2]
+            out = a.out_position + 3 * f
+            for k in range(n):
+                out[3 * k] = <float>(B0[k] * a.position[3 * i0] + B1[k] * a.position[3 * i1] + B2[k] * a.position[3 * i2])
+                out[3 * k + 1] = <float>(B0[k] * a.position[3 * i0 + 1] + B1[k] * a.position[3 * i1 + 1]
+                                         + B2[k] * a.position[3 * i2 + 1])
+                out[3 * k + 2] = <float>(B0[k] * a.position[3 * i0 + 2] + B1[k] * a.position[3 * i1 + 2]
+                                         + B2[k] * a.position[3 * i2 + 2])
         if a.out_object != NULL:
-            a.out_object[f] = a.tri_object[t]
+            obj = a.tri_object[t]
+            for k in range(n):
+                a.out_object[f + k] = obj
         if a.out_triangle != NULL:
-            a.out_triangle[f] = a.tri_local[t]
+            local = a.tri_local[t]
+            for k in range(n):
+                a.out_triangle[f + k] = local
+        f = r
 
 
 cdef inline float* fptr(float[::1] arr) noexcept:
@@ -596,7 +608,16 @@ def interpolate(const int[::1] pixel, const long long[::1] row_start, const int[
     a.out_position = fptr(out_position)
     a.out_object = &out_object[0] if out_object.shape[0] > 0 else NULL
     a.out_triangle = &out_triangle[0] if out_triangle.shape[0] > 0 else NULL
-    for y in prange(height, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=8):
-        if row_start[y + 1] > row_start[y]:
-            interpolate_row(y, row_start[y], row_start[y + 1], &pixel[0], &tid[0], &zbuf[0], width, height,
-                            &edge[0], &tris[0], &a, &out_depth[0])
+    # Per-thread scratch for the barycentrics of one row (3 x width doubles each).
+    cdef int threads = num_threads if num_threads > 0 else 1
+    cdef double* scratch = <double*>malloc(threads * 3 * <size_t>width * sizeof(double))
+    if scratch == NULL:
+        raise MemoryError("rasterize: out of memory for the interpolation scratch")
+    try:
+        for y in prange(height, nogil=True, num_threads=threads, schedule="dynamic", chunksize=8):
+            if row_start[y + 1] > row_start[y]:
+                interpolate_row(y, row_start[y], row_start[y + 1], &pixel[0], &tid[0], &zbuf[0], width, height,
+                                &edge[0], &tris[0], &a, &out_depth[0],
+                                scratch + threadid() * 3 * <Py_ssize_t>width)
+    finally:
+        free(scratch)
