@@ -173,6 +173,111 @@ cdef inline void sample_trilinear(const Pyramid* p, double u, double v, double d
     store(acc, out, channels)
 
 
+DEF BLOCK = 256
+
+
+cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, float* res) noexcept nogil:
+    """``res[4k:4k+4]`` = bilinear RGBA of level 0 at ``(uv[2k], uv[2k+1])`` for ``k < count <= BLOCK``.
+
+    The same arithmetic as :func:`bilinear4`, in two loops: texel offsets and weights first (no
+    memory access but ``uv``: vectorised), then the four 16-byte gathers and the blend.
+    """
+    cdef int o00[BLOCK]
+    cdef int o10[BLOCK]
+    cdef int o01[BLOCK]
+    cdef int o11[BLOCK]
+    cdef float wx[BLOCK]
+    cdef float wy[BLOCK]
+    cdef Level L = level(p, 0)
+    cdef int W = L.width, H = L.height
+    cdef bint repeat = p.repeat
+    cdef Py_ssize_t k
+    cdef double u, v, x, y, x0, y0
+    cdef int i0, i1, j0, j1, c
+    cdef float one = 1.0, fx, fy, gx, gy
+    cdef const float* t00
+    cdef const float* t10
+    cdef const float* t01
+    cdef const float* t11
+    # Two branch-free copies of the index loop (repeat / clamp), so that each one vectorises.
+    if repeat:
+        for k in range(count):
+            u = uv[2 * k]
+            v = uv[2 * k + 1]
+            u = u - floor(u)
+            v = v - floor(v)
+            x = u * W - 0.5
+            y = v * H - 0.5
+            x0 = floor(x)
+            y0 = floor(y)
+            wx[k] = <float>(x - x0)
+            wy[k] = <float>(y - y0)
+            i0 = <int>x0
+            j0 = <int>y0
+            i1 = i0 + 1
+            j1 = j0 + 1
+            i0 = i0 + W if i0 < 0 else i0
+            j0 = j0 + H if j0 < 0 else j0
+            i1 = i1 - W if i1 >= W else i1
+            j1 = j1 - H if j1 >= H else j1
+            o00[k] = (j0 * W + i0) * 4
+            o10[k] = (j0 * W + i1) * 4
+            o01[k] = (j1 * W + i0) * 4
+            o11[k] = (j1 * W + i1) * 4
+    else:
+        for k in range(count):
+            u = uv[2 * k]
+            v = uv[2 * k + 1]
+            u = u if u > -1.0 else -1.0
+            u = u if u < 2.0 else 2.0
+            v = v if v > -1.0 else -1.0
+            v = v if v < 2.0 else 2.0
+            x = u * W - 0.5
+            y = v * H - 0.5
+            x0 = floor(x)
+            y0 = floor(y)
+            wx[k] = <float>(x - x0)
+            wy[k] = <float>(y - y0)
+            i0 = <int>x0
+            j0 = <int>y0
+            i1 = i0 + 1
+            j1 = j0 + 1
+            i0 = i0 if i0 > 0 else 0
+            i0 = i0 if i0 < W else W - 1
+            j0 = j0 if j0 > 0 else 0
+            j0 = j0 if j0 < H else H - 1
+            i1 = i1 if i1 > 0 else 0
+            i1 = i1 if i1 < W else W - 1
+            j1 = j1 if j1 > 0 else 0
+            j1 = j1 if j1 < H else H - 1
+            o00[k] = (j0 * W + i0) * 4
+            o10[k] = (j0 * W + i1) * 4
+            o01[k] = (j1 * W + i0) * 4
+            o11[k] = (j1 * W + i1) * 4
+    for k in range(count):
+        fx = wx[k]
+        fy = wy[k]
+        gx = one - fx
+        gy = one - fy
+        t00 = L.texels + o00[k]
+        t10 = L.texels + o10[k]
+        t01 = L.texels + o01[k]
+        t11 = L.texels + o11[k]
+        for c in range(4):
+            res[4 * k + c] = gx * gy * t00[c] + fx * gy * t10[c] + gx * fy * t01[c] + fx * fy * t11[c]
+
+
+cdef void bilinear_block_store(const Pyramid* p, const real* uv, Py_ssize_t start, Py_ssize_t N, float* out,
+                               int channels) noexcept nogil:
+    """Block ``[start, start + BLOCK)`` of :func:`sample`'s bilinear path."""
+    cdef float res[4 * BLOCK]
+    cdef Py_ssize_t count = N - start if N - start < BLOCK else BLOCK
+    cdef Py_ssize_t k
+    bilinear_block(p, uv + 2 * start, count, res)
+    for k in range(count):
+        store(&res[4 * k], out + (start + k) * channels, channels)
+
+
 @cython.boundscheck(False)
 @cython.wraparound(False)
 def sample(const float[::1] packed, const long long[::1] level_offset, const int[::1] level_width,
@@ -207,8 +312,8 @@ def sample(const float[::1] packed, const long long[::1] level_offset, const int
             sample_trilinear(&p, uv[n, 0], uv[n, 1], duv_dx[n, 0], duv_dx[n, 1], duv_dy[n, 0], duv_dy[n, 1],
                              &out[n, 0], channels)
     elif filter == BILINEAR:
-        for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
-            sample_bilinear(&p, uv[n, 0], uv[n, 1], &out[n, 0], channels)
+        for n in prange((N + BLOCK - 1) // BLOCK, nogil=True, num_threads=num_threads, schedule="static"):
+            bilinear_block_store(&p, &uv[0, 0], n * BLOCK, N, &out[0, 0], channels)
     else:
         for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
             sample_nearest(&p, uv[n, 0], uv[n, 1], &out[n, 0], channels)
@@ -266,6 +371,21 @@ cdef inline void encode_texel(const Pyramid* p, int filter, double u, double v, 
     out[2] = encode(texel[2], table, top)
 
 
+cdef void bilinear_block_encode(const Pyramid* p, const float* uv, const int* pixel, Py_ssize_t start,
+                                Py_ssize_t N, const unsigned char* table, float top, unsigned char* img) noexcept nogil:
+    """Block ``[start, start + BLOCK)`` of :func:`sample_encode`'s bilinear path."""
+    cdef float res[4 * BLOCK]
+    cdef Py_ssize_t count = N - start if N - start < BLOCK else BLOCK
+    cdef Py_ssize_t k
+    cdef unsigned char* o
+    bilinear_block(p, uv + 2 * start, count, res)
+    for k in range(count):
+        o = img + 3 * <Py_ssize_t>pixel[start + k]
+        o[0] = encode(res[4 * k], table, top)
+        o[1] = encode(res[4 * k + 1], table, top)
+        o[2] = encode(res[4 * k + 2], table, top)
+
+
 @cython.boundscheck(False)
 @cython.wraparound(False)
 def sample_encode(const float[::1] packed, const long long[::1] level_offset, const int[::1] level_width,
@@ -304,6 +424,10 @@ def sample_encode(const float[::1] packed, const long long[::1] level_offset, co
     p.repeat = repeat
     cdef const float* uvp = &uv[0, 0]
     cdef const int* pix = &pixel[0]
+    if filter == BILINEAR:
+        for n in prange((N + BLOCK - 1) // BLOCK, nogil=True, num_threads=num_threads, schedule="static"):
+            bilinear_block_encode(&p, uvp, pix, n * BLOCK, N, table, top, img)
+        return
     for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
         encode_texel(&p, filter, uvp[2 * n], uvp[2 * n + 1],
                      duv_dx[n, 0] if filter == TRILINEAR else 0.0, duv_dx[n, 1] if filter == TRILINEAR else 0.0,
