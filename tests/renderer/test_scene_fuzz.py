@@ -40,7 +40,8 @@ values = st.one_of(
     st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
     st.sampled_from(["", "plane", "cube", "sphere", "layered", "exact", "clamp", "repeat", "nope", "textures/x.png",
                      "textures/bricks_ambientcg/Bricks076C_height.png", "point", "directional"]),
-    st.lists(st.floats(-5, 5), max_size=4), st.just({}), st.just([{}]),
+    # Fresh containers each draw (st.just would hand out one shared object that later mutations edit).
+    st.lists(st.floats(-5, 5), max_size=4), st.builds(dict), st.builds(lambda: [{}]),
 )
 names = st.sampled_from(["width", "height", "depth", "method", "params", "shape", "material", "eye", "up", "albedo",
                          "height", "invert", "uv_scale", "rotate", "scale", "type", "direction", "position",
