@@ -249,17 +249,16 @@ class ParallaxMethod:
         else:
             fragments.uv[select] = rays.uv
         if counters is not None:
-            flat_pixel = pixel
             for name, values in (
                 (ITERATIONS, rays.iterations),
                 (HEIGHT_FETCHES, rays.height_fetches),
                 (MAP_FETCHES, rays.map_fetches),
             ):
                 if values.any() or name in counters:
-                    counters.array(name).reshape(-1)[flat_pixel] += values
+                    counters.add_at(name, pixel, values)
             missed = rays.hit == 0
             if missed.any():
-                counters.array(MISSES).reshape(-1)[flat_pixel[missed]] += 1
+                counters.add_at(MISSES, pixel, missed.view(np.uint8))
         return rays.w, rays.hit.astype(bool)
 
 

@@ -433,3 +433,31 @@ def sample_encode(const float[::1] packed, const long long[::1] level_offset, co
                      duv_dx[n, 0] if filter == TRILINEAR else 0.0, duv_dx[n, 1] if filter == TRILINEAR else 0.0,
                      duv_dy[n, 0] if filter == TRILINEAR else 0.0, duv_dy[n, 1] if filter == TRILINEAR else 0.0,
                      table, top, img + 3 * <Py_ssize_t>pix[n])
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def compose_scatter(const int[::1] pixel, const float[:, ::1] colour, const float[::1] background,
+                    float[:, ::1] image, int num_threads):
+    """Fill ``image`` (flat ``(H * W, C)`` float32) with ``background`` (C floats), then
+    ``image[pixel[n]] = colour[n]``: the linear frame, without NumPy's fancy-index scatter."""
+    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
+    cdef int C = colour.shape[1], c
+    if image.shape[1] != C or background.shape[0] != C:
+        raise ValueError("compose_scatter: image, colours and background have different channel counts")
+    if P == 0:
+        return
+    cdef float* img = &image[0, 0]
+    cdef const float* bg = &background[0]
+    cdef const float* col
+    cdef const int* pix
+    for q in prange(P, nogil=True, num_threads=num_threads, schedule="static"):
+        for c in range(C):
+            img[q * C + c] = bg[c]
+    if N == 0:
+        return
+    col = &colour[0, 0]
+    pix = &pixel[0]
+    for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
+        for c in range(C):
+            img[<Py_ssize_t>pix[n] * C + c] = col[n * C + c]

@@ -83,9 +83,17 @@ class Counters:
         return arr
 
     def add_at(self, name: str, pixel: np.ndarray, values) -> None:
-        """Add per-fragment ``values`` at linear pixel indices ``pixel`` (``y * width + x``)."""
-        flat = self.array(name).reshape(-1)
-        np.add.at(flat, np.asarray(pixel, dtype=np.intp), np.asarray(values, dtype=np.int64))
+        """Add per-fragment ``values`` at linear pixel indices ``pixel`` (``y * width + x``);
+        repeated pixels add up.  ``values`` may be a scalar."""
+        from ._scatter import scatter_add
+
+        pixel = np.ascontiguousarray(pixel, dtype=np.int32)
+        values = np.asarray(values)
+        if values.ndim == 0:
+            values = np.full(pixel.shape[0], values, dtype=np.int64)
+        if values.dtype not in (np.int32, np.int64, np.uint8):
+            values = values.astype(np.int64)
+        scatter_add(pixel, np.ascontiguousarray(values), self.array(name).reshape(-1))
 
     def merge(self, other: "Counters") -> None:
         """Add every counter of ``other`` (same size) into this one."""

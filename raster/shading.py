@@ -71,12 +71,14 @@ def shade(fragments: Fragments, albedo, light: DirectionalLight | None = None, a
     return colour
 
 
-def compose(fragments: Fragments, colours: np.ndarray, background=(0.0, 0.0, 0.0)) -> np.ndarray:
+def compose(fragments: Fragments, colours: np.ndarray, background=(0.0, 0.0, 0.0), num_threads=None) -> np.ndarray:
     """(H, W, 3) float32 linear image: ``colours`` at the fragments' pixels, ``background`` elsewhere."""
     bg = _colour3(background, "compose: background").astype(np.float32)
+    colours = np.ascontiguousarray(colours, dtype=np.float32)
+    if colours.shape != (fragments.count, 3):
+        raise ValueError(f"compose: expected ({fragments.count}, 3) colours, got {colours.shape}")
     image = np.empty((fragments.height * fragments.width, 3), dtype=np.float32)
-    image[...] = bg
-    image[fragments.pixel] = colours
+    _texture.compose_scatter(fragments.pixel, colours, bg, image, resolve_threads(num_threads))
     return image.reshape(fragments.height, fragments.width, 3)
 
 

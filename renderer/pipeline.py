@@ -307,7 +307,8 @@ class Pipeline:
         shadow = fx.get("self_shadow")
         for m, sel in self._groups(mat):
             res = self.materials[m]
-            idx = np.arange(n) if sel is None else sel
+            # A basic slice when one material covers everything: views, not fancy-index copies.
+            idx = slice(None) if sel is None else sel
             pixel = fr.pixel[idx]
             with stage("albedo"):
                 albedo = self._albedo(res, fr, idx, pixel, counters)
@@ -341,7 +342,7 @@ class Pipeline:
                                              res.spec.shininess, lighting.ambient, shadows)
         bar.update(sum(s in pl.stages for s in ("albedo", "lighting", "self_shadow")))
         with stage("compose"):
-            image = compose(fr, colour, background=scene.output.background)
+            image = compose(fr, colour, background=scene.output.background, num_threads=threads)
             covered = np.zeros(W * H, dtype=bool)
             covered[fr.pixel] = True
             counters.covered = covered.reshape(H, W)
@@ -399,10 +400,10 @@ class Pipeline:
             cat = lambda j: np.concatenate([x[j][s] for x, s in zip(kept, sel)])[order]  # noqa: E731
             return fr, cat(1), cat(2), cat(3)
 
-    def _albedo(self, res, fr, idx, pixel, counters):
+    def _albedo(self, res, fr, idx, pixel, counters):  # idx: a slice or an index array
         tex = res.albedo
         if tex is None:
-            return np.broadcast_to(np.asarray(res.spec.colour, dtype=np.float32), (len(idx), 3))
+            return np.broadcast_to(np.asarray(res.spec.colour, dtype=np.float32), (len(pixel), 3))
         uv = fr.uv[idx]
         if self.plan.albedo_filter == "trilinear":
             c = fx_mip.sample_albedo(tex, uv, fr.duv_dx[idx], fr.duv_dy[idx], pixel, counters, self.num_threads)
