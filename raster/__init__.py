@@ -4,11 +4,14 @@ import os as _os
 
 __version__ = "0.1.0"
 
-# OpenMP threads that spin at the end of each parallel loop starve their partner when the machine
-# is shared (a 2-thread frame measured 5x slower than 1 thread under load); sleeping costs a few
-# microseconds per loop instead.  Only a default: set OMP_WAIT_POLICY=active to override.  It must
-# be set before the first kernel module loads libgomp.
-_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# OpenMP threads spin at the end of each parallel loop before they sleep.  libgomp's default spin
+# (300,000 polls) starved the partner thread on a shared machine (a 2-thread frame measured 5x
+# slower than 1 thread under load), while never spinning (OMP_WAIT_POLICY=passive) costs a ~0.1 ms
+# wake-up per loop, ~1 ms a frame.  A short spin keeps the threads warm between the back-to-back
+# loops of one frame and yields the core soon after.  Only a default, set before the first kernel
+# module loads libgomp; OMP_WAIT_POLICY or GOMP_SPINCOUNT in the environment take precedence.
+if "OMP_WAIT_POLICY" not in _os.environ and "GOMP_SPINCOUNT" not in _os.environ:
+    _os.environ["GOMP_SPINCOUNT"] = "20000"
 
 from .counters import Counters, declare_counter, declared_counters  # noqa: E402
 from .fragments import ATTRIBUTES, Fragments  # noqa: E402

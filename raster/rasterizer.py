@@ -72,6 +72,15 @@ def _as_items(meshes):
     return items
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (np.cross costs ~50 us a call in axis handling)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def _vertex_stage(items, camera):
     """World-space vertex data, clip positions and per-triangle tables for all meshes at once."""
     vp = camera.view_projection
@@ -86,7 +95,7 @@ def _vertex_stage(items, camera):
         if (tn < 1e-12).any():
             raise MeshError(f"mesh {m.name!r}: a tangent is parallel to its normal (vertex {int(np.argmin(tn))})")
         t = t / tn
-        b = m.tangents[:, 3:4] * np.cross(n, t)
+        b = m.tangents[:, 3:4] * _cross(n, t)
         # Eye-to-vertex vector in the vertex's tangent frame; linear across a planar triangle
         # with a constant frame, so its perspective-correct interpolation is exact there.
         d = m.positions - camera.eye
@@ -120,9 +129,9 @@ def _edge_table(clip, tris):
     x, y, w = c[..., 0], c[..., 1], c[..., 3]
     # Rows of adj(M) for M with columns (x_i, y_i, w_i): row i = cross(column j, column k).
     cols = np.stack([x, y, w], axis=-1)  # (T, 3, 3): cols[:, i] = (x_i, y_i, w_i)
-    r0 = np.cross(cols[:, 1], cols[:, 2])
-    r1 = np.cross(cols[:, 2], cols[:, 0])
-    r2 = np.cross(cols[:, 0], cols[:, 1])
+    r0 = _cross(cols[:, 1], cols[:, 2])
+    r1 = _cross(cols[:, 2], cols[:, 0])
+    r2 = _cross(cols[:, 0], cols[:, 1])
     return np.ascontiguousarray(np.concatenate([r0, r1, r2], axis=1))
 
 
