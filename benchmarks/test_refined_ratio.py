@@ -11,6 +11,7 @@ safe maps and for the textbook (``safe=False``) ones.
     python -m pytest benchmarks/test_refined_ratio.py --benchmark-enable -s
 """
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -21,16 +22,9 @@ from bench_view import DEPTH, bench_rays
 from parallax.heightfield import load_height_image
 
 TEXTURES = Path(__file__).resolve().parent.parent / "scenes" / "textures"
-HEIGHT_MAPS = {
-    "bricks_ambientcg": ("bricks_ambientcg/Bricks076C_height.png", False),
-    "bricks_godot": ("bricks_godot/texture_bricks_depth.jpg", True),
-    "panel_bevy": ("panel_bevy/cube_depth.png", True),
-    "rock_ambientcg": ("rock_ambientcg/Rock20_height.png", False),
-    "roof_tiles_polyhaven": ("roof_tiles_polyhaven/clay_roof_tiles_02_disp_1k.png", False),
-    "terrain_himalaya": ("terrain_himalaya_etopo5/etopo5_himalaya_tibet_512.png", False),
-    "terrain_jacksboro": ("terrain_jacksboro_matplotlib/jacksboro_fault_dem_16bit.png", False),
-    "terrain_raylib": ("terrain_raylib/heightmap.png", False),
-}
+#: name -> (file, invert): every bundled height map, from scenes/textures/height_maps.toml.
+HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
+               for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
 THREADS = 2
 TOLERANCE = 0.25
 

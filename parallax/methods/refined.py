@@ -54,7 +54,8 @@ from ..bakers.euclidean import resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
 from ..registry import register
-from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps
+from ._distance_common import DistanceMapMethod, kernel_maps
+from .donnelly import DonnellyParallax
 
 __all__ = ["RefinedParallax"]
 
@@ -64,20 +65,11 @@ class RefinedParallax(DistanceMapMethod):
     """Sphere tracing through the refined (visibility-aware) distance map."""
 
     @dataclass(frozen=True)
-    class Params:
-        """See the module docstring's parameter table."""
+    class Params(DonnellyParallax.Params):
+        """See the module docstring's parameter table: donnelly's tracer parameters plus the bake's."""
 
-        map_size: tuple = (256, 256, 16)
-        iterations: int = field(default=16, metadata={"min": 1, "max": 100_000})
-        stop: str = field(default="fixed", metadata={"choices": STOP_MODES})
-        tolerance: float = field(default=0.25, metadata={"gt": 0.0})
-        storage: str = field(default="float32", metadata={"choices": STORAGES})
-        safe: bool = True
         directions: int = field(default=256, metadata={"min": 1, "max": 65_536})
         max_angle: float = field(default=70.0, metadata={"min": 0.0, "max": 89.0})
-
-        def __post_init__(self):
-            check_common(self)
 
     def refined_map(self, heightfield: HeightField, num_threads=None):
         p = self.params

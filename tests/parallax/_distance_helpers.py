@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from functools import lru_cache
 from pathlib import Path
 
@@ -13,17 +14,9 @@ from parallax.heightfield import load_height_image
 ROOT = Path(__file__).resolve().parents[2]
 TEXTURES = ROOT / "scenes" / "textures"
 
-#: name -> (file, invert): every bundled height map (depth maps are inverted on load).
-HEIGHT_MAPS = {
-    "bricks_ambientcg": ("bricks_ambientcg/Bricks076C_height.png", False),
-    "bricks_godot": ("bricks_godot/texture_bricks_depth.jpg", True),
-    "panel_bevy": ("panel_bevy/cube_depth.png", True),
-    "rock_ambientcg": ("rock_ambientcg/Rock20_height.png", False),
-    "roof_tiles_polyhaven": ("roof_tiles_polyhaven/clay_roof_tiles_02_disp_1k.png", False),
-    "terrain_himalaya": ("terrain_himalaya_etopo5/etopo5_himalaya_tibet_512.png", False),
-    "terrain_jacksboro": ("terrain_jacksboro_matplotlib/jacksboro_fault_dem_16bit.png", False),
-    "terrain_raylib": ("terrain_raylib/heightmap.png", False),
-}
+#: name -> (file, invert): every bundled height map, from scenes/textures/height_maps.toml.
+HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
+               for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
 
 
 def downsample(h: np.ndarray, n: int) -> np.ndarray:
