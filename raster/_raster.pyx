@@ -1,5 +1,5 @@
 # cython: language_level=3
-"""The scanline rasterizer's kernels: clipping, binning, span filling, compaction, interpolation.
+"""The scanline rasterizer's kernels: clipping, binning, span filling, fragment list, interpolation.
 
 Visibility and attributes are separate passes (a "visibility buffer"):
 
@@ -8,8 +8,8 @@ Visibility and attributes are separate passes (a "visibility buffer"):
    also keeps the id of the nearest triangle at each pixel centre.  Bins are filled in parallel;
    each bin's rows belong to one thread and its triangles are drawn in id order, so the result is
    the same for any thread count.
-2. ``compact``: the covered pixels, in screen order, become the fragment list.
-3. ``interpolate``: for each fragment, the perspective-correct barycentrics of the pixel centre in
+2. ``interpolate``: the covered pixels, in screen order, become the fragment list (each band
+   counted its rows' covered pixels, so every row knows where its fragments start), and for each, the perspective-correct barycentrics of the pixel centre in
    its triangle come straight from the triangle's clip-space vertices (homogeneous rasterization,
    Olano & Greer 1997) and the requested attributes are interpolated; nothing is interpolated for
    pixels that a nearer triangle hides.
@@ -282,21 +282,41 @@ cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
                 tid[base + x] = st.source
 
 
+cdef inline int min_int(int a, int b) noexcept nogil:
+    return a if a < b else b
+
+
+cdef void count_rows(const int* tid, int width, int row_lo, int row_hi, long long* row_count) noexcept nogil:
+    """row_count[y] = covered pixels of row y, for rows [row_lo, row_hi)."""
+    cdef int y, x
+    cdef long long c
+    cdef const int* row
+    for y in range(row_lo, row_hi):
+        row = tid + <Py_ssize_t>y * width
+        c = 0
+        for x in range(width):
+            c += row[x] >= 0
+        row_count[y] = c
+
+
 @cython.boundscheck(False)
 @cython.wraparound(False)
 def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back, int width, int height,
-               float[::1] zbuf, int[::1] tid, long long[::1] overdraw, int num_threads):
+               float[::1] zbuf, int[::1] tid, long long[::1] overdraw, long long[::1] row_count, int num_threads):
     """Fill ``zbuf`` (window depth, initialised to > 1) and ``tid`` (nearest triangle, -1 = none).
 
     ``clip`` (V, 4) clip-space vertices; ``tris`` (T, 3) vertex indices; ``overdraw`` (H*W) counts
-    every fragment scan-converted at a pixel when it has H*W entries (pass an empty array to skip).
-    Returns the number of screen triangles drawn.
+    every fragment scan-converted at a pixel when it has H*W entries (pass an empty array to skip);
+    ``row_count`` (H, zeroed) receives the number of covered pixels of each row.  Returns the number
+    of screen triangles drawn.
     """
     cdef Py_ssize_t T = tris.shape[0]
     cdef Py_ssize_t t
     cdef int nbins = (height + ROWS_PER_BIN - 1) // ROWS_PER_BIN
     cdef int b, k, total, b0, b1, setup_threads
     cdef long long* overdraw_ptr = &overdraw[0] if overdraw.shape[0] > 0 else NULL
+    if row_count.shape[0] != height:
+        raise ValueError("visibility: row_count must have one entry per row")
     if T == 0:
         return 0
     cdef int* counts = <int*>malloc(T * sizeof(int))
@@ -359,47 +379,18 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
                 bin_items[bin_fill[b]] = <int>i
                 bin_fill[b] += 1
         # Pass C: each bin's rows, its triangles in id order; bins in parallel (disjoint rows).
+        # Each bin then counts its rows' covered pixels (while they are in cache) for the fragment
+        # list's offsets.
         for b in prange(nbins, nogil=True, num_threads=num_threads, schedule="dynamic"):
-            for k in range(bin_start[b], bin_start[b + 1]):
-                fill_rows(&screen[bin_items[k]], b * ROWS_PER_BIN, (b + 1) * ROWS_PER_BIN, width,
-                          &zbuf[0], &tid[0], overdraw_ptr)
+            if bin_start[b + 1] > bin_start[b]:
+                for k in range(bin_start[b], bin_start[b + 1]):
+                    fill_rows(&screen[bin_items[k]], b * ROWS_PER_BIN, (b + 1) * ROWS_PER_BIN, width,
+                              &zbuf[0], &tid[0], overdraw_ptr)
+                count_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height), &row_count[0])
         return total
     finally:
         free(counts); free(offsets); free(screen)
         free(bin_count); free(bin_start); free(bin_fill); free(bin_items)
-
-
-@cython.boundscheck(False)
-@cython.wraparound(False)
-def compact(const int[::1] tid, int width, int height, int num_threads):
-    """The covered pixels (``tid != -1``) in screen order.
-
-    Returns ``pixel`` (N,) int32 linear indices and ``row_start`` (height + 1,) int64: the
-    fragments of row ``y`` are ``pixel[row_start[y]:row_start[y + 1]]``.
-    """
-    cdef int y, x, c
-    cdef Py_ssize_t base
-    row_start_arr = np.zeros(height + 1, dtype=np.int64)
-    cdef long long[::1] row_start = row_start_arr
-    for y in prange(height, nogil=True, num_threads=num_threads, schedule="static"):
-        c = 0
-        base = <Py_ssize_t>y * width
-        for x in range(width):
-            c = c + (tid[base + x] >= 0)
-        row_start[y + 1] = c
-    for y in range(height):
-        row_start[y + 1] += row_start[y]
-    pixel_arr = np.empty(row_start[height], dtype=np.int32)
-    cdef int[::1] pixel = pixel_arr
-    cdef long long k
-    for y in prange(height, nogil=True, num_threads=num_threads, schedule="static"):
-        k = row_start[y]
-        base = <Py_ssize_t>y * width
-        for x in range(width):
-            if tid[base + x] >= 0:
-                pixel[k] = <int>(base + x)
-                k = k + 1
-    return pixel_arr, row_start_arr
 
 
 cdef struct Attributes:
@@ -444,19 +435,21 @@ cdef inline void lerp_unit_run(const double* attr, int i0, int i1, int i2, const
         out[3 * k + 2] = z * nn
 
 
-cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, const int* tid,
+cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
                           const float* zbuf, int width, int height, const double* edge, const int* tris,
                           const Attributes* a, float* out_depth, double* scratch) noexcept nogil:
-    """All requested attributes of the fragments f0..f1-1, which all lie on row ``y``.
+    """Fragments of row ``y`` (numbered from ``f0``): their pixel indices and every requested attribute.
 
-    The row is cut into runs of fragments of one triangle; per run, the barycentrics go into
-    ``scratch`` (3 x width doubles, this thread's) in one branch-free loop, then each requested
-    attribute is one loop over the run with its vertex values held in registers, so that gcc
-    vectorises every loop.
+    The row's z-buffer ids are cut into runs of consecutive pixels of one triangle; per run, the
+    barycentrics go into ``scratch`` (3 x width doubles, this thread's) in one branch-free loop,
+    then each requested attribute is one loop over the run with its vertex values held in
+    registers, so that gcc vectorises every loop.
     """
-    cdef long long f, r, n, k
-    cdef int t, i0, i1, i2
+    cdef long long f, n, k
+    cdef int t, i0, i1, i2, x, x_end
     cdef Py_ssize_t row_base = <Py_ssize_t>y * width
+    cdef const int* row_tid = tid + row_base
+    cdef const float* row_z = zbuf + row_base
     cdef double dsx = 2.0 / width, dsy = -2.0 / height
     cdef double sy = (y + 0.5) * dsy + 1.0
     cdef double c0, c1, c2, g0, g1, g2, sx, e0, e1, e2, s, sg, inv
@@ -467,12 +460,18 @@ cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, c
     cdef float* out
     cdef int obj, local
     f = f0
-    while f < f1:
-        t = tid[pixel[f]]
-        r = f + 1
-        while r < f1 and tid[pixel[r]] == t:
-            r += 1
-        n = r - f
+    x = 0
+    while x < width:
+        t = row_tid[x]
+        if t < 0:
+            x += 1
+            continue
+        x_end = x + 1
+        while x_end < width and row_tid[x_end] == t:
+            x_end += 1
+        n = x_end - x
+        for k in range(n):
+            pixel[f + k] = <int>(row_base + x + k)
         # e_i = g_i * ndc_x + c_i: the triangle's edge functions restricted to this row.
         g0 = edge[9 * t + 0]
         g1 = edge[9 * t + 3]
@@ -484,7 +483,7 @@ cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, c
         i1 = tris[3 * t + 1]
         i2 = tris[3 * t + 2]
         for k in range(n):
-            sx = (pixel[f + k] - row_base + 0.5) * dsx - 1.0
+            sx = (x + k + 0.5) * dsx - 1.0
             e0 = g0 * sx + c0
             e1 = g1 * sx + c1
             e2 = g2 * sx + c2
@@ -504,7 +503,7 @@ cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, c
             B1[k] = e1 * inv if s > 0.0 else 1.0 / 3.0
             B2[k] = e2 * inv if s > 0.0 else 1.0 / 3.0
         for k in range(n):
-            out_depth[f + k] = zbuf[pixel[f + k]]
+            out_depth[f + k] = row_z[x + k]
         if a.out_uv != NULL or a.out_duv_dx != NULL:
             u0 = a.uv[2 * i0]
             u1 = a.uv[2 * i1]
@@ -529,7 +528,7 @@ cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, c
             sdx = de0x + de1x + de2x
             sdy = de0y + de1y + de2y
             for k in range(n):
-                sx = (pixel[f + k] - row_base + 0.5) * dsx - 1.0
+                sx = (x + k + 0.5) * dsx - 1.0
                 s = (g0 * sx + c0) + (g1 * sx + c1) + (g2 * sx + c2)
                 inv = 1.0 / s if s != 0.0 else 0.0
                 u = B0[k] * u0 + B1[k] * u1 + B2[k] * u2
@@ -561,7 +560,8 @@ cdef void interpolate_row(int y, long long f0, long long f1, const int* pixel, c
             local = a.tri_local[t]
             for k in range(n):
                 a.out_triangle[f + k] = local
-        f = r
+        f += n
+        x = x_end
 
 
 cdef inline float* fptr(float[::1] arr) noexcept:
@@ -570,7 +570,7 @@ cdef inline float* fptr(float[::1] arr) noexcept:
 
 @cython.boundscheck(False)
 @cython.wraparound(False)
-def interpolate(const int[::1] pixel, const long long[::1] row_start, const int[::1] tid, const float[::1] zbuf,
+def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] tid, const float[::1] zbuf,
                 int width, int height, const double[::1] edge, const int[::1] tris,
                 const int[::1] tri_object, const int[::1] tri_local,
                 const double[::1] uv, const double[::1] view, const double[::1] normal,
@@ -579,9 +579,11 @@ def interpolate(const int[::1] pixel, const long long[::1] row_start, const int[
                 float[::1] out_view, float[::1] out_normal, float[::1] out_tangent,
                 float[::1] out_bitangent, float[::1] out_position,
                 int[::1] out_object, int[::1] out_triangle, int num_threads):
-    """Perspective-correct attributes of every fragment; an empty output array is skipped.
+    """The fragment list and its perspective-correct attributes; an empty output array is skipped.
 
-    All arrays are flat (row-major ravel).  ``edge`` (T * 9): per triangle the adjugate of the
+    ``pixel`` (N,) receives the covered pixels in screen order; the fragments of row ``y`` are
+    ``row_start[y]:row_start[y + 1]`` (offsets from ``visibility``'s row counts).  All arrays are
+    flat (row-major ravel).  ``edge`` (T * 9): per triangle the adjugate of the
     matrix whose columns are the clip-space ``(x, y, w)`` of its vertices;
     ``e_i = edge[9t + 3i : 9t + 3i + 3] . (ndc_x, ndc_y, 1)`` is proportional to the
     perspective-correct barycentric ``b_i``, so ``b_i = e_i / sum(e)``.
@@ -616,7 +618,7 @@ def interpolate(const int[::1] pixel, const long long[::1] row_start, const int[
     try:
         for y in prange(height, nogil=True, num_threads=threads, schedule="dynamic", chunksize=8):
             if row_start[y + 1] > row_start[y]:
-                interpolate_row(y, row_start[y], row_start[y + 1], &pixel[0], &tid[0], &zbuf[0], width, height,
+                interpolate_row(y, row_start[y], &pixel[0], &tid[0], &zbuf[0], width, height,
                                 &edge[0], &tris[0], &a, &out_depth[0],
                                 scratch + threadid() * 3 * <Py_ssize_t>width)
     finally:

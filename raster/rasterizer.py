@@ -1,7 +1,8 @@
 """``rasterize``: meshes and a camera in, a :class:`~raster.Fragments` buffer out.
 
-The vertex stage runs in NumPy (it is per vertex, cheap); clipping, scan conversion, compaction and
-interpolation run in the Cython kernels of :mod:`raster._raster`, without the GIL and in parallel.
+The vertex stage runs in NumPy (it is per vertex, cheap); clipping, scan conversion, the fragment
+list and interpolation run in the Cython kernels of :mod:`raster._raster`, without the GIL and in
+parallel.
 """
 
 from __future__ import annotations
@@ -175,9 +176,12 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         overdraw = counters.array(FRAGMENTS).reshape(-1)
     else:
         overdraw = np.zeros(0, dtype=np.int64)
-    _raster.visibility(vs["clip"], vs["tris"], bool(cull_backfaces), width, height, zbuf, tid, overdraw, threads)
-    pixel, row_start = _raster.compact(tid, width, height, threads)
-    n = pixel.shape[0]
+    row_start = np.zeros(height + 1, dtype=np.int64)
+    _raster.visibility(vs["clip"], vs["tris"], bool(cull_backfaces), width, height, zbuf, tid, overdraw,
+                       row_start[1:], threads)
+    np.cumsum(row_start, out=row_start)  # row counts -> where each row's fragments start
+    n = int(row_start[-1])
+    pixel = np.empty(n, dtype=np.int32)
 
     want = set(attributes)
     out = {
