@@ -52,3 +52,31 @@ def test_raster_stage_alone(benchmark, bench_scene):
                                    warmup_rounds=2, iterations=1)
     assert fragments.view is not None
     benchmark.extra_info["fragments"] = fragments.count
+
+
+def test_thread_scaling(benchmark, bench_scene):
+    """1- and 2-thread frames measured alternately, so both see the same machine: the ratio of their
+    medians is the 1 -> 2 thread speed-up of one run (target >= 1.7x)."""
+    import time
+
+    import numpy as np
+
+    mesh, camera, albedo = bench_scene
+    benchmark.group = "raster/bench-view"
+    rounds = 30 if benchmark.enabled else 1
+
+    def pairs():
+        times = {1: [], 2: []}
+        for _ in range(rounds):
+            for threads in (1, 2):
+                t0 = time.perf_counter()
+                render_frame(mesh, camera, albedo, threads)
+                times[threads].append(time.perf_counter() - t0)
+        return times
+
+    render_frame(mesh, camera, albedo, 2)  # warm-up: the texture packs, buffers allocate
+    times = benchmark.pedantic(pairs, rounds=1, iterations=1)
+    one, two = float(np.median(times[1])), float(np.median(times[2]))
+    benchmark.extra_info.update(ms_1_thread=1e3 * one, ms_2_threads=1e3 * two, speedup=one / two)
+    print(f"\nbench view frame: 1 thread {1e3 * one:.2f} ms, 2 threads {1e3 * two:.2f} ms, speed-up {one / two:.2f}x")
+    assert len(times[1]) == len(times[2]) == rounds
