@@ -15,12 +15,11 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 from pathlib import Path
 
 from .distance_map import FORMAT_VERSION, DistanceMap
 
-__all__ = ["cache_dir", "cache_key", "cache_path", "cached_bake", "atomic_write_bytes"]
+__all__ = ["cache_dir", "cache_key", "cache_path", "cached_bake"]
 
 log = logging.getLogger(__name__)
 
@@ -40,24 +39,6 @@ def cache_path(digest: str, kind: str, params: dict) -> Path:
     return cache_dir() / f"{kind}-{cache_key(digest, kind, params)[:32]}.npz"
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def cached_bake(heightfield, kind: str, params: dict, bake, use_cache: bool = True) -> DistanceMap:
     """The map ``bake()`` returns for ``(heightfield, kind, params)``, from the cache when valid."""
     digest = heightfield.digest()
@@ -75,6 +56,7 @@ def cached_bake(heightfield, kind: str, params: dict, bake, use_cache: bool = Tr
             log.warning("distance-map cache entry %s rejected (%s); rebuilding", path, exc)
     dm = bake()
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         dm.save(path)
     except OSError as exc:  # a read-only cache is not fatal: the bake is still good
         log.warning("cannot write distance-map cache entry %s (%s)", path, exc)

@@ -136,7 +136,7 @@ class DistanceMap:
 
     def save(self, path) -> None:
         """Write atomically (temporary file in the same folder, then ``os.replace``)."""
-        from .cache import atomic_write_bytes
+        from raster.io import atomic_write_bytes
 
         atomic_write_bytes(path, self.to_bytes())
 
