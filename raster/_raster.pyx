@@ -286,6 +286,14 @@ cdef inline int min_int(int a, int b) noexcept nogil:
     return a if a < b else b
 
 
+cdef void clear_rows(float* zbuf, int* tid, int width, int row_lo, int row_hi) noexcept nogil:
+    """Rows [row_lo, row_hi): depth beyond the far plane (every fragment in [0, 1] passes), no triangle."""
+    cdef Py_ssize_t q
+    for q in range(<Py_ssize_t>row_lo * width, <Py_ssize_t>row_hi * width):
+        zbuf[q] = 2.0
+        tid[q] = -1
+
+
 cdef void count_rows(const int* tid, int width, int row_lo, int row_hi, long long* row_count) noexcept nogil:
     """row_count[y] = covered pixels of row y, for rows [row_lo, row_hi)."""
     cdef int y, x
@@ -303,7 +311,8 @@ cdef void count_rows(const int* tid, int width, int row_lo, int row_hi, long lon
 @cython.wraparound(False)
 def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back, int width, int height,
                float[::1] zbuf, int[::1] tid, long long[::1] overdraw, long long[::1] row_count, int num_threads):
-    """Fill ``zbuf`` (window depth, initialised to > 1) and ``tid`` (nearest triangle, -1 = none).
+    """Fill ``zbuf`` (window depth) and ``tid`` (nearest triangle, -1 = none); both are cleared here,
+    band by band, just before the band is drawn (while its rows are in cache).
 
     ``clip`` (V, 4) clip-space vertices; ``tris`` (T, 3) vertex indices; ``overdraw`` (H*W) counts
     every fragment scan-converted at a pixel when it has H*W entries (pass an empty array to skip);
@@ -318,6 +327,7 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
     if row_count.shape[0] != height:
         raise ValueError("visibility: row_count must have one entry per row")
     if T == 0:
+        clear_rows(&zbuf[0], &tid[0], width, 0, height)
         return 0
     cdef int* counts = <int*>malloc(T * sizeof(int))
     cdef int* offsets = <int*>malloc((T + 1) * sizeof(int))
@@ -342,6 +352,7 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
             offsets[t + 1] = offsets[t] + counts[t]
         total = offsets[T]
         if total == 0:
+            clear_rows(&zbuf[0], &tid[0], width, 0, height)
             return 0
         screen = <ScreenTri*>malloc(total * sizeof(ScreenTri))
         if screen == NULL:
@@ -383,10 +394,13 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
         # list's offsets.
         for b in prange(nbins, nogil=True, num_threads=num_threads, schedule="dynamic"):
             if bin_start[b + 1] > bin_start[b]:
+                clear_rows(&zbuf[0], &tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
                 for k in range(bin_start[b], bin_start[b + 1]):
                     fill_rows(&screen[bin_items[k]], b * ROWS_PER_BIN, (b + 1) * ROWS_PER_BIN, width,
                               &zbuf[0], &tid[0], overdraw_ptr)
                 count_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height), &row_count[0])
+            else:
+                clear_rows(&zbuf[0], &tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
         return total
     finally:
         free(counts); free(offsets); free(screen)

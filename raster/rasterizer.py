@@ -32,16 +32,14 @@ _scratch = threading.local()
 
 
 def _visibility_buffers(pixels: int):
-    """The z-buffer and triangle-id buffer, reset; kept per thread between frames of one size,
-    since fresh multi-megabyte allocations cost a page fault per 4 KiB on every frame."""
+    """The z-buffer and triangle-id buffer (cleared by the kernel itself, band by band); kept per
+    thread between frames of one size, since fresh multi-megabyte allocations cost a page fault per
+    4 KiB on every frame."""
     cached = getattr(_scratch, "buffers", None)
     if cached is None or cached[0].shape[0] != pixels:
         cached = (np.empty(pixels, dtype=np.float32), np.empty(pixels, dtype=np.int32))
         _scratch.buffers = cached
-    zbuf, tid = cached
-    zbuf.fill(2.0)  # beyond the far plane: every fragment in [0, 1] passes the first test
-    tid.fill(-1)
-    return zbuf, tid
+    return cached
 
 
 def _check_size(width, height):
