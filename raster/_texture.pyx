@@ -133,17 +133,6 @@ cdef inline void sample_nearest(const Pyramid* p, double u, double v, float* out
     store(acc, out, channels)
 
 
-cdef inline void sample_bilinear(const Pyramid* p, double u, double v, float* out, int channels) noexcept nogil:
-    cdef float acc[4]
-    acc[0] = 0.0
-    acc[1] = 0.0
-    acc[2] = 0.0
-    acc[3] = 0.0
-    cdef Level L = level(p, 0)
-    bilinear4(&L, u, v, p.repeat, 1.0, acc)
-    store(acc, out, channels)
-
-
 cdef inline void sample_trilinear(const Pyramid* p, double u, double v, double dudx, double dvdx, double dudy,
                                   double dvdy, float* out, int channels) noexcept nogil:
     cdef float acc[4]
@@ -360,10 +349,9 @@ cdef inline void encode_texel(const Pyramid* p, int filter, double u, double v, 
                               double dudy, double dvdy, const unsigned char* table, float top,
                               unsigned char* out) noexcept nogil:
     cdef float texel[4]
+    # Bilinear never gets here: it has its own block path (bilinear_block_encode).
     if filter == TRILINEAR:
         sample_trilinear(p, u, v, dudx, dvdx, dudy, dvdy, texel, 3)
-    elif filter == BILINEAR:
-        sample_bilinear(p, u, v, texel, 3)
     else:
         sample_nearest(p, u, v, texel, 3)
     out[0] = encode(texel[0], table, top)
