@@ -23,7 +23,7 @@ a canonical order (upper endpoint first), bit-identically in both triangles that
 
 cimport cython
 from cython.parallel cimport prange, threadid
-from libc.math cimport ceil, sqrt, sqrtf, fabs
+from libc.math cimport ceil, sqrtf, fabs
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
@@ -438,6 +438,17 @@ cdef inline void lerp_unit_run(const double* attr, int i0, int i1, int i2, const
     cdef double cx = attr[3 * i2], cy = attr[3 * i2 + 1], cz = attr[3 * i2 + 2]
     cdef float x, y, z, nn
     cdef float zero = 0.0, one = 1.0
+    # Normalising ignores scale: bring the vertex values to at most 1 first, so that the
+    # single-precision squares below cannot overflow, however large the scene.
+    cdef double big = fabs(ax)
+    for scale in (ay, az, bx, by, bz, cx, cy, cz):
+        if fabs(scale) > big:
+            big = fabs(scale)
+    if big > 0.0:
+        big = 1.0 / big
+        ax *= big; ay *= big; az *= big
+        bx *= big; by *= big; bz *= big
+        cx *= big; cy *= big; cz *= big
     for k in range(n):
         x = <float>(B0[k] * ax + B1[k] * bx + B2[k] * cx)
         y = <float>(B0[k] * ay + B1[k] * by + B2[k] * cy)

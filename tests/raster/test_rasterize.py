@@ -307,3 +307,19 @@ def test17_nan_in_a_mesh_is_rejected_with_its_name():
     bad = Mesh.plane()
     with pytest.raises(raster.MeshError, match="indices"):
         Mesh(bad.positions, bad.normals, bad.uvs, bad.tangents, bad.indices + 10, name="x")
+
+
+def test18_huge_scene_coordinates_stay_finite():
+    """Coordinates whose squares overflow single precision (1e20) still give unit frame and view vectors."""
+    s = 1e20
+    cam = Camera(eye=(0.1 * s, -1.5 * s, 1.2 * s), target=(0, 0, 0), up=(0, 0, 1), fov_y=45, aspect=W / H,
+                 near=0.01 * s, far=10 * s)
+    fr = rasterize([(Mesh.plane(size=1.0), raster.transform.scale(s))], cam, W, H, attributes=("view", "frame"))
+    assert fr.count > 0
+    for arr in (fr.view, fr.normal, fr.tangent, fr.bitangent):
+        assert np.isfinite(arr).all()
+        assert np.allclose(np.linalg.norm(arr, axis=1), 1.0, atol=1e-5)
+    small = rasterize(Mesh.plane(size=1.0), Camera(eye=(0.1, -1.5, 1.2), target=(0, 0, 0), up=(0, 0, 1), fov_y=45,
+                                                   aspect=W / H), W, H, attributes=("view",))
+    assert np.array_equal(small.pixel, fr.pixel)
+    assert np.abs(small.view - fr.view).max() < 1e-5
