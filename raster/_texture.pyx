@@ -8,6 +8,15 @@ first.  Texel ``(i, j)`` of a level has its centre at ``((i + 0.5) / w, (j + 0.5
 cimport cython
 from cython.parallel cimport prange
 from libc.math cimport floor, log2, sqrt
+from libc.stdlib cimport free, malloc
+from libc.string cimport memcpy
+
+cdef extern from "raster/_vec4.h" nogil:
+    void blend4 "raster_blend4"(const float* t00, const float* t10, const float* t01, const float* t11,
+                                float w00, float w10, float w01, float w11, float* out)
+    void blend4_add "raster_blend4_add"(const float* t00, const float* t10, const float* t01,
+                                        const float* t11, float w00, float w10, float w01, float w11,
+                                        float* acc)
 
 ctypedef fused real:
     float
@@ -84,19 +93,21 @@ cdef inline void bilinear4(const Level* L, double u, double v, bint repeat, floa
     cdef float w10 = fx * gy * weight
     cdef float w01 = gx * fy * weight
     cdef float w11 = fx * fy * weight
-    # Four explicit lanes (not a loop over an array) so that gcc keeps them in one vector register.
-    acc[0] += w00 * t00[0] + w10 * t10[0] + w01 * t01[0] + w11 * t11[0]
-    acc[1] += w00 * t00[1] + w10 * t10[1] + w01 * t01[1] + w11 * t11[1]
-    acc[2] += w00 * t00[2] + w10 * t10[2] + w01 * t01[2] + w11 * t11[2]
-    acc[3] += w00 * t00[3] + w10 * t10[3] + w01 * t01[3] + w11 * t11[3]
+    blend4_add(t00, t10, t01, t11, w00, w10, w01, w11, acc)
+
+
+cdef inline int encode_index(float x, float top) noexcept nogil:
+    """Index into an encoding table of ``top + 1`` entries: ``x`` clamped to [0, 1] (NaN to 0), rounded.
+
+    Branch-free (two selects), so a loop over a block of channels vectorises.
+    """
+    x = x if x > 0.0 else 0.0  # NaN fails the comparison: 0
+    x = x if x < 1.0 else 1.0
+    return <int>(x * top + 0.5)
 
 
 cdef inline unsigned char encode(float x, const unsigned char* table, float top) noexcept nogil:
-    if not (x > 0.0):  # also catches NaN
-        x = 0.0
-    elif x > 1.0:
-        x = 1.0
-    return table[<Py_ssize_t>(x * top + 0.5)]
+    return table[encode_index(x, top)]
 
 
 cdef struct Pyramid:
@@ -162,6 +173,31 @@ cdef inline void sample_trilinear(const Pyramid* p, double u, double v, double d
     store(acc, out, channels)
 
 
+DEF FILL_ITEMS = 4096
+
+
+cdef int fill_items(unsigned char* dst, Py_ssize_t count, const unsigned char* item, int item_bytes,
+                    int num_threads) noexcept nogil:
+    """``dst`` = ``count`` copies of the ``item_bytes``-byte ``item``, as parallel ``memcpy`` of one
+    pattern block; returns -1 when the pattern cannot be allocated.
+
+    A per-byte store loop cannot be vectorised here (the item bytes may alias ``dst``, so they are
+    reloaded after every store) and ran at ~1.5 ns a pixel: 1.4 ms of a 1280x720 frame.
+    """
+    cdef Py_ssize_t block = FILL_ITEMS * item_bytes
+    cdef Py_ssize_t total = count * item_bytes, chunks = (count + FILL_ITEMS - 1) // FILL_ITEMS, k, start
+    cdef unsigned char* pattern = <unsigned char*>malloc(block)
+    if pattern == NULL:
+        return -1
+    for k in range(FILL_ITEMS):
+        memcpy(pattern + k * item_bytes, item, item_bytes)
+    for k in prange(chunks, num_threads=num_threads, schedule="static"):
+        start = k * block
+        memcpy(dst + start, pattern, block if total - start > block else total - start)
+    free(pattern)
+    return 0
+
+
 DEF BLOCK = 256
 
 
@@ -169,7 +205,8 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
     """``res[4k:4k+4]`` = bilinear RGBA of level 0 at ``(uv[2k], uv[2k+1])`` for ``k < count <= BLOCK``.
 
     The same arithmetic as :func:`bilinear4`, in two loops: texel offsets and weights first (no
-    memory access but ``uv``: vectorised), then the four 16-byte gathers and the blend.
+    memory access but ``uv``: vectorised across samples), then per sample the four 16-byte texel
+    loads and the blend on one RGBA vector (``_vec4.h``).
     """
     cdef int o00[BLOCK]
     cdef int o10[BLOCK]
@@ -182,7 +219,7 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
     cdef bint repeat = p.repeat
     cdef Py_ssize_t k
     cdef double u, v, x, y, x0, y0
-    cdef int i0, i1, j0, j1, c
+    cdef int i0, i1, j0, j1
     cdef float one = 1.0, fx, fy, gx, gy
     cdef const float* t00
     cdef const float* t10
@@ -252,8 +289,7 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
         t10 = L.texels + o10[k]
         t01 = L.texels + o01[k]
         t11 = L.texels + o11[k]
-        for c in range(4):
-            res[4 * k + c] = gx * gy * t00[c] + fx * gy * t10[c] + gx * fy * t01[c] + fx * fy * t11[c]
+        blend4(t00, t10, t01, t11, gx * gy, fx * gy, gx * fy, fx * fy, &res[4 * k])
 
 
 cdef void bilinear_block_store(const Pyramid* p, const real* uv, Py_ssize_t start, Py_ssize_t N, float* out,
@@ -317,7 +353,7 @@ def encode_scatter(const int[::1] pixel, const float[:, ::1] colour, const unsig
 
     ``lut`` maps linear intensities to encoded (sRGB) bytes.
     """
-    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
+    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0]
     cdef int C = colour.shape[1], c
     cdef float top = lut.shape[0] - 1
     if image.shape[1] != C:
@@ -328,14 +364,13 @@ def encode_scatter(const int[::1] pixel, const float[:, ::1] colour, const unsig
     # memoryview structs would reload their fields after every store.
     cdef unsigned char* img = &image[0, 0]
     cdef const unsigned char* table = &lut[0]
-    cdef const unsigned char* bg
     cdef const float* col
     cdef const int* pix
     if background.shape[0] == C:
-        bg = &background[0]
-        for q in prange(P, nogil=True, num_threads=num_threads, schedule="static"):
-            for c in range(C):
-                img[q * C + c] = bg[c]
+        with nogil:
+            if fill_items(img, P, &background[0], C, num_threads) != 0:
+                with gil:
+                    raise MemoryError("encode_scatter: no memory for the background pattern")
     if N == 0:
         return
     col = &colour[0, 0]
@@ -363,15 +398,20 @@ cdef void bilinear_block_encode(const Pyramid* p, const float* uv, const int* pi
                                 Py_ssize_t N, const unsigned char* table, float top, unsigned char* img) noexcept nogil:
     """Block ``[start, start + BLOCK)`` of :func:`sample_encode`'s bilinear path."""
     cdef float res[4 * BLOCK]
+    cdef int index[4 * BLOCK]
     cdef Py_ssize_t count = N - start if N - start < BLOCK else BLOCK
     cdef Py_ssize_t k
     cdef unsigned char* o
     bilinear_block(p, uv + 2 * start, count, res)
+    # Table indices of all four channels in one vectorised loop (alpha's is computed and unused:
+    # cheaper than a stride-3 loop), then the table reads and byte stores.
+    for k in range(4 * count):
+        index[k] = encode_index(res[k], top)
     for k in range(count):
         o = img + 3 * <Py_ssize_t>pixel[start + k]
-        o[0] = encode(res[4 * k], table, top)
-        o[1] = encode(res[4 * k + 1], table, top)
-        o[2] = encode(res[4 * k + 2], table, top)
+        o[0] = table[index[4 * k]]
+        o[1] = table[index[4 * k + 1]]
+        o[2] = table[index[4 * k + 2]]
 
 
 @cython.boundscheck(False)
@@ -386,7 +426,7 @@ def sample_encode(const float[::1] packed, const long long[::1] level_offset, co
     Same filters as :func:`sample` (the same inline helpers); no colour buffer is written, which is
     what an unlit frame saves.  ``image`` is the flat ``(H * W, 3)`` uint8 frame.
     """
-    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
+    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0]
     cdef Pyramid p
     cdef float top = lut.shape[0] - 1
     if image.shape[1] != 3 or background.shape[0] != 3:
@@ -396,10 +436,10 @@ def sample_encode(const float[::1] packed, const long long[::1] level_offset, co
     cdef unsigned char* img = &image[0, 0]
     cdef const unsigned char* table = &lut[0]
     cdef const unsigned char* bg = &background[0]
-    for q in prange(P, nogil=True, num_threads=num_threads, schedule="static"):
-        img[3 * q] = bg[0]
-        img[3 * q + 1] = bg[1]
-        img[3 * q + 2] = bg[2]
+    with nogil:
+        if fill_items(img, P, bg, 3, num_threads) != 0:
+            with gil:
+                raise MemoryError("sample_encode: no memory for the background pattern")
     if N == 0:
         return
     if filter == TRILINEAR and (duv_dx.shape[0] != N or duv_dy.shape[0] != N):
@@ -429,7 +469,7 @@ def compose_scatter(const int[::1] pixel, const float[:, ::1] colour, const floa
                     float[:, ::1] image, int num_threads):
     """Fill ``image`` (flat ``(H * W, C)`` float32) with ``background`` (C floats), then
     ``image[pixel[n]] = colour[n]``: the linear frame, without NumPy's fancy-index scatter."""
-    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0], q
+    cdef Py_ssize_t N = pixel.shape[0], n, P = image.shape[0]
     cdef int C = colour.shape[1], c
     if image.shape[1] != C or background.shape[0] != C:
         raise ValueError("compose_scatter: image, colours and background have different channel counts")
@@ -439,9 +479,10 @@ def compose_scatter(const int[::1] pixel, const float[:, ::1] colour, const floa
     cdef const float* bg = &background[0]
     cdef const float* col
     cdef const int* pix
-    for q in prange(P, nogil=True, num_threads=num_threads, schedule="static"):
-        for c in range(C):
-            img[q * C + c] = bg[c]
+    with nogil:
+        if fill_items(<unsigned char*>img, P, <const unsigned char*>bg, C * sizeof(float), num_threads) != 0:
+            with gil:
+                raise MemoryError("compose_scatter: no memory for the background pattern")
     if N == 0:
         return
     col = &colour[0, 0]
