@@ -27,6 +27,13 @@ from libc.math cimport ceil, sqrtf, fabs
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
+cdef extern from *:
+    # Pointers the compiler may assume alias nothing else (Python builds with
+    # -fno-strict-aliasing, so a float* and an int* would otherwise be assumed to overlap and
+    # the span loop would not vectorise).
+    ctypedef float* float_restrict "float * __restrict__"
+    ctypedef int* int_restrict "int * __restrict__"
+
 import numpy as np
 
 # Guard band, in NDC units: geometry beyond |x|, |y| > GUARD * w is clipped away, so that screen
@@ -241,7 +248,13 @@ cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
     """Scan-convert rows [row_lo, row_hi) of one screen triangle into the z/id buffers."""
     cdef int y, x, xs, xe
     cdef double yc, xl, xr, xlong, xshort, z, zrow
+    cdef float zold
+    cdef bint nearer
     cdef Py_ssize_t base
+    cdef double za = st.za
+    cdef int source = st.source
+    cdef float_restrict zspan
+    cdef int_restrict tspan
     if row_lo < st.ystart:
         row_lo = st.ystart
     if row_hi > st.yend:
@@ -271,15 +284,24 @@ cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
             xe = width
         base = <Py_ssize_t>y * width
         zrow = st.zb * yc + st.zc
-        for x in range(xs, xe):
-            z = st.za * (x + 0.5) + zrow
-            if overdraw != NULL:
+        if overdraw != NULL:
+            for x in range(xs, xe):
                 overdraw[base + x] += 1
-            if z < 0.0:
-                z = 0.0
-            if z <= 1.0 and z < zbuf[base + x]:
-                zbuf[base + x] = <float>z
-                tid[base + x] = st.source
+        # The depth test as selects, not branches, so that the span loop vectorises (a masked
+        # blend of 8 pixels at a time instead of a mispredicted branch at every depth edge).
+        # The triangle's fields are read into locals: the id stores could alias them otherwise.
+        zspan = zbuf + base
+        tspan = tid + base
+        # Beyond the far plane (z > 1) becomes 3, which loses to every stored depth (all <= 2, the
+        # cleared value): one comparison, a form gcc vectorises (two combined ones it does not).
+        for x in range(xs, xe):
+            z = za * (x + 0.5) + zrow
+            z = z if z > 0.0 else 0.0
+            z = z if z <= 1.0 else 3.0
+            zold = zspan[x]
+            nearer = z < zold
+            zspan[x] = <float>z if nearer else zold
+            tspan[x] = source if nearer else tspan[x]
 
 
 cdef inline int min_int(int a, int b) noexcept nogil:
