@@ -482,6 +482,33 @@ cdef inline void lerp_unit_run(const double* attr, int i0, int i1, int i2, const
         out[3 * k + 2] = z * nn
 
 
+DEF RUN_BLOCK = 32
+
+
+cdef inline int run_end(const int* ids, int x, int width, int t) noexcept nogil:
+    """First index after ``x`` where ``ids`` differs from ``t`` (``width`` if none).
+
+    Whole blocks of ``RUN_BLOCK`` ids are compared at once (a fixed-length loop without an exit,
+    which gcc turns into a few vector operations; at 16 it unrolls it into scalar code first); a
+    pixel-by-pixel scan cost 20 % of interpolation.
+    """
+    cdef Py_ssize_t k
+    cdef int mismatch
+    cdef const int* block
+    x += 1
+    while x + RUN_BLOCK <= width:
+        block = ids + x
+        mismatch = 0
+        for k in range(RUN_BLOCK):
+            mismatch |= block[k] ^ t
+        if mismatch != 0:
+            break
+        x += RUN_BLOCK
+    while x < width and ids[x] == t:
+        x += 1
+    return x
+
+
 cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
                           const float* zbuf, int width, int height, const double* edge, const int* tris,
                           const Attributes* a, float* out_depth, double* scratch) noexcept nogil:
@@ -510,12 +537,10 @@ cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
     x = 0
     while x < width:
         t = row_tid[x]
-        if t < 0:
-            x += 1
+        x_end = run_end(row_tid, x, width, t)
+        if t < 0:  # uncovered pixels
+            x = x_end
             continue
-        x_end = x + 1
-        while x_end < width and row_tid[x_end] == t:
-            x_end += 1
         n = x_end - x
         for k in range(n):
             pixel[f + k] = <int>(row_base + x + k)
