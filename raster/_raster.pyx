@@ -23,7 +23,7 @@ a canonical order (upper endpoint first), bit-identically in both triangles that
 
 cimport cython
 from cython.parallel cimport prange, threadid
-from libc.math cimport ceil, sqrtf, fabs
+from libc.math cimport ceil, sqrt, sqrtf, fabs, isfinite
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
@@ -695,3 +695,138 @@ def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] t
                                 scratch + threadid() * 3 * <Py_ssize_t>width)
     finally:
         free(scratch)
+
+
+# -- vertex stage ---------------------------------------------------------------------------------
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def index_bounds(const int[:, ::1] indices):
+    """``(min, max)`` of a non-empty index array, in one pass."""
+    cdef Py_ssize_t i, j
+    cdef int lo = indices[0, 0], hi = indices[0, 0], v
+    with nogil:
+        for i in range(indices.shape[0]):
+            for j in range(indices.shape[1]):
+                v = indices[i, j]
+                lo = v if v < lo else lo
+                hi = v if v > hi else hi
+    return lo, hi
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def first_nonfinite(const double[:, ::1] values):
+    """Row of the first NaN or infinite entry of ``values``, or -1 when all are finite."""
+    cdef Py_ssize_t i, j, found = -1
+    with nogil:
+        for i in range(values.shape[0]):
+            for j in range(values.shape[1]):
+                if not isfinite(values[i, j]):
+                    found = i
+                    break
+            if found >= 0:
+                break
+    return found
+
+
+cdef Py_ssize_t vertex_loop(const double[:, ::1] positions, const double[:, ::1] normals,
+                            const double[:, ::1] tangents, const double[:, ::1] view_projection,
+                            const double[::1] eye, double[:, ::1] clip, double[:, ::1] normal,
+                            double[:, ::1] tangent, double[:, ::1] bitangent, double[:, ::1] view) noexcept nogil:
+    """The body of :func:`vertex_stage` (same return values)."""
+    cdef Py_ssize_t V = positions.shape[0], i
+    cdef int r, c
+    cdef double p[3]
+    cdef double d[3]
+    cdef double acc, nx, ny, nz, tx, ty, tz, bx, by, bz, s, length
+    cdef bint frame = normal.shape[0] == V or tangent.shape[0] == V or bitangent.shape[0] == V or view.shape[0] == V
+    cdef bint want_n = normal.shape[0] == V, want_t = tangent.shape[0] == V
+    cdef bint want_b = bitangent.shape[0] == V, want_view = view.shape[0] == V
+    for i in range(V):
+        p[0] = positions[i, 0]
+        p[1] = positions[i, 1]
+        p[2] = positions[i, 2]
+        for r in range(4):
+            acc = view_projection[r, 3]
+            for c in range(3):
+                acc = acc + view_projection[r, c] * p[c]
+            if not isfinite(acc):
+                return -2
+            clip[i, r] = acc
+        if not frame:
+            continue
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        length = sqrt(nx * nx + ny * ny + nz * nz)
+        length = 1.0 / (length if length > 1e-300 else 1e-300)
+        nx, ny, nz = nx * length, ny * length, nz * length
+        tx, ty, tz = tangents[i, 0], tangents[i, 1], tangents[i, 2]
+        s = tx * nx + ty * ny + tz * nz
+        tx, ty, tz = tx - nx * s, ty - ny * s, tz - nz * s
+        length = sqrt(tx * tx + ty * ty + tz * tz)
+        if not length >= 1e-12:
+            return i
+        tx, ty, tz = tx / length, ty / length, tz / length
+        s = tangents[i, 3]
+        bx, by, bz = s * (ny * tz - nz * ty), s * (nz * tx - nx * tz), s * (nx * ty - ny * tx)
+        if want_n:
+            normal[i, 0], normal[i, 1], normal[i, 2] = nx, ny, nz
+        if want_t:
+            tangent[i, 0], tangent[i, 1], tangent[i, 2] = tx, ty, tz
+        if want_b:
+            bitangent[i, 0], bitangent[i, 1], bitangent[i, 2] = bx, by, bz
+        if want_view:
+            d[0], d[1], d[2] = p[0] - eye[0], p[1] - eye[1], p[2] - eye[2]
+            view[i, 0] = d[0] * tx + d[1] * ty + d[2] * tz
+            view[i, 1] = d[0] * bx + d[1] * by + d[2] * bz
+            view[i, 2] = d[0] * nx + d[1] * ny + d[2] * nz
+    return -1
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def vertex_stage(const double[:, ::1] positions, const double[:, ::1] normals, const double[:, ::1] tangents,
+                 const double[:, ::1] view_projection, const double[::1] eye, double[:, ::1] clip,
+                 double[:, ::1] normal, double[:, ::1] tangent, double[:, ::1] bitangent, double[:, ::1] view):
+    """Per vertex: ``clip = view_projection @ (p, 1)`` (V, 4) and, for each output with V rows (an
+    empty one is skipped), the orthonormal tangent frame and the eye-to-vertex vector in it.
+
+    ``N = normalise(n)``, ``T = normalise(t - N (t . N))``, ``B = sign * (N x T)`` with ``(t, sign)``
+    a row of ``tangents`` (V, 4); ``view = ((p - eye) . T, (p - eye) . B, (p - eye) . N)``: linear
+    across a planar triangle with a constant frame, so its perspective-correct interpolation is
+    exact there.  Returns -1, or -2 when a clip coordinate is not finite, or the first vertex whose
+    tangent is parallel to its normal (no frame).  One pass in C: the NumPy version of this was a
+    few dozen small array calls, 0.2 to 0.4 ms of serial time a frame.
+    """
+    cdef Py_ssize_t status
+    if (positions.shape[1] != 3 or normals.shape[0] != positions.shape[0] or tangents.shape[0] != positions.shape[0]
+            or tangents.shape[1] != 4 or view_projection.shape[0] != 4 or view_projection.shape[1] != 4
+            or eye.shape[0] != 3 or clip.shape[0] != positions.shape[0] or clip.shape[1] != 4):
+        raise ValueError("vertex_stage: inconsistent array shapes")
+    with nogil:
+        status = vertex_loop(positions, normals, tangents, view_projection, eye, clip, normal, tangent, bitangent,
+                             view)
+    return status
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def edge_table(const double[:, ::1] clip, const int[:, ::1] tris, double[:, ::1] edge):
+    """Per triangle (T, 9): the adjugate of ``M = [[x0 x1 x2], [y0 y1 y2], [w0 w1 w2]]`` (clip space),
+    row-major; row ``i`` is ``column_j x column_k`` for ``(i, j, k)`` cyclic, so that
+    ``e_i = row_i . (ndc_x, ndc_y, 1)`` is proportional to the perspective-correct barycentric."""
+    cdef Py_ssize_t t, i
+    cdef int j, k
+    cdef double col[3][3]
+    with nogil:
+        for t in range(tris.shape[0]):
+            for i in range(3):
+                col[i][0] = clip[tris[t, i], 0]
+                col[i][1] = clip[tris[t, i], 1]
+                col[i][2] = clip[tris[t, i], 3]
+            for i in range(3):
+                j = (i + 1) % 3
+                k = (i + 2) % 3
+                edge[t, 3 * i] = col[j][1] * col[k][2] - col[j][2] * col[k][1]
+                edge[t, 3 * i + 1] = col[j][2] * col[k][0] - col[j][0] * col[k][2]
+                edge[t, 3 * i + 2] = col[j][0] * col[k][1] - col[j][1] * col[k][0]

@@ -17,7 +17,7 @@ def _vec3(value, name):
 
 
 class Camera:
-    """Perspective camera.
+    """Perspective camera (immutable: its matrices are computed once, at construction).
 
     Parameters
     ----------
@@ -54,20 +54,36 @@ class Camera:
         self.aspect = float(aspect)
         self.near = float(near)
         self.far = float(far)
+        # The matrices are computed once: rasterize reads them every frame, and a dozen small NumPy
+        # calls right after a multi-megabyte kernel (cold caches) cost ~0.4 ms of serial time.
+        view = look_at(self.eye, self.target, self.up)
+        projection = perspective(self.fov_y, self.aspect, self.near, self.far)
+        view_projection = projection @ view
+        for m in (view, projection, view_projection, self.eye, self.target, self.up):
+            m.flags.writeable = False
+        self._matrices = (view, projection, view_projection)
+        self._frozen = True
+
+    def __setattr__(self, name, value):
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"Camera is immutable (its matrices are precomputed); make a new one "
+                                 f"instead of setting {name!r}")
+        object.__setattr__(self, name, value)
 
     @property
     def view_matrix(self) -> np.ndarray:
-        """World to eye space (4x4)."""
-        return look_at(self.eye, self.target, self.up)
+        """World to eye space (4x4, read-only)."""
+        return self._matrices[0]
 
     @property
     def projection_matrix(self) -> np.ndarray:
-        """Eye to clip space (4x4, OpenGL convention)."""
-        return perspective(self.fov_y, self.aspect, self.near, self.far)
+        """Eye to clip space (4x4, OpenGL convention, read-only)."""
+        return self._matrices[1]
 
     @property
     def view_projection(self) -> np.ndarray:
-        return self.projection_matrix @ self.view_matrix
+        """World to clip space, ``projection_matrix @ view_matrix`` (4x4, read-only)."""
+        return self._matrices[2]
 
     def with_aspect(self, aspect: float) -> "Camera":
         return Camera(self.eye, self.target, self.up, self.fov_y, aspect, self.near, self.far)

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _raster
+
 __all__ = ["Mesh", "MeshError"]
 
 
@@ -58,16 +60,19 @@ class Mesh:
                                  ("uvs", self.uvs, 2), ("tangents", self.tangents, 4)):
             if arr.ndim != 2 or arr.shape[1] != cols or arr.shape[0] != V:
                 raise MeshError(f"mesh {n!r}: {field} must have shape ({max(V, 0)}, {cols}), got {arr.shape}")
-            bad = ~np.isfinite(arr)
-            if bad.any():
-                row = int(np.argwhere(bad)[0][0])
+            row = _raster.first_nonfinite(arr)  # one pass in C: this runs before every frame
+            if row >= 0:
                 raise MeshError(f"mesh {n!r}: {field} of vertex {row} is not finite ({arr[row].tolist()})")
         if idx.size == 0:
             idx = idx.reshape(0, 3)
-        if idx.ndim != 2 or idx.shape[1] != 3 or not np.issubdtype(idx.dtype, np.integer):
+        if idx.ndim != 2 or idx.shape[1] != 3 or idx.dtype.kind not in "iu":
             raise MeshError(f"mesh {n!r}: indices must be an integer (T, 3) array, got {idx.dtype} {idx.shape}")
-        if idx.size and (idx.min() < 0 or idx.max() >= V):
-            raise MeshError(f"mesh {n!r}: indices must lie in [0, {V - 1}], got [{idx.min()}, {idx.max()}]")
+        if idx.size:
+            # int32 (every validated mesh) takes one pass in C; other integer types NumPy's two.
+            lo, hi = (_raster.index_bounds(idx) if idx.dtype == np.int32 and idx.flags.c_contiguous
+                      else (idx.min(), idx.max()))
+            if lo < 0 or hi >= V:
+                raise MeshError(f"mesh {n!r}: indices must lie in [0, {V - 1}], got [{lo}, {hi}]")
         if V > 2**31 - 1 or idx.shape[0] > 2**31 - 1:
             raise MeshError(f"mesh {n!r}: too large ({V} vertices, {idx.shape[0]} triangles)")
         self.indices = np.ascontiguousarray(idx, dtype=np.int32)

@@ -1,8 +1,9 @@
 """``rasterize``: meshes and a camera in, a :class:`~raster.Fragments` buffer out.
 
-The vertex stage runs in NumPy (it is per vertex, cheap); clipping, scan conversion, the fragment
-list and interpolation run in the Cython kernels of :mod:`raster._raster`, without the GIL and in
-parallel.
+The vertex stage (clip positions, tangent frames, the per-triangle edge table) and clipping, scan
+conversion, the fragment list and interpolation all run in the Cython kernels of
+:mod:`raster._raster`, without the GIL, the per-pixel ones in parallel; Python only checks the
+inputs and allocates the outputs.
 """
 
 from __future__ import annotations
@@ -71,67 +72,44 @@ def _as_items(meshes):
     return items
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays (np.cross costs ~50 us a call in axis handling)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
-def _vertex_stage(items, camera):
-    """World-space vertex data, clip positions and per-triangle tables for all meshes at once."""
-    vp = camera.view_projection
-    pos, nrm, tan, bit, uvs, view, tris, tri_obj, tri_local = [], [], [], [], [], [], [], [], []
-    offset = 0
+def _vertex_stage(items, camera, need):
+    """All meshes' vertex data in one set of arrays, clip positions, and the per-vertex frame inputs
+    that the requested attributes read (``need``: a subset of uv, view, normal, tangent, bitangent,
+    position); per-triangle tables as well."""
+    meshes, tri_obj, tri_local = [], [], []
     for obj, (mesh, matrix) in enumerate(items):
         mesh.validate()  # arrays may have been edited since construction: NaN must never reach C
-        m = mesh if matrix is None else mesh.transformed(matrix)
-        n = m.normals / np.linalg.norm(m.normals, axis=1, keepdims=True).clip(1e-300)
-        t = m.tangents[:, :3] - n * np.sum(m.tangents[:, :3] * n, axis=1, keepdims=True)
-        tn = np.linalg.norm(t, axis=1, keepdims=True)
-        if (tn < 1e-12).any():
-            raise MeshError(f"mesh {m.name!r}: a tangent is parallel to its normal (vertex {int(np.argmin(tn))})")
-        t = t / tn
-        b = m.tangents[:, 3:4] * _cross(n, t)
-        # Eye-to-vertex vector in the vertex's tangent frame; linear across a planar triangle
-        # with a constant frame, so its perspective-correct interpolation is exact there.
-        d = m.positions - camera.eye
-        view.append(np.column_stack([np.sum(d * t, 1), np.sum(d * b, 1), np.sum(d * n, 1)]))
-        pos.append(m.positions)
-        nrm.append(n)
-        tan.append(t)
-        bit.append(b)
-        uvs.append(m.uvs)
-        tris.append(m.indices + offset)
-        tri_obj.append(np.full(m.triangle_count, obj, dtype=np.int32))
-        tri_local.append(np.arange(m.triangle_count, dtype=np.int32))
-        offset += m.vertex_count
-    cat = lambda arrays, cols: np.ascontiguousarray(np.concatenate(arrays) if arrays else np.zeros((0, cols)))  # noqa: E731
-    positions = cat(pos, 3)
-    clip = np.ascontiguousarray(np.column_stack([positions, np.ones(len(positions))]) @ vp.T)
-    tris = np.ascontiguousarray(np.concatenate(tris) if tris else np.zeros((0, 3)), dtype=np.int32)
-    if not np.isfinite(clip).all():
+        meshes.append(mesh if matrix is None else mesh.transformed(matrix))
+        tri_obj.append(np.full(mesh.triangle_count, obj, dtype=np.int32))
+        tri_local.append(np.arange(mesh.triangle_count, dtype=np.int32))
+    if len(meshes) == 1:  # the common case: no copies
+        m = meshes[0]
+        positions, normals, tangents, uvs, tris = m.positions, m.normals, m.tangents, m.uvs, m.indices
+    else:
+        offsets = np.cumsum([0] + [m.vertex_count for m in meshes[:-1]])
+        cat = lambda name, cols: (np.concatenate([getattr(m, name) for m in meshes]) if meshes  # noqa: E731
+                                  else np.zeros((0, cols)))
+        positions, normals, tangents, uvs = cat("positions", 3), cat("normals", 3), cat("tangents", 4), cat("uvs", 2)
+        tris = np.ascontiguousarray(np.concatenate([m.indices + o for m, o in zip(meshes, offsets)]) if meshes
+                                    else np.zeros((0, 3)), dtype=np.int32)
+    V = positions.shape[0]
+    clip = np.empty((V, 4))
+    frame = {k: np.empty((V, 3)) if k in need else np.zeros((0, 3)) for k in ("normal", "tangent", "bitangent", "view")}
+    status = _raster.vertex_stage(positions, normals, tangents, camera.view_projection, camera.eye, clip,
+                                  frame["normal"], frame["tangent"], frame["bitangent"], frame["view"])
+    if status == -2:
         raise ValueError("rasterize: the camera transform produced non-finite clip coordinates")
+    if status >= 0:
+        owner = int(np.searchsorted(np.cumsum([m.vertex_count for m in meshes]), status, side="right"))
+        raise MeshError(f"mesh {meshes[owner].name!r}: a tangent is parallel to its normal "
+                        f"(vertex {status - sum(m.vertex_count for m in meshes[:owner])})")
+    edge = np.empty((tris.shape[0], 9))
+    _raster.edge_table(clip, tris, edge)
     return {
-        "position": positions, "normal": cat(nrm, 3), "tangent": cat(tan, 3), "bitangent": cat(bit, 3),
-        "uv": cat(uvs, 2), "view": cat(view, 3), "clip": clip, "tris": tris,
-        "tri_object": np.ascontiguousarray(np.concatenate(tri_obj) if tri_obj else np.zeros(0), dtype=np.int32),
-        "tri_local": np.ascontiguousarray(np.concatenate(tri_local) if tri_local else np.zeros(0), dtype=np.int32),
+        "position": positions, "uv": uvs, "clip": clip, "tris": tris, "edge": edge, **frame,
+        "tri_object": np.concatenate(tri_obj) if len(tri_obj) > 1 else (tri_obj[0] if tri_obj else np.zeros(0, np.int32)),
+        "tri_local": np.concatenate(tri_local) if len(tri_local) > 1 else (tri_local[0] if tri_local else np.zeros(0, np.int32)),
     }
-
-
-def _edge_table(clip, tris):
-    """Per triangle, the adjugate of [[x0 x1 x2], [y0 y1 y2], [w0 w1 w2]] (clip space), row-major."""
-    c = clip[tris]  # (T, 3 vertices, 4)
-    x, y, w = c[..., 0], c[..., 1], c[..., 3]
-    # Rows of adj(M) for M with columns (x_i, y_i, w_i): row i = cross(column j, column k).
-    cols = np.stack([x, y, w], axis=-1)  # (T, 3, 3): cols[:, i] = (x_i, y_i, w_i)
-    r0 = _cross(cols[:, 1], cols[:, 2])
-    r1 = _cross(cols[:, 2], cols[:, 0])
-    r2 = _cross(cols[:, 0], cols[:, 1])
-    return np.ascontiguousarray(np.concatenate([r0, r1, r2], axis=1))
 
 
 def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",), cull_backfaces: bool = False,
@@ -165,7 +143,14 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
             raise ValueError(f"rasterize: unknown attribute {a!r}; known: {', '.join(ATTRIBUTES)}")
     threads = resolve_threads(num_threads)
     items = _as_items(meshes)
-    vs = _vertex_stage(items, camera)
+    want = set(attributes)
+    # Vertex inputs the requested outputs read.
+    need = {k for k in ("uv", "view", "normal", "position") if k in want}
+    if "uv_derivatives" in want:
+        need.add("uv")
+    if "frame" in want:
+        need |= {"normal", "tangent", "bitangent"}
+    vs = _vertex_stage(items, camera, need)
 
     zbuf, tid = _visibility_buffers(width * height)
     if counters is not None:
@@ -181,7 +166,6 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
     n = int(row_start[-1])
     pixel = np.empty(n, dtype=np.int32)
 
-    want = set(attributes)
     out = {
         "uv": np.empty((n, 2), np.float32) if "uv" in want else None,
         "duv_dx": np.empty((n, 2), np.float32) if "uv_derivatives" in want else None,
@@ -195,16 +179,9 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         "triangle_id": np.empty(n, np.int32) if "triangle_id" in want else None,
     }
     depth = np.empty(n, np.float32)
-    # Vertex inputs the requested outputs read.
-    need = {k for k in ("uv", "view", "normal", "tangent", "position") if out[k] is not None}
-    if out["duv_dx"] is not None:
-        need.add("uv")
-    if out["tangent"] is not None:
-        need.add("bitangent")
-    edge = _edge_table(vs["clip"], vs["tris"]) if vs["tris"].shape[0] else np.zeros((0, 9))
     flat = lambda a, dtype: np.zeros(0, dtype) if a is None else a.reshape(-1)  # noqa: E731
     _raster.interpolate(
-        pixel, row_start, tid, zbuf, width, height, edge.reshape(-1), vs["tris"].reshape(-1),
+        pixel, row_start, tid, zbuf, width, height, vs["edge"].reshape(-1), vs["tris"].reshape(-1),
         vs["tri_object"], vs["tri_local"],
         *(vs[k].reshape(-1) if (k in need) else np.zeros(0) for k in ("uv", "view", "normal", "tangent", "bitangent", "position")),
         depth, *(flat(out[k], np.float32) for k in ("uv", "duv_dx", "duv_dy", "view", "normal", "tangent", "bitangent", "position")),

@@ -109,3 +109,17 @@ def test09_builders_reject_bad_parameters():
         Mesh.uv_sphere(segments=2)
     with pytest.raises(MeshError, match="singular"):
         Mesh.plane().transformed(np.zeros((4, 4)))
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.int64, np.uint16])
+def test10_out_of_range_indices_are_named_for_any_integer_type(dtype):
+    plane = Mesh.plane()
+    idx = plane.indices.astype(dtype)
+    idx[1, 2] = 4  # the plane has vertices 0..3
+    with pytest.raises(MeshError, match=r"mesh 'plane': indices must lie in \[0, 3\], got \[0, 4\]"):
+        Mesh(plane.positions, plane.normals, plane.uvs, plane.tangents, idx, name="plane")
+    plane.indices[0, 0] = -1  # edited in place after construction: caught before the next frame
+    with pytest.raises(MeshError, match=r"got \[-1, 3\]"):
+        plane.validate()
+    with pytest.raises(MeshError, match="integer"):
+        Mesh(plane.positions, plane.normals, plane.uvs, plane.tangents, plane.indices.astype(np.float64))

@@ -323,3 +323,28 @@ def test18_huge_scene_coordinates_stay_finite():
                                                    aspect=W / H), W, H, attributes=("view",))
     assert np.array_equal(small.pixel, fr.pixel)
     assert np.abs(small.view - fr.view).max() < 1e-5
+
+
+def test19_camera_matrices_are_computed_once_and_frozen():
+    cam = Camera(eye=(1.0, -2.0, 3.0), target=(0.0, 0.5, 0.0), up=(0.0, 0.0, 1.0), fov_y=40.0, aspect=1.5)
+    # The cached product is the product of the cached factors, and look-at maps the eye to the origin.
+    np.testing.assert_allclose(cam.view_projection, cam.projection_matrix @ cam.view_matrix, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(cam.view_matrix @ np.array([1.0, -2.0, 3.0, 1.0]), [0, 0, 0, 1], atol=1e-12)
+    with pytest.raises(AttributeError, match="immutable"):
+        cam.eye = np.zeros(3)
+    with pytest.raises(ValueError):
+        cam.view_projection[0, 0] = 2.0  # read-only: a frame can never see a half-edited camera
+
+
+def test20_a_tangent_parallel_to_its_normal_is_named_only_when_the_frame_is_needed():
+    good = Mesh.plane(size=1.0)
+    bad = Mesh.plane(size=1.0, name="bent")
+    bad.tangents[2, :3] = bad.normals[2] * 2.0  # no tangent plane left at vertex 2
+    cam = Camera(eye=(0.0, 0.0, 2.0), target=(0.0, 0.0, 0.0), fov_y=60.0, aspect=1.0)
+    # The second mesh's vertex is reported by its own index, under its own name.
+    with pytest.raises(raster.MeshError, match=r"mesh 'bent': a tangent is parallel to its normal \(vertex 2\)"):
+        rasterize([good, bad], cam, 16, 16, attributes=("uv", "view"))
+    # uv alone needs no frame: that stage is not run, and the image is what the good plane gives.
+    both = rasterize([bad], cam, 16, 16, attributes=("uv",))
+    ref = rasterize([good], cam, 16, 16, attributes=("uv",))
+    np.testing.assert_array_equal(both.uv, ref.uv)
