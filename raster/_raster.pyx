@@ -574,8 +574,9 @@ cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
             B0[k] = e0 * inv if s > 0.0 else 1.0 / 3.0
             B1[k] = e1 * inv if s > 0.0 else 1.0 / 3.0
             B2[k] = e2 * inv if s > 0.0 else 1.0 / 3.0
-        for k in range(n):
-            out_depth[f + k] = row_z[x + k]
+        if out_depth != NULL:
+            for k in range(n):
+                out_depth[f + k] = row_z[x + k]
         if a.out_uv != NULL or a.out_duv_dx != NULL:
             u0 = a.uv[2 * i0]
             u1 = a.uv[2 * i1]
@@ -682,6 +683,7 @@ def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] t
     a.out_position = fptr(out_position)
     a.out_object = &out_object[0] if out_object.shape[0] > 0 else NULL
     a.out_triangle = &out_triangle[0] if out_triangle.shape[0] > 0 else NULL
+    cdef float* depth_ptr = fptr(out_depth)
     # Per-thread scratch for the barycentrics of one row (3 x width doubles each).
     cdef int threads = num_threads if num_threads > 0 else 1
     cdef double* scratch = <double*>malloc(threads * 3 * <size_t>width * sizeof(double))
@@ -691,7 +693,7 @@ def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] t
         for y in prange(height, nogil=True, num_threads=threads, schedule="dynamic", chunksize=8):
             if row_start[y + 1] > row_start[y]:
                 interpolate_row(y, row_start[y], &pixel[0], &tid[0], &zbuf[0], width, height,
-                                &edge[0], &tris[0], &a, &out_depth[0],
+                                &edge[0], &tris[0], &a, depth_ptr,
                                 scratch + threadid() * 3 * <Py_ssize_t>width)
     finally:
         free(scratch)

@@ -12,6 +12,7 @@ field               shape         dtype    meaning, units
 ==================  ============  =======  =====================================================
 ``pixel``           (N,)          int32    linear pixel index ``y * width + x`` (row 0 = top)
 ``depth``           (N,)          float32  window depth in [0, 1] (0 = near plane, 1 = far plane)
+                                           (``"depth"``)
 ``uv``              (N, 2)        float32  texture coordinates (``"uv"``), perspective-correct
 ``duv_dx``          (N, 2)        float32  d(uv)/d(pixel x) (``"uv_derivatives"``), analytic
 ``duv_dy``          (N, 2)        float32  d(uv)/d(pixel y) (``"uv_derivatives"``), analytic
@@ -36,6 +37,7 @@ __all__ = ["Fragments", "ATTRIBUTES"]
 
 #: Attribute groups a caller may ask ``rasterize`` for, and the fields each one fills.
 ATTRIBUTES = {
+    "depth": ("depth",),
     "uv": ("uv",),
     "uv_derivatives": ("duv_dx", "duv_dy"),
     "view": ("view",),
@@ -54,7 +56,7 @@ class Fragments:
     width: int
     height: int
     pixel: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray | None = None
     uv: np.ndarray | None = None
     duv_dx: np.ndarray | None = None
     duv_dy: np.ndarray | None = None

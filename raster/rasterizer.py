@@ -125,8 +125,9 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
     width, height : int
         Frame size in pixels.
     attributes : iterable of str
-        Which attribute groups to interpolate (see :data:`raster.ATTRIBUTES`); ``pixel`` and
-        ``depth`` are always filled.  Nothing else is computed or allocated.
+        Which attribute groups to interpolate (see :data:`raster.ATTRIBUTES`); ``pixel`` is always
+        filled.  Nothing else is computed or allocated (even ``depth`` is a choice: writing it is a
+        tenth of a frame's memory traffic).
     cull_backfaces : bool
         Drop triangles that face away from the camera.
     counters : Counters, optional
@@ -178,13 +179,13 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         "object_id": np.empty(n, np.int32) if "object_id" in want else None,
         "triangle_id": np.empty(n, np.int32) if "triangle_id" in want else None,
     }
-    depth = np.empty(n, np.float32)
+    depth = np.empty(n, np.float32) if "depth" in want else None
     flat = lambda a, dtype: np.zeros(0, dtype) if a is None else a.reshape(-1)  # noqa: E731
     _raster.interpolate(
         pixel, row_start, tid, zbuf, width, height, vs["edge"].reshape(-1), vs["tris"].reshape(-1),
         vs["tri_object"], vs["tri_local"],
         *(vs[k].reshape(-1) if (k in need) else np.zeros(0) for k in ("uv", "view", "normal", "tangent", "bitangent", "position")),
-        depth, *(flat(out[k], np.float32) for k in ("uv", "duv_dx", "duv_dy", "view", "normal", "tangent", "bitangent", "position")),
+        flat(depth, np.float32), *(flat(out[k], np.float32) for k in ("uv", "duv_dx", "duv_dy", "view", "normal", "tangent", "bitangent", "position")),
         flat(out["object_id"], np.int32), flat(out["triangle_id"], np.int32), threads,
     )
     if counters is not None:

@@ -180,7 +180,7 @@ def test08_near_plane_crossing_matches_ray_cast():
     coverage equals the ray cast, and nothing is NaN or infinite."""
     cam = Camera(eye=(0, 0, 0.3), target=(0, 3, 0.0), up=(0, 0, 1), fov_y=70, aspect=W / H, near=0.05, far=50)
     floor = Mesh.plane(size=40.0, tiles=10)
-    fr = rasterize(floor, cam, W, H, attributes=("uv", "view", "position"))
+    fr = rasterize(floor, cam, W, H, attributes=("uv", "view", "position", "depth"))
     inside, uv, p, d = plane_hits(cam, W, H, size=40.0)
     # Beyond the far plane nothing is drawn: restrict the analytic footprint likewise.
     fwd = (cam.target - cam.eye) / np.linalg.norm(cam.target - cam.eye)
@@ -260,7 +260,7 @@ def test13_one_and_two_threads_give_identical_fragments():
     cam = Camera(eye=(1.5, -2.0, 1.4), target=(0, 0, 0.2), up=(0, 0, 1), fov_y=50, aspect=W / H)
     scene = [Mesh.plane(size=3.0, tiles=3, subdivisions=8), (Mesh.uv_sphere(0.5, 24, 12), raster.transform.translate(0, 0, 0.4)),
              (Mesh.cube(0.6), raster.transform.compose(raster.transform.translate(0.8, 0.5, 0.3), raster.transform.rotate("z", 30)))]
-    attrs = ("uv", "uv_derivatives", "view", "frame", "position", "object_id", "triangle_id")
+    attrs = ("depth", "uv", "uv_derivatives", "view", "frame", "position", "object_id", "triangle_id")
     results = []
     for threads in (1, 2):
         c = Counters(W, H)
