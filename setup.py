@@ -78,6 +78,7 @@ def _extensions():
                 module,
                 [pyx],
                 include_dirs=[numpy.get_include(), HERE],
+                depends=sorted(glob.glob(os.path.join(os.path.dirname(pyx), "*.h"))),  # rebuild on header edits
                 define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
                 extra_compile_args=compile_args,
                 extra_link_args=link_args,
