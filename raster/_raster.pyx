@@ -332,13 +332,15 @@ cdef void count_rows(const int* tid, int width, int row_lo, int row_hi, long lon
 @cython.boundscheck(False)
 @cython.wraparound(False)
 def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back, int width, int height,
-               float[::1] zbuf, int[::1] tid, long long[::1] overdraw, long long[::1] row_count, int num_threads):
+               float[::1] zbuf, int[::1] tid, long long[::1] overdraw, long long[::1] row_start, int num_threads):
     """Fill ``zbuf`` (window depth) and ``tid`` (nearest triangle, -1 = none); both are cleared here,
     band by band, just before the band is drawn (while its rows are in cache).
 
     ``clip`` (V, 4) clip-space vertices; ``tris`` (T, 3) vertex indices; ``overdraw`` (H*W) counts
     every fragment scan-converted at a pixel when it has H*W entries (pass an empty array to skip);
-    ``row_count`` (H, zeroed) receives the number of covered pixels of each row.  Returns the number
+    ``row_start`` (H + 1, zeroed) receives where each row's fragments start in the fragment list
+    (``row_start[H]`` = their number): each band counts its rows' covered pixels while they are in
+    cache, and one serial prefix sum follows.  Returns the number
     of screen triangles drawn.
     """
     cdef Py_ssize_t T = tris.shape[0]
@@ -346,8 +348,8 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
     cdef int nbins = (height + ROWS_PER_BIN - 1) // ROWS_PER_BIN
     cdef int b, k, total, b0, b1, setup_threads
     cdef long long* overdraw_ptr = &overdraw[0] if overdraw.shape[0] > 0 else NULL
-    if row_count.shape[0] != height:
-        raise ValueError("visibility: row_count must have one entry per row")
+    if row_start.shape[0] != height + 1:
+        raise ValueError("visibility: row_start must have height + 1 entries")
     if T == 0:
         clear_rows(&zbuf[0], &tid[0], width, 0, height)
         return 0
@@ -420,9 +422,11 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
                 for k in range(bin_start[b], bin_start[b + 1]):
                     fill_rows(&screen[bin_items[k]], b * ROWS_PER_BIN, (b + 1) * ROWS_PER_BIN, width,
                               &zbuf[0], &tid[0], overdraw_ptr)
-                count_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height), &row_count[0])
+                count_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height), &row_start[1])
             else:
                 clear_rows(&zbuf[0], &tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
+        for b in range(height):
+            row_start[b + 1] += row_start[b]
         return total
     finally:
         free(counts); free(offsets); free(screen)
@@ -671,8 +675,11 @@ def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] t
     a.tangent = &tangent[0] if tangent.shape[0] > 0 else NULL
     a.bitangent = &bitangent[0] if bitangent.shape[0] > 0 else NULL
     a.position = &position[0] if position.shape[0] > 0 else NULL
-    a.tri_object = &tri_object[0]
-    a.tri_local = &tri_local[0]
+    if ((out_object.shape[0] > 0 and 9 * tri_object.shape[0] != edge.shape[0])
+            or (out_triangle.shape[0] > 0 and 9 * tri_local.shape[0] != edge.shape[0])):
+        raise ValueError("interpolate: object or triangle ids asked for without one per triangle")
+    a.tri_object = &tri_object[0] if tri_object.shape[0] > 0 else NULL
+    a.tri_local = &tri_local[0] if tri_local.shape[0] > 0 else NULL
     a.out_uv = fptr(out_uv)
     a.out_duv_dx = fptr(out_duv_dx)
     a.out_duv_dy = fptr(out_duv_dy)

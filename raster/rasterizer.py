@@ -75,13 +75,15 @@ def _as_items(meshes):
 def _vertex_stage(items, camera, need):
     """All meshes' vertex data in one set of arrays, clip positions, and the per-vertex frame inputs
     that the requested attributes read (``need``: a subset of uv, view, normal, tangent, bitangent,
-    position); per-triangle tables as well."""
+    position, object_id, triangle_id); per-triangle tables as well (the id tables only when read)."""
     meshes, tri_obj, tri_local = [], [], []
     for obj, (mesh, matrix) in enumerate(items):
         mesh.validate()  # arrays may have been edited since construction: NaN must never reach C
         meshes.append(mesh if matrix is None else mesh.transformed(matrix))
-        tri_obj.append(np.full(mesh.triangle_count, obj, dtype=np.int32))
-        tri_local.append(np.arange(mesh.triangle_count, dtype=np.int32))
+        if "object_id" in need:
+            tri_obj.append(np.full(mesh.triangle_count, obj, dtype=np.int32))
+        if "triangle_id" in need:
+            tri_local.append(np.arange(mesh.triangle_count, dtype=np.int32))
     if len(meshes) == 1:  # the common case: no copies
         m = meshes[0]
         positions, normals, tangents, uvs, tris = m.positions, m.normals, m.tangents, m.uvs, m.indices
@@ -146,7 +148,7 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
     items = _as_items(meshes)
     want = set(attributes)
     # Vertex inputs the requested outputs read.
-    need = {k for k in ("uv", "view", "normal", "position") if k in want}
+    need = {k for k in ("uv", "view", "normal", "position", "object_id", "triangle_id") if k in want}
     if "uv_derivatives" in want:
         need.add("uv")
     if "frame" in want:
@@ -160,10 +162,9 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         overdraw = counters.array(FRAGMENTS).reshape(-1)
     else:
         overdraw = np.zeros(0, dtype=np.int64)
-    row_start = np.zeros(height + 1, dtype=np.int64)
+    row_start = np.zeros(height + 1, dtype=np.int64)  # where each row's fragments start
     _raster.visibility(vs["clip"], vs["tris"], bool(cull_backfaces), width, height, zbuf, tid, overdraw,
-                       row_start[1:], threads)
-    np.cumsum(row_start, out=row_start)  # row counts -> where each row's fragments start
+                       row_start, threads)
     n = int(row_start[-1])
     pixel = np.empty(n, dtype=np.int32)
 

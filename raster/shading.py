@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from . import _texture
@@ -122,5 +124,14 @@ def albedo_to_srgb8(fragments: Fragments, albedo: Texture, filter: str = "biline
 
 
 def _background8(background) -> np.ndarray:
-    bg = _colour3(background, "background").clip(0.0, 1.0)
-    return SRGB8_LUT[np.round(bg * (len(SRGB8_LUT) - 1)).astype(np.intp)]
+    """The background's three sRGB bytes, encoded as the kernels encode (``SRGB8_LUT``)."""
+    # Three Python floats, not NumPy calls: this runs on every frame, between kernels, where each
+    # NumPy call costs tens of microseconds with cold caches.
+    try:
+        channels = [float(c) for c in background]
+    except (TypeError, ValueError):
+        channels = []
+    if len(channels) != 3 or not all(math.isfinite(c) and c >= 0.0 for c in channels):
+        raise ValueError(f"background must be 3 finite non-negative numbers, got {background!r}")
+    top = len(SRGB8_LUT) - 1
+    return SRGB8_LUT[[int(min(c, 1.0) * top + 0.5) for c in channels]]

@@ -155,3 +155,23 @@ def test12_unlit_one_pass_equals_shade_then_encode(filter):
     one_pass = raster.albedo_to_srgb8(fr, tex, filter=filter, background=(0.1, 0.2, 0.3))
     assert np.array_equal(one_pass, two_pass)
     assert (one_pass[0, 0] == raster.to_srgb8(fr, np.zeros((fr.count, 3), np.float32), (0.1, 0.2, 0.3))[0, 0]).all()
+
+
+@pytest.mark.parametrize("background", [(0.1, 0.2), (0.1, -0.2, 0.3), (np.nan, 0, 0), "red", 3.0])
+def test13_a_bad_background_is_named(background):
+    import raster
+
+    cam = raster.Camera(eye=(0, 0, 2), target=(0, 0, 0), fov_y=60, aspect=1.0)
+    fr = raster.rasterize(raster.Mesh.plane(), cam, 8, 8)
+    with pytest.raises(ValueError, match=r"background must be 3 finite non-negative numbers, got "):
+        raster.albedo_to_srgb8(fr, Texture(np.ones((2, 2, 3))), background=background)
+
+
+def test14_background_bytes_are_the_kernels_encoding():
+    import raster
+
+    cam = raster.Camera(eye=(0, 0, 2), target=(0, 0, 0), fov_y=10, aspect=1.0)
+    fr = raster.rasterize(raster.Mesh.plane(size=0.1), cam, 8, 8)  # covers the centre only
+    image = raster.albedo_to_srgb8(fr, Texture(np.ones((2, 2, 3))), background=(0.0, 0.5, 7.0))
+    # linear 0.5 is sRGB 0.7354 -> byte 188; anything above 1 saturates.
+    assert image[0, 0].tolist() == [0, round(linear_to_srgb(0.5) * 255), 255] == [0, 188, 255]
