@@ -248,7 +248,8 @@ cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
     """Scan-convert rows [row_lo, row_hi) of one screen triangle into the z/id buffers."""
     cdef int y, x, xs, xe
     cdef double yc, xl, xr, xlong, xshort, z, zrow
-    cdef float zold
+    cdef float zold, zcmp
+    cdef int told
     cdef bint nearer
     cdef Py_ssize_t base
     cdef double za = st.za
@@ -292,28 +293,30 @@ cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
         # The triangle's fields are read into locals: the id stores could alias them otherwise.
         zspan = zbuf + base
         tspan = tid + base
-        # Beyond the far plane (z > 1) becomes 3, which loses to every stored depth (all <= 2, the
-        # cleared value): one comparison, a form gcc vectorises (two combined ones it does not).
+        # A pixel without a triangle (id -1) holds a stale depth from an earlier frame: compare with
+        # 2 there instead (beyond the far plane), so that the z-buffer never needs clearing.  Beyond
+        # the far plane (z > 1) becomes 3, which loses to both: one comparison of selected values,
+        # a form gcc vectorises (two combined comparisons it does not).
         for x in range(xs, xe):
             z = za * (x + 0.5) + zrow
             z = z if z > 0.0 else 0.0
             z = z if z <= 1.0 else 3.0
+            told = tspan[x]
             zold = zspan[x]
-            nearer = z < zold
+            zcmp = zold if told >= 0 else 2.0
+            nearer = z < zcmp
             zspan[x] = <float>z if nearer else zold
-            tspan[x] = source if nearer else tspan[x]
+            tspan[x] = source if nearer else told
 
 
 cdef inline int min_int(int a, int b) noexcept nogil:
     return a if a < b else b
 
 
-cdef void clear_rows(float* zbuf, int* tid, int width, int row_lo, int row_hi) noexcept nogil:
-    """Rows [row_lo, row_hi): depth beyond the far plane (every fragment in [0, 1] passes), no triangle."""
-    cdef Py_ssize_t q
-    for q in range(<Py_ssize_t>row_lo * width, <Py_ssize_t>row_hi * width):
-        zbuf[q] = 2.0
-        tid[q] = -1
+cdef void clear_rows(int* tid, int width, int row_lo, int row_hi) noexcept nogil:
+    """Rows [row_lo, row_hi): no triangle.  The z-buffer is not cleared: the depth test ignores the
+    depth of a pixel without a triangle (half the clearing traffic saved)."""
+    memset(tid + <Py_ssize_t>row_lo * width, 0xFF, <size_t>(row_hi - row_lo) * width * sizeof(int))  # -1
 
 
 cdef void count_rows(const int* tid, int width, int row_lo, int row_hi, long long* row_count) noexcept nogil:
@@ -333,8 +336,9 @@ cdef void count_rows(const int* tid, int width, int row_lo, int row_hi, long lon
 @cython.wraparound(False)
 def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back, int width, int height,
                float[::1] zbuf, int[::1] tid, long long[::1] overdraw, long long[::1] row_start, int num_threads):
-    """Fill ``zbuf`` (window depth) and ``tid`` (nearest triangle, -1 = none); both are cleared here,
-    band by band, just before the band is drawn (while its rows are in cache).
+    """Fill ``tid`` (nearest triangle, -1 = none) and, where it is not -1, ``zbuf`` (its window
+    depth; elsewhere ``zbuf`` holds garbage).  ``tid`` is cleared here, band by band, just before
+    the band is drawn (while its rows are in cache); ``zbuf`` needs no clearing.
 
     ``clip`` (V, 4) clip-space vertices; ``tris`` (T, 3) vertex indices; ``overdraw`` (H*W) counts
     every fragment scan-converted at a pixel when it has H*W entries (pass an empty array to skip);
@@ -351,7 +355,7 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
     if row_start.shape[0] != height + 1:
         raise ValueError("visibility: row_start must have height + 1 entries")
     if T == 0:
-        clear_rows(&zbuf[0], &tid[0], width, 0, height)
+        clear_rows(&tid[0], width, 0, height)
         return 0
     cdef int* counts = <int*>malloc(T * sizeof(int))
     cdef int* offsets = <int*>malloc((T + 1) * sizeof(int))
@@ -376,7 +380,7 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
             offsets[t + 1] = offsets[t] + counts[t]
         total = offsets[T]
         if total == 0:
-            clear_rows(&zbuf[0], &tid[0], width, 0, height)
+            clear_rows(&tid[0], width, 0, height)
             return 0
         screen = <ScreenTri*>malloc(total * sizeof(ScreenTri))
         if screen == NULL:
@@ -418,13 +422,13 @@ def visibility(const double[:, ::1] clip, const int[:, ::1] tris, bint cull_back
         # list's offsets.
         for b in prange(nbins, nogil=True, num_threads=num_threads, schedule="dynamic"):
             if bin_start[b + 1] > bin_start[b]:
-                clear_rows(&zbuf[0], &tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
+                clear_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
                 for k in range(bin_start[b], bin_start[b + 1]):
                     fill_rows(&screen[bin_items[k]], b * ROWS_PER_BIN, (b + 1) * ROWS_PER_BIN, width,
                               &zbuf[0], &tid[0], overdraw_ptr)
                 count_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height), &row_start[1])
             else:
-                clear_rows(&zbuf[0], &tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
+                clear_rows(&tid[0], width, b * ROWS_PER_BIN, min_int((b + 1) * ROWS_PER_BIN, height))
         for b in range(height):
             row_start[b + 1] += row_start[b]
         return total

@@ -348,3 +348,23 @@ def test20_a_tangent_parallel_to_its_normal_is_named_only_when_the_frame_is_need
     both = rasterize([bad], cam, 16, 16, attributes=("uv",))
     ref = rasterize([good], cam, 16, 16, attributes=("uv",))
     np.testing.assert_array_equal(both.uv, ref.uv)
+
+
+def test21_the_uncleared_z_buffer_never_leaks_between_frames():
+    """The z-buffer is not cleared between frames (a pixel without a triangle ignores its depth):
+    a far surface drawn after a near one, or over NaN garbage, is drawn exactly as on its own."""
+    from raster import rasterizer
+
+    cam = Camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0), fov_y=60.0, aspect=W / H, near=0.1, far=10.0)
+    far_plane = Mesh.plane(size=3.0)  # depth ~0.97 in the window
+    near_plane = (Mesh.plane(size=3.0), raster.transform.translate(0.0, 0.0, 2.8))  # depth ~0.0
+    reference = rasterize(far_plane, cam, W, H, attributes=("uv", "depth"))
+    assert reference.count > 0 and reference.depth.min() > 0.9
+    rasterize(near_plane, cam, W, H, attributes=("uv", "depth"))  # leaves small depths behind
+    again = rasterize(far_plane, cam, W, H, attributes=("uv", "depth"))
+    zbuf, _ = rasterizer._visibility_buffers(W * H)
+    zbuf[:] = np.nan
+    over_nan = rasterize(far_plane, cam, W, H, attributes=("uv", "depth"))
+    for result in (again, over_nan):
+        for field in ("pixel", "uv", "depth"):
+            assert np.array_equal(getattr(result, field), getattr(reference, field)), field
