@@ -63,7 +63,7 @@ def test_thread_scaling(benchmark, bench_scene):
 
     mesh, camera, albedo = bench_scene
     benchmark.group = "raster/bench-view"
-    rounds = 30 if benchmark.enabled else 1
+    rounds = 50 if benchmark.enabled else 1
 
     def pairs():
         times = {1: [], 2: []}
