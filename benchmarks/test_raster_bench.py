@@ -55,28 +55,43 @@ def test_raster_stage_alone(benchmark, bench_scene):
 
 
 def test_thread_scaling(benchmark, bench_scene):
-    """1- and 2-thread frames measured alternately, so both see the same machine: the ratio of their
-    medians is the 1 -> 2 thread speed-up of one run (target >= 1.7x)."""
+    """1- and 2-thread frames measured in alternating blocks, so both see the same machine: the ratio
+    of their medians is the 1 -> 2 thread speed-up of one run (target >= 1.7x).
+
+    Each block renders ``BLOCK`` frames with one thread count and drops the first: a frame right
+    after a switch pays for waking the second core and refilling its caches, which a renderer that
+    keeps its thread count never does.  The dropped frames are reported too (``switch_ms``).
+    """
     import time
 
     import numpy as np
 
     mesh, camera, albedo = bench_scene
     benchmark.group = "raster/bench-view"
-    rounds = 50 if benchmark.enabled else 1
+    blocks, block = (12, 6) if benchmark.enabled else (1, 2)
 
-    def pairs():
+    def alternate():
         times = {1: [], 2: []}
-        for _ in range(rounds):
+        first = {1: [], 2: []}
+        for _ in range(blocks):
             for threads in (1, 2):
-                t0 = time.perf_counter()
-                render_frame(mesh, camera, albedo, threads)
-                times[threads].append(time.perf_counter() - t0)
-        return times
+                for k in range(block):
+                    t0 = time.perf_counter()
+                    render_frame(mesh, camera, albedo, threads)
+                    (first if k == 0 else times)[threads].append(time.perf_counter() - t0)
+        return times, first
 
     render_frame(mesh, camera, albedo, 2)  # warm-up: the texture packs, buffers allocate
-    times = benchmark.pedantic(pairs, rounds=1, iterations=1)
+    times, first = benchmark.pedantic(alternate, rounds=1, iterations=1)
     one, two = float(np.median(times[1])), float(np.median(times[2]))
-    benchmark.extra_info.update(ms_1_thread=1e3 * one, ms_2_threads=1e3 * two, speedup=one / two)
-    print(f"\nbench view frame: 1 thread {1e3 * one:.2f} ms, 2 threads {1e3 * two:.2f} ms, speed-up {one / two:.2f}x")
-    assert len(times[1]) == len(times[2]) == rounds
+    # The fastest frames are the least disturbed by other tenants of the machine: their ratio is a
+    # second, steadier estimate (the target is checked against the medians).
+    best = float(np.min(times[1])) / float(np.min(times[2]))
+    benchmark.extra_info.update(ms_1_thread=1e3 * one, ms_2_threads=1e3 * two, speedup=one / two,
+                                speedup_of_fastest=best,
+                                switch_ms_1_thread=1e3 * float(np.median(first[1])),
+                                switch_ms_2_threads=1e3 * float(np.median(first[2])))
+    print(f"\nbench view frame: 1 thread {1e3 * one:.2f} ms, 2 threads {1e3 * two:.2f} ms, speed-up {one / two:.2f}x "
+          f"(fastest frames: {best:.2f}x; first frame after a switch: {1e3 * np.median(first[1]):.2f} / "
+          f"{1e3 * np.median(first[2]):.2f} ms)")
+    assert len(times[1]) == len(times[2]) == blocks * (block - 1)

@@ -337,7 +337,7 @@ def sample(const float[::1] packed, const long long[::1] level_offset, const int
             sample_trilinear(&p, uv[n, 0], uv[n, 1], duv_dx[n, 0], duv_dx[n, 1], duv_dy[n, 0], duv_dy[n, 1],
                              &out[n, 0], channels)
     elif filter == BILINEAR:
-        for n in prange((N + BLOCK - 1) // BLOCK, nogil=True, num_threads=num_threads, schedule="static", chunksize=4):
+        for n in prange((N + BLOCK - 1) // BLOCK, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=4):
             bilinear_block_store(&p, &uv[0, 0], n * BLOCK, N, &out[0, 0], channels)
     else:
         for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
@@ -453,7 +453,7 @@ def sample_encode(const float[::1] packed, const long long[::1] level_offset, co
     cdef const float* uvp = &uv[0, 0]
     cdef const int* pix = &pixel[0]
     if filter == BILINEAR:
-        for n in prange((N + BLOCK - 1) // BLOCK, nogil=True, num_threads=num_threads, schedule="static", chunksize=4):
+        for n in prange((N + BLOCK - 1) // BLOCK, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=4):
             bilinear_block_encode(&p, uvp, pix, n * BLOCK, N, table, top, img)
         return
     for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
