@@ -91,7 +91,9 @@ def test_thread_scaling(benchmark, bench_scene):
                                 speedup_of_fastest=best,
                                 switch_ms_1_thread=1e3 * float(np.median(first[1])),
                                 switch_ms_2_threads=1e3 * float(np.median(first[2])))
-    print(f"\nbench view frame: 1 thread {1e3 * one:.2f} ms, 2 threads {1e3 * two:.2f} ms, speed-up {one / two:.2f}x "
+    fragments = 708848
+    print(f"\nbench view frame: 1 thread {1e3 * one:.2f} ms ({fragments / one / 1e6:.0f} Mfragments/s), "
+          f"2 threads {1e3 * two:.2f} ms ({fragments / two / 1e6:.0f} Mfragments/s), speed-up {one / two:.2f}x "
           f"(fastest frames: {best:.2f}x; first frame after a switch: {1e3 * np.median(first[1]):.2f} / "
           f"{1e3 * np.median(first[2]):.2f} ms)")
     assert len(times[1]) == len(times[2]) == blocks * (block - 1)
