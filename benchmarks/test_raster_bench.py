@@ -81,7 +81,7 @@ def test_thread_scaling(benchmark, bench_scene):
                     (first if k == 0 else times)[threads].append(time.perf_counter() - t0)
         return times, first
 
-    render_frame(mesh, camera, albedo, 2)  # warm-up: the texture packs, buffers allocate
+    fragments = render_frame(mesh, camera, albedo, 2)[0].count  # warm-up: the texture packs, buffers allocate
     times, first = benchmark.pedantic(alternate, rounds=1, iterations=1)
     one, two = float(np.median(times[1])), float(np.median(times[2]))
     # The fastest frames are the least disturbed by other tenants of the machine: their ratio is a
@@ -91,7 +91,6 @@ def test_thread_scaling(benchmark, bench_scene):
                                 speedup_of_fastest=best,
                                 switch_ms_1_thread=1e3 * float(np.median(first[1])),
                                 switch_ms_2_threads=1e3 * float(np.median(first[2])))
-    fragments = 708848
     print(f"\nbench view frame: 1 thread {1e3 * one:.2f} ms ({fragments / one / 1e6:.0f} Mfragments/s), "
           f"2 threads {1e3 * two:.2f} ms ({fragments / two / 1e6:.0f} Mfragments/s), speed-up {one / two:.2f}x "
           f"(fastest frames: {best:.2f}x; first frame after a switch: {1e3 * np.median(first[1]):.2f} / "
