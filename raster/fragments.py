@@ -33,6 +33,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from . import _scatter
+
 __all__ = ["Fragments", "ATTRIBUTES"]
 
 #: Attribute groups a caller may ask ``rasterize`` for, and the fields each one fills.
@@ -91,7 +93,7 @@ class Fragments:
     def covered(self) -> np.ndarray:
         """``(height, width)`` bool mask of the pixels that hold a fragment."""
         mask = np.zeros(self.height * self.width, dtype=bool)
-        mask[self.pixel] = True
+        _scatter.mark(np.ascontiguousarray(self.pixel, dtype=np.int32), mask.view(np.uint8))
         return mask.reshape(self.height, self.width)
 
     def to_image(self, values: np.ndarray, background=0.0) -> np.ndarray:

@@ -12,7 +12,7 @@ import threading
 
 import numpy as np
 
-from . import _raster
+from . import _raster, _scatter
 from .camera import Camera
 from .counters import Counters, declare_counter
 from .fragments import ATTRIBUTES, Fragments
@@ -193,5 +193,5 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         # Accumulate, so that a frame rasterized in several passes (one per object) covers them all.
         if counters.covered is None:
             counters.covered = np.zeros((height, width), dtype=bool)
-        counters.covered.reshape(-1)[pixel] = True
+        _scatter.mark(pixel, counters.covered.reshape(-1).view(np.uint8))
     return Fragments(width=width, height=height, pixel=pixel, depth=depth, attributes=attributes, **out)

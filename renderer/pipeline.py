@@ -343,9 +343,7 @@ class Pipeline:
         bar.update(sum(s in pl.stages for s in ("albedo", "lighting", "self_shadow")))
         with stage("compose"):
             image = compose(fr, colour, background=scene.output.background, num_threads=threads)
-            covered = np.zeros(W * H, dtype=bool)
-            covered[fr.pixel] = True
-            counters.covered = covered.reshape(H, W)
+            counters.covered = fr.covered()
         bar.update(1)
         k = pl.supersampling
         if k > 1:

@@ -368,3 +368,12 @@ def test21_the_uncleared_z_buffer_never_leaks_between_frames():
     for result in (again, over_nan):
         for field in ("pixel", "uv", "depth"):
             assert np.array_equal(getattr(result, field), getattr(reference, field)), field
+
+
+def test22_covered_mask_marks_exactly_the_fragment_pixels():
+    fr = raster.Fragments(width=4, height=3, pixel=np.array([0, 5, 6, 11], dtype=np.int32))
+    expected = np.zeros((3, 4), dtype=bool)
+    expected[0, 0] = expected[1, 1] = expected[1, 2] = expected[2, 3] = True
+    assert np.array_equal(fr.covered(), expected)
+    with pytest.raises(IndexError, match="pixel index 12 outside a frame of 12 pixels"):
+        raster.Fragments(width=4, height=3, pixel=np.array([1, 12], dtype=np.int32)).covered()
