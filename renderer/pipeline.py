@@ -1,4 +1,4 @@
-"""From a validated :class:`~renderer.scene.Scene` to a linear image, its counters and its timings.
+"""From a validated :class:`~renderer.scene.Scene` to an sRGB8 frame, its counters and its timings.
 
 :func:`plan` decides, from the scene alone, which stages exist and which fragment attributes the
 rasterizer interpolates; :class:`Pipeline` loads only the resources those stages read (textures,
@@ -8,7 +8,8 @@ height fields, methods) and :meth:`Pipeline.render` runs them::
       -> uv scale -> parallax (per material: method.resolve(select=that material's fragments))
       -> silhouette -> depth_offset (per-pixel depth test on the relief)
       -> albedo (bilinear, or trilinear with mipmap) -> lighting (+ self_shadow)
-      -> compose -> supersample box filter
+      -> compose (straight to the sRGB8 frame; with supersampling, to a linear frame that the
+         supersample box filter reduces before encoding)
 
 A stage the scene does not ask for is not in the plan: its attributes are not interpolated, its
 resources are not loaded, and its counters are never bumped.
@@ -24,7 +25,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 import parallax
-from raster import Camera, Counters, Fragments, Mesh, MeshError, Texture, compose, encode_srgb8, rasterize
+from raster import Camera, Counters, Fragments, Mesh, MeshError, Texture, compose, encode_srgb8, rasterize, to_srgb8
 from raster import transform as tf
 
 from .effects import depth_offset as fx_depth
@@ -108,21 +109,32 @@ def plan(scene: Scene) -> Plan:
 
 @dataclass
 class RenderResult:
-    """``image`` (H, W, 3) float32 linear RGB at the output size; ``counters`` per output pixel;
-    ``timings`` milliseconds per stage (plus ``total``); ``fragments`` the visible fragments of the
-    rendered frame (supersampled size), with ``material`` (N,) their material index into
-    ``material_names``."""
+    """The rendered frame: ``srgb8()`` (H, W, 3) uint8, the output, encoded by the timed ``compose``
+    (or ``supersample``) stage; ``image`` (H, W, 3) float32 linear RGB at the output size, composed
+    on first use from the fragments' linear colours (a frame that only goes to a PNG never builds
+    it); ``counters`` per output pixel; ``timings`` milliseconds per stage (plus ``total``);
+    ``fragments`` the visible fragments of the rendered frame (supersampled size), with
+    ``material`` (N,) their material index into ``material_names``."""
 
-    image: np.ndarray
     counters: Counters
     timings: dict
     plan: Plan
     fragments: Fragments
     material: np.ndarray
     material_names: tuple
+    frame8: np.ndarray  # the sRGB8 frame
+    colour: np.ndarray | None = None  # (N, 3) linear colours of ``fragments`` (no supersampling)
+    background: tuple = (0.0, 0.0, 0.0)
+    linear: np.ndarray | None = None  # the linear frame, once composed
+
+    @property
+    def image(self) -> np.ndarray:
+        if self.linear is None:
+            self.linear = compose(self.fragments, self.colour, background=self.background)
+        return self.linear
 
     def srgb8(self, num_threads=None) -> np.ndarray:
-        return encode_srgb8(self.image, num_threads=num_threads)
+        return self.frame8
 
 
 @dataclass
@@ -302,10 +314,11 @@ class Pipeline:
         n = fr.count
 
         # Shading.
-        colour = np.empty((n, 3), dtype=np.float32)
         lighting = fx.get("lighting")
         shadow = fx.get("self_shadow")
-        for m, sel in self._groups(mat):
+        groups = self._groups(mat)
+        colour = None if groups == [(0, None)] else np.empty((n, 3), dtype=np.float32)
+        for m, sel in groups:
             res = self.materials[m]
             # A basic slice when one material covers everything: views, not fancy-index copies.
             idx = slice(None) if sel is None else sel
@@ -313,7 +326,10 @@ class Pipeline:
             with stage("albedo"):
                 albedo = self._albedo(res, fr, idx, pixel, counters)
             if lighting is None:
-                colour[idx] = albedo
+                if colour is None:  # one material: its albedo is the colour buffer, no copy
+                    colour = np.ascontiguousarray(albedo, dtype=np.float32)
+                else:
+                    colour[idx] = albedo
                 continue
             with stage("lighting"):
                 uv = fr.uv[idx] if fr.uv is not None else None
@@ -338,22 +354,35 @@ class Pipeline:
                         shadows.append(fx_shadow.visibility(res.method, res.heightfield, uv, w[idx], Lt, shadow, pixel,
                                                             counters, threads))
             with stage("lighting"):
-                colour[idx] = fx_light.shade(albedo, normal, position, self.camera.eye, scene.lights, res.spec.specular,
-                                             res.spec.shininess, lighting.ambient, shadows)
+                shaded = fx_light.shade(albedo, normal, position, self.camera.eye, scene.lights, res.spec.specular,
+                                        res.spec.shininess, lighting.ambient, shadows)
+                if colour is None:
+                    colour = np.ascontiguousarray(shaded, dtype=np.float32)
+                else:
+                    colour[idx] = shaded
+        if colour is None:  # no fragments at all
+            colour = np.zeros((n, 3), dtype=np.float32)
         bar.update(sum(s in pl.stages for s in ("albedo", "lighting", "self_shadow")))
-        with stage("compose"):
-            image = compose(fr, colour, background=scene.output.background, num_threads=threads)
-            counters.covered = fr.covered()
-        bar.update(1)
+        background = scene.output.background
         k = pl.supersampling
+        with stage("compose"):
+            counters.covered = fr.covered()
+            if k > 1:  # supersampled: filter the linear frame down, then encode
+                linear = compose(fr, colour, background=background, num_threads=threads)
+            else:  # straight to the encoded frame, in one pass; the linear one only on demand
+                frame8 = to_srgb8(fr, colour, background=background, num_threads=threads)
+        bar.update(1)
         if k > 1:
             with stage("supersample"):
-                image = fx_ss.downsample(image, k)
+                linear = fx_ss.downsample(linear, k)
                 counters = fx_ss.downsample_counters(counters, k)
+                frame8 = encode_srgb8(linear, num_threads=threads)
             bar.update(1)
         bar.close()
         timings["total"] = 1e3 * (time.perf_counter() - t_start)
-        return RenderResult(image, counters, timings, pl, fr, mat, self.material_names)
+        return RenderResult(counters, timings, pl, fr, mat, self.material_names, frame8,
+                            colour=colour if k == 1 else None, background=tuple(background),
+                            linear=linear if k > 1 else None)
 
     # -- helpers --------------------------------------------------------------------------------
     def _forward(self):

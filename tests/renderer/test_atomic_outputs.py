@@ -71,6 +71,8 @@ def test03_interrupted_render_writes_nothing(minimal_scene, tmp_path, monkeypatc
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
+    # The frame's last stage (compose encodes straight to sRGB8 without supersampling).
+    monkeypatch.setattr(renderer.pipeline, "to_srgb8", interrupted)
     monkeypatch.setattr(renderer.pipeline, "compose", interrupted)
     rc = main(["render", str(minimal_scene), "-o", str(png), "--counters", str(js)])
     assert rc == 130
