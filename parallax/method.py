@@ -249,16 +249,17 @@ class ParallaxMethod:
         else:
             fragments.uv[select] = rays.uv
         if counters is not None:
+            threads = resolve_threads(num_threads)
             for name, values in (
                 (ITERATIONS, rays.iterations),
                 (HEIGHT_FETCHES, rays.height_fetches),
                 (MAP_FETCHES, rays.map_fetches),
             ):
                 if values.any() or name in counters:
-                    counters.add_at(name, pixel, values)
+                    counters.add_at(name, pixel, values, num_threads=threads)
             missed = rays.hit == 0
             if missed.any():
-                counters.add_at(MISSES, pixel, missed.view(np.uint8))
+                counters.add_at(MISSES, pixel, missed.view(np.uint8), num_threads=threads)
         return rays.w, rays.hit.astype(bool)
 
 

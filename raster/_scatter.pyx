@@ -2,6 +2,7 @@
 """Scatter-add of per-fragment counts into per-pixel counter arrays (the hot part of counting)."""
 
 cimport cython
+from cython.parallel cimport prange
 
 ctypedef fused count_t:
     int
@@ -9,16 +10,46 @@ ctypedef fused count_t:
     unsigned char
 
 
+DEF CHUNK = 65536
+
+
 @cython.boundscheck(False)
 @cython.wraparound(False)
-def scatter_add(const int[::1] pixel, const count_t[::1] values, long long[::1] out):
-    """``out[pixel[n]] += values[n]`` for every n, duplicates included (serial: exact for any input).
+def scatter_add(const int[::1] pixel, const count_t[::1] values, long long[::1] out, int num_threads=1):
+    """``out[pixel[n]] += values[n]`` for every n, duplicates included.
 
+    When ``pixel`` is strictly increasing (one fragment per pixel in screen order, as
+    ``rasterize`` makes them) no two fragments share a pixel, and the adds run in parallel; any
+    other order is added serially, so the result is exact and the same for every thread count.
     Raises IndexError naming the first pixel index outside ``out``.
     """
-    cdef Py_ssize_t N = pixel.shape[0], n, P = out.shape[0]
+    cdef Py_ssize_t N = pixel.shape[0], n, P = out.shape[0], chunks, c, lo, hi
+    cdef Py_ssize_t unsorted = 0
     if values.shape[0] != N:
         raise ValueError(f"scatter_add: {values.shape[0]} values for {N} pixels")
+    if N == 0:
+        return
+    chunks = (N + CHUNK - 1) // CHUNK
+    with nogil:
+        # Strictly increasing?  Each chunk checks its own pairs and the pair across its start.
+        if num_threads > 1 and N > CHUNK:
+            for c in prange(chunks, num_threads=num_threads, schedule="static"):
+                lo = c * CHUNK
+                hi = lo + CHUNK if lo + CHUNK < N else N
+                for n in range(lo if lo > 0 else 1, hi):
+                    if pixel[n] <= pixel[n - 1]:
+                        unsorted += 1  # a reduction over the chunks
+                        break
+        else:
+            unsorted = 1
+    if not unsorted and 0 <= pixel[0] and pixel[N - 1] < P:
+        with nogil:
+            for c in prange(chunks, num_threads=num_threads, schedule="static"):
+                lo = c * CHUNK
+                hi = lo + CHUNK if lo + CHUNK < N else N
+                for n in range(lo, hi):
+                    out[pixel[n]] += values[n]
+        return
     with nogil:
         for n in range(N):
             if pixel[n] < 0 or pixel[n] >= P:

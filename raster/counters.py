@@ -82,10 +82,12 @@ class Counters:
             self._arrays[name] = arr
         return arr
 
-    def add_at(self, name: str, pixel: np.ndarray, values) -> None:
+    def add_at(self, name: str, pixel: np.ndarray, values, num_threads: int | None = None) -> None:
         """Add per-fragment ``values`` at linear pixel indices ``pixel`` (``y * width + x``);
-        repeated pixels add up.  ``values`` may be a scalar."""
+        repeated pixels add up.  ``values`` may be a scalar.  Pixels in strictly increasing order
+        (a rasterized fragment list) are added in parallel; the result never depends on it."""
         from ._scatter import scatter_add
+        from .threads import resolve_threads
 
         pixel = np.ascontiguousarray(pixel, dtype=np.int32)
         values = np.asarray(values)
@@ -93,7 +95,7 @@ class Counters:
             values = np.full(pixel.shape[0], values, dtype=np.int64)
         if values.dtype not in (np.int32, np.int64, np.uint8):
             values = values.astype(np.int64)
-        scatter_add(pixel, np.ascontiguousarray(values), self.array(name).reshape(-1))
+        scatter_add(pixel, np.ascontiguousarray(values), self.array(name).reshape(-1), resolve_threads(num_threads))
 
     def merge(self, other: "Counters") -> None:
         """Add every counter of ``other`` (same size) into this one."""

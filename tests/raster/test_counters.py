@@ -64,3 +64,24 @@ def test05_atomic_writes_get_ordinary_permissions(tmp_path):
     assert (tmp_path / "out.txt").read_text() == "hello\n"
     assert (tmp_path / "out.txt").stat().st_mode & 0o777 == 0o644
     assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]  # no temporary file left behind
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test06_add_at_large_sorted_unsorted_and_out_of_range(threads):
+    """Past 65536 fragments a strictly increasing pixel list is added in parallel; any other order
+    serially.  Both equal NumPy's unbuffered np.add.at, for any thread count."""
+    W, H = 640, 480
+    rng = np.random.default_rng(5)
+    sorted_px = np.sort(rng.choice(W * H, size=200_000, replace=False)).astype(np.int32)
+    repeated = rng.integers(0, W * H, size=200_000).astype(np.int32)  # duplicates, any order
+    for pixel in (sorted_px, repeated, sorted_px[::-1].copy()):
+        values = rng.integers(0, 50, size=pixel.shape[0]).astype(np.int32)
+        c = Counters(W, H)
+        c.add_at(TEST_COUNTER, pixel, values, num_threads=threads)
+        expected = np.zeros(W * H, dtype=np.int64)
+        np.add.at(expected, pixel, values)
+        assert np.array_equal(c[TEST_COUNTER].reshape(-1), expected)
+    bad = sorted_px.copy()
+    bad[-1] = W * H  # sorted, but the last one is outside the frame
+    with pytest.raises(IndexError, match=f"pixel index {W * H} outside"):
+        Counters(W, H).add_at(TEST_COUNTER, bad, 1, num_threads=threads)
