@@ -289,14 +289,14 @@ cdef void fill_rows(const ScreenTri* st, int row_lo, int row_hi, int width,
             for x in range(xs, xe):
                 overdraw[base + x] += 1
         # The depth test as selects, not branches, so that the span loop vectorises (a masked
-        # blend of 8 pixels at a time instead of a mispredicted branch at every depth edge).
-        # The triangle's fields are read into locals: the id stores could alias them otherwise.
+        # blend of 8 pixels at a time instead of a mispredicted branch at every depth edge); the
+        # triangle's fields are in locals, since the id stores could alias them otherwise.
+        # A pixel without a triangle (id -1) holds a stale depth from an earlier frame: it is
+        # compared as 2 (beyond the far plane), so the z-buffer never needs clearing.  A fragment
+        # beyond the far plane (z > 1) becomes 3, which loses to both.  That makes one comparison
+        # of selected values, a form gcc vectorises (two combined comparisons it does not).
         zspan = zbuf + base
         tspan = tid + base
-        # A pixel without a triangle (id -1) holds a stale depth from an earlier frame: compare with
-        # 2 there instead (beyond the far plane), so that the z-buffer never needs clearing.  Beyond
-        # the far plane (z > 1) becomes 3, which loses to both: one comparison of selected values,
-        # a form gcc vectorises (two combined comparisons it does not).
         for x in range(xs, xe):
             z = za * (x + 0.5) + zrow
             z = z if z > 0.0 else 0.0

@@ -193,5 +193,7 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
         # Accumulate, so that a frame rasterized in several passes (one per object) covers them all.
         if counters.covered is None:
             counters.covered = np.zeros((height, width), dtype=bool)
+        # The mask must be one contiguous bool buffer for the kernel to mark it in place.
+        counters.covered = np.ascontiguousarray(counters.covered, dtype=bool)
         _scatter.mark(pixel, counters.covered.reshape(-1).view(np.uint8))
     return Fragments(width=width, height=height, pixel=pixel, depth=depth, attributes=attributes, **out)
