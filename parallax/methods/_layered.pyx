@@ -7,7 +7,7 @@ See ``parallax/methods/layered.py`` for the algorithm and the cost model; this f
 from libc.math cimport floor, fabs
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, height_map
+from parallax._sampling cimport HeightMap, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 # Refinement modes (the order of ``layered.REFINE_MODES``).
@@ -15,11 +15,6 @@ cdef enum:
     REFINE_NONE = 0
     REFINE_LINEAR = 1
     REFINE_BINARY = 2
-
-
-cdef struct RayResult:
-    double u, v, w, t
-    int hit, iterations, fetches, recorded
 
 
 cdef inline int layer_count(double abs_vz, int min_layers, int max_layers) noexcept nogil:
@@ -32,84 +27,281 @@ cdef inline int layer_count(double abs_vz, int min_layers, int max_layers) noexc
     return n
 
 
-cdef inline RayResult trace_one(
-    const HeightMap* m, double u0, double v0, double vx, double vy, double vz, double depth,
-    int min_layers, int max_layers, int refine, int binary_steps, double* ray_path, int capacity,
+cdef inline double bilinear_corners(const float* texels, int W, double x, double y, int i0, int i1, int j0,
+                                    int j1) noexcept nogil:
+    cdef double fx = x - floor(x), fy = y - floor(y)
+    cdef double h00 = texels[<Py_ssize_t>j0 * W + i0]
+    cdef double h10 = texels[<Py_ssize_t>j0 * W + i1]
+    cdef double h01 = texels[<Py_ssize_t>j1 * W + i0]
+    cdef double h11 = texels[<Py_ssize_t>j1 * W + i1]
+    return (h00 * (1.0 - fx) + h10 * fx) * (1.0 - fy) + (h01 * (1.0 - fx) + h11 * fx) * fy
+
+
+# ``bilinear_height`` (``parallax/_sampling.pxd``), operation for operation, once per addressing
+# mode and with selects instead of branches, for the tile loops below.  (gcc 12 still leaves the
+# sampling loop scalar, "no vectype" on its texel reads; the march and bisection updates around
+# it vectorise.  A gather-friendly sampler is the next step.)
+
+cdef inline double height_repeat(const float* texels, int W, int H, double u, double v) noexcept nogil:
+    u = u - floor(u)
+    v = v - floor(v)
+    cdef double x = u * W - 0.5, y = v * H - 0.5
+    cdef int i0 = <int>floor(x), j0 = <int>floor(y)
+    cdef int i1 = i0 + 1, j1 = j0 + 1
+    i0 = i0 + W if i0 < 0 else i0
+    j0 = j0 + H if j0 < 0 else j0
+    i1 = i1 - W if i1 >= W else i1
+    j1 = j1 - H if j1 >= H else j1
+    return bilinear_corners(texels, W, x, y, i0, i1, j0, j1)
+
+
+cdef inline double height_clamp(const float* texels, int W, int H, double u, double v) noexcept nogil:
+    u = u if u >= -1.0 else -1.0
+    u = u if u <= 2.0 else 2.0
+    v = v if v >= -1.0 else -1.0
+    v = v if v <= 2.0 else 2.0
+    cdef double x = u * W - 0.5, y = v * H - 0.5
+    cdef int i0 = <int>floor(x), j0 = <int>floor(y)
+    cdef int i1 = i0 + 1, j1 = j0 + 1
+    i0 = 0 if i0 < 0 else (W - 1 if i0 >= W else i0)
+    i1 = 0 if i1 < 0 else (W - 1 if i1 >= W else i1)
+    j0 = 0 if j0 < 0 else (H - 1 if j0 >= H else j0)
+    j1 = 0 if j1 < 0 else (H - 1 if j1 >= H else j1)
+    return bilinear_corners(texels, W, x, y, i0, i1, j0, j1)
+
+
+cdef inline double height_at(const float* texels, int W, int H, bint repeat, double u, double v) noexcept nogil:
+    """One sample outside the tile loops (either mode)."""
+    return height_repeat(texels, W, H, u, v) if repeat else height_clamp(texels, W, H, u, v)
+
+
+DEF TILE = 256
+
+cdef extern from *:
+    # The tile arrays as pointers that alias nothing else: without it gcc (Python builds with
+    # -fno-strict-aliasing) gives up on the pass loops below (it reports "no vectype").
+    ctypedef double* dbl_r "double * __restrict__"
+    ctypedef int* int_r "int * __restrict__"
+
+
+cdef void sample_heights(int count, dbl_r su, dbl_r sv, dbl_r sh, const float* texels, int W, int H,
+                         bint repeat) noexcept nogil:
+    """sh[r] = h(su[r], sv[r]) for a tile: one branch-free loop per addressing mode."""
+    cdef int r
+    if repeat:
+        for r in range(count):
+            sh[r] = height_repeat(texels, W, H, su[r], sv[r])
+    else:
+        for r in range(count):
+            sh[r] = height_clamp(texels, W, H, su[r], sv[r])
+
+
+cdef void march_pass(int count, int step, int_r layers, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy,
+                     dbl_r su, dbl_r sv, dbl_r sw, dbl_r sh, dbl_r was, dbl_r active, dbl_r fw, dbl_r fh,
+                     dbl_r pw, dbl_r ph, int_r its, const float* texels, int W, int H, bint repeat) noexcept nogil:
+    """Sample ``step`` of every ray of a tile that is still above the surface (see ``layered_tile``).
+
+    Two loops: the samples, then the state updates (vectorised); gcc 12 vectorises neither when
+    they are one loop.
+    """
+    cdef int r
+    cdef double w, t, u, v, h
+    cdef bint stop, keep
+    for r in range(count):
+        w = <double>(layers[r] - step) / layers[r]
+        t = (1.0 - w) * sc[r]
+        su[r] = ou[r] + dx[r] * t
+        sv[r] = ov[r] + dy[r] * t
+        sw[r] = w
+    sample_heights(count, su, sv, sh, texels, W, H, repeat)
+    for r in range(count):
+        w = sw[r]
+        h = sh[r]
+        was[r] = active[r]
+        # Sample n (w = 0) is at or below the surface (h >= 0), so ``w <= h`` ends every march.
+        # Masks from double comparisons only, combined bitwise: no branches in the loop.
+        stop = (active[r] > 0.5) & (w <= h)
+        keep = (active[r] > 0.5) & (w > h)
+        fw[r] = w if stop else fw[r]
+        fh[r] = h if stop else fh[r]
+        its[r] = step + 1 if stop else its[r]
+        pw[r] = w if keep else pw[r]
+        ph[r] = h if keep else ph[r]
+        active[r] = 1.0 if keep else 0.0
+
+
+cdef void bisect_pass(int count, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy, dbl_r su, dbl_r sv,
+                      dbl_r sw, dbl_r sh, dbl_r refined, dbl_r lo, dbl_r hi, const float* texels, int W, int H,
+                      bint repeat) noexcept nogil:
+    """One bisection of every refined ray of a tile: [lo, hi] halves around the surface (samples,
+    then updates, as in :func:`march_pass`)."""
+    cdef int r
+    cdef double mid, t, u, v, h
+    for r in range(count):
+        mid = 0.5 * (hi[r] + lo[r])
+        t = (1.0 - mid) * sc[r]
+        su[r] = ou[r] + dx[r] * t
+        sv[r] = ov[r] + dy[r] * t
+        sw[r] = mid
+    sample_heights(count, su, sv, sh, texels, W, H, repeat)
+    for r in range(count):
+        mid = sw[r]
+        h = sh[r]
+        lo[r] = mid if ((refined[r] > 0.5) & (mid <= h)) else lo[r]
+        hi[r] = mid if ((refined[r] > 0.5) & (mid > h)) else hi[r]
+
+
+cdef void layered_tile(
+    const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
+    int* iterations_out, int* fetches_out, const HeightMap* m, double depth, int min_layers, int max_layers,
+    int refine, int binary_steps, double* path_base, int capacity, int* path_len, Py_ssize_t start, int count,
 ) noexcept nogil:
-    """One ray (``ray_path``: its path row, or NULL)."""
-    cdef RayResult r
-    cdef Vec3 d = unit_view(vx, vy, vz)
-    cdef double h, w, t, s, prev_w, prev_h, da, db, a, b, mid, hm
-    cdef int n, k, step, fetches = 0, iterations = 0, recorded = 0
-    cdef bint descends = d.z < 0.0
-    if not descends:
-        h = bilinear_height(m, u0, v0)
-        record_point(ray_path, capacity, &recorded, u0, v0, 1.0)
-        r.u = u0
-        r.v = v0
-        r.w = 1.0
-        r.t = 0.0
-        r.hit = 1 if h >= 1.0 else 0
-        r.iterations = 1
-        r.fetches = 1
-        r.recorded = recorded
-        return r
-    n = layer_count(fabs(d.z), min_layers, max_layers)
-    # t per unit of descent (1 - w): the ray reaches height w at t = (1 - w) * s.
-    s = depth / (-d.z)
-    prev_w = 1.0
-    prev_h = 0.0
-    w = 1.0
-    h = 0.0
-    for k in range(n + 1):
-        w = <double>(n - k) / n
-        t = (1.0 - w) * s
-        h = bilinear_height(m, u0 + d.x * t, v0 + d.y * t)
-        fetches += 1
-        iterations += 1
-        record_point(ray_path, capacity, &recorded, u0 + d.x * t, v0 + d.y * t, w)
-        if w <= h:
+    """Rays ``start .. start + count - 1`` (count <= TILE), marched step-major.
+
+    The tile's state lives in small arrays (struct of arrays) and each pass of the inner loops
+    advances every ray of the tile by one sample: branch-free bodies over contiguous data (the
+    shape ``performance.md`` recommends).  A ray that has stopped keeps computing (its results are
+    masked), so per ray the arithmetic is the sequential march's, bit for bit: sample ``k`` of
+    ``n`` layers at ``w = (n - k) / n``, stop at the first ``w <= h``, then refine.  Recording,
+    when asked for, reads the same arrays afterwards.  Bench view, 709k rays, 2 threads: 32
+    layers with linear refinement 43 -> 35 ms, with 5 bisections 73 -> 41 ms, against the
+    per-ray loop this replaced.
+    """
+    cdef double ou[TILE]
+    cdef double ov[TILE]
+    cdef double dx[TILE]
+    cdef double dy[TILE]
+    cdef double sc[TILE]    # t per unit of descent: the ray is at height w at t = (1 - w) * sc
+    cdef double pw[TILE]    # the last sample above the surface (w, h)
+    cdef double ph[TILE]
+    cdef double fw[TILE]    # the first sample at or below it
+    cdef double fh[TILE]
+    cdef double su[TILE]    # this pass's sample point, for recording
+    cdef double sv[TILE]
+    cdef double sw[TILE]
+    cdef double sh[TILE]
+    cdef double lo[TILE]    # binary search bracket [lo, hi] in w: hi above the surface
+    cdef double hi[TILE]
+    cdef int layers[TILE]
+    cdef int its[TILE]
+    cdef int fetches[TILE]
+    cdef int recorded[TILE]
+    # Flags as doubles (1.0 / 0.0): gcc 12 vectorises none of these loops when a mask from a
+    # double comparison meets one from an int or char comparison ("no vectype").
+    cdef double active[TILE]
+    cdef double was[TILE]
+    cdef double refined[TILE]
+    cdef const float* texels = m.texels
+    cdef int W = m.width, H = m.height
+    cdef bint repeat = m.repeat
+    cdef int r, k, step, longest = 0
+    cdef Py_ssize_t i
+    cdef Vec3 d
+    cdef double t, h, da, db
+    cdef double left
+    cdef double* ray_path
+    # Set-up, per ray.  A ray that does not descend is answered here (one fetch at its entry).
+    for r in range(count):
+        i = start + r
+        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+        ou[r] = uv0[2 * i]
+        ov[r] = uv0[2 * i + 1]
+        dx[r] = d.x
+        dy[r] = d.y
+        recorded[r] = 0
+        pw[r] = 1.0
+        ph[r] = 0.0
+        fw[r] = 1.0
+        fh[r] = 0.0
+        if d.z < 0.0:
+            layers[r] = layer_count(fabs(d.z), min_layers, max_layers)
+            sc[r] = depth / (-d.z)
+            active[r] = 1.0
+            its[r] = 0
+            if layers[r] > longest:
+                longest = layers[r]
+        else:
+            # Convention: a ray that never descends hits at t = 0 iff the entry point is solid.
+            layers[r] = 1
+            sc[r] = 0.0
+            active[r] = 0.0
+            its[r] = 1
+            h = height_at(texels, W, H, repeat, ou[r], ov[r])
+            ray_path = path_base + (i * capacity) * 3 if path_base != NULL else NULL
+            record_point(ray_path, capacity, &recorded[r], ou[r], ov[r], 1.0)
+            uv_out[2 * i] = <real>ou[r]
+            uv_out[2 * i + 1] = <real>ov[r]
+            w_out[i] = 1.0
+            t_out[i] = 0.0
+            hit_out[i] = 1 if h >= 1.0 else 0
+            iterations_out[i] = 1
+            fetches_out[i] = 1
+    # The march: pass ``step`` takes sample ``step`` of every ray still above the surface.  Sample
+    # ``n`` (w = 0) is at or below any surface, so every ray stops by its last layer.
+    for step in range(longest + 1):
+        march_pass(count, step, layers, sc, ou, ov, dx, dy, su, sv, sw, sh, was, active, fw, fh, pw, ph, its,
+                   texels, W, H, repeat)
+        if path_base != NULL:
+            for r in range(count):
+                if was[r] > 0.5:
+                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r], sv[r], sw[r])
+        left = 0.0
+        for r in range(count):
+            left = left + active[r]
+        if left == 0.0:
             break
-        prev_w = w
-        prev_h = h
-    # k = n has w = 0 <= h: the march always stops inside the solid.
-    if iterations > 1 and refine == REFINE_LINEAR:
+    for r in range(count):
+        fetches[r] = its[r]
+        refined[r] = 1.0 if (sc[r] > 0.0) & (its[r] > 1) else 0.0  # descends, and took two samples or more
+    # Refinement.
+    if refine == REFINE_LINEAR:
         # POM: where the segment between the last two samples crosses the surface, with the
         # surface taken as linear between them (their differences w - h have opposite signs).
-        da = prev_w - prev_h
-        db = w - h
-        w = prev_w + (w - prev_w) * (da / (da - db))
-        iterations += 1
-        t = (1.0 - w) * s
-        record_point(ray_path, capacity, &recorded, u0 + d.x * t, v0 + d.y * t, w)
-    elif iterations > 1 and refine == REFINE_BINARY:
-        # Relief mapping: bisect [b, a] (a above the surface, b in the solid); return b.
-        a = prev_w
-        b = w
+        for r in range(count):
+            if refined[r] > 0.5:
+                da = pw[r] - ph[r]
+                db = fw[r] - fh[r]
+                fw[r] = pw[r] + (fw[r] - pw[r]) * (da / (da - db))
+                its[r] += 1
+                if path_base != NULL:
+                    t = (1.0 - fw[r]) * sc[r]
+                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                                 ou[r] + dx[r] * t, ov[r] + dy[r] * t, fw[r])
+    elif refine == REFINE_BINARY:
+        # Relief mapping: bisect [lo, hi] (hi above the surface, lo in the solid); return lo.
+        for r in range(count):
+            hi[r] = pw[r]
+            lo[r] = fw[r]
         for step in range(binary_steps):
-            mid = 0.5 * (a + b)
-            t = (1.0 - mid) * s
-            hm = bilinear_height(m, u0 + d.x * t, v0 + d.y * t)
-            fetches += 1
-            iterations += 1
-            record_point(ray_path, capacity, &recorded, u0 + d.x * t, v0 + d.y * t, mid)
-            if mid <= hm:
-                b = mid
-            else:
-                a = mid
-        w = b
-        t = (1.0 - w) * s
-        record_point(ray_path, capacity, &recorded, u0 + d.x * t, v0 + d.y * t, w)
-    t = (1.0 - w) * s
-    r.u = u0 + d.x * t
-    r.v = v0 + d.y * t
-    r.w = w
-    r.t = t
-    r.hit = 1
-    r.iterations = iterations
-    r.fetches = fetches
-    r.recorded = recorded
-    return r
+            bisect_pass(count, sc, ou, ov, dx, dy, su, sv, sw, sh, refined, lo, hi, texels, W, H, repeat)
+            if path_base != NULL:
+                for r in range(count):
+                    if refined[r] > 0.5:
+                        record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                                     su[r], sv[r], sw[r])
+        for r in range(count):
+            if refined[r] > 0.5:
+                fw[r] = lo[r]
+                its[r] += binary_steps
+                fetches[r] += binary_steps
+                if path_base != NULL:
+                    t = (1.0 - fw[r]) * sc[r]
+                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                                 ou[r] + dx[r] * t, ov[r] + dy[r] * t, fw[r])
+    # Answers of the rays that descend.
+    for r in range(count):
+        i = start + r
+        if sc[r] > 0.0:
+            t = (1.0 - fw[r]) * sc[r]
+            uv_out[2 * i] = <real>(ou[r] + dx[r] * t)
+            uv_out[2 * i + 1] = <real>(ov[r] + dy[r] * t)
+            w_out[i] = <real>fw[r]
+            t_out[i] = <real>t
+            hit_out[i] = 1
+            iterations_out[i] = its[r]
+            fetches_out[i] = fetches[r]
+        if path_base != NULL:
+            path_len[i] = recorded[r] if recorded[r] < capacity else capacity
 
 
 def layered_kernel(
@@ -133,27 +325,17 @@ def layered_kernel(
     int num_threads,
 ):
     cdef Py_ssize_t n = uv0.shape[0]
-    cdef Py_ssize_t i
+    cdef Py_ssize_t tile, tiles = (n + TILE - 1) // TILE
     cdef HeightMap m = height_map(heights, repeat)
     cdef int capacity = 0
     cdef double* path_base = NULL
     if path is not None and n > 0:
         capacity = <int>path.shape[1]
         path_base = &path[0, 0, 0]
-    cdef RayResult r
-    cdef double* ray_path
-    for i in prange(n, nogil=True, num_threads=num_threads, schedule="guided"):
-        ray_path = NULL
-        if path_base != NULL:
-            ray_path = path_base + i * capacity * 3
-        r = trace_one(&m, uv0[i, 0], uv0[i, 1], view[i, 0], view[i, 1], view[i, 2], depth,
-                      min_layers, max_layers, refine, binary_steps, ray_path, capacity)
-        uv_out[i, 0] = <real>r.u
-        uv_out[i, 1] = <real>r.v
-        w_out[i] = <real>r.w
-        t_out[i] = <real>r.t
-        hit[i] = <unsigned char>r.hit
-        iterations[i] = r.iterations
-        height_fetches[i] = r.fetches
-        if path_base != NULL:
-            path_len[i] = r.recorded if r.recorded < capacity else capacity
+    if n == 0:
+        return
+    for tile in prange(tiles, nogil=True, num_threads=num_threads, schedule="dynamic"):
+        layered_tile(&uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit[0], &iterations[0],
+                     &height_fetches[0], &m, depth, min_layers, max_layers, refine, binary_steps, path_base,
+                     capacity, &path_len[0] if path_base != NULL else NULL, tile * TILE,
+                     <int>(TILE if n - tile * TILE > TILE else n - tile * TILE))
