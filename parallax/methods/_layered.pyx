@@ -27,52 +27,18 @@ cdef inline int layer_count(double abs_vz, int min_layers, int max_layers) noexc
     return n
 
 
-cdef inline double bilinear_corners(const float* texels, int W, double x, double y, int i0, int i1, int j0,
-                                    int j1) noexcept nogil:
-    cdef double fx = x - floor(x), fy = y - floor(y)
-    cdef double h00 = texels[<Py_ssize_t>j0 * W + i0]
-    cdef double h10 = texels[<Py_ssize_t>j0 * W + i1]
-    cdef double h01 = texels[<Py_ssize_t>j1 * W + i0]
-    cdef double h11 = texels[<Py_ssize_t>j1 * W + i1]
-    return (h00 * (1.0 - fx) + h10 * fx) * (1.0 - fy) + (h01 * (1.0 - fx) + h11 * fx) * fy
-
-
-# ``bilinear_height`` (``parallax/_sampling.pxd``), operation for operation, once per addressing
-# mode and with selects instead of branches, for the tile loops below.  (gcc 12 still leaves the
-# sampling loop scalar, "no vectype" on its texel reads; the march and bisection updates around
-# it vectorise.  A gather-friendly sampler is the next step.)
-
-cdef inline double height_repeat(const float* texels, int W, int H, double u, double v) noexcept nogil:
-    u = u - floor(u)
-    v = v - floor(v)
-    cdef double x = u * W - 0.5, y = v * H - 0.5
-    cdef int i0 = <int>floor(x), j0 = <int>floor(y)
-    cdef int i1 = i0 + 1, j1 = j0 + 1
-    i0 = i0 + W if i0 < 0 else i0
-    j0 = j0 + H if j0 < 0 else j0
-    i1 = i1 - W if i1 >= W else i1
-    j1 = j1 - H if j1 >= H else j1
-    return bilinear_corners(texels, W, x, y, i0, i1, j0, j1)
-
-
-cdef inline double height_clamp(const float* texels, int W, int H, double u, double v) noexcept nogil:
-    u = u if u >= -1.0 else -1.0
-    u = u if u <= 2.0 else 2.0
-    v = v if v >= -1.0 else -1.0
-    v = v if v <= 2.0 else 2.0
-    cdef double x = u * W - 0.5, y = v * H - 0.5
-    cdef int i0 = <int>floor(x), j0 = <int>floor(y)
-    cdef int i1 = i0 + 1, j1 = j0 + 1
-    i0 = 0 if i0 < 0 else (W - 1 if i0 >= W else i0)
-    i1 = 0 if i1 < 0 else (W - 1 if i1 >= W else i1)
-    j0 = 0 if j0 < 0 else (H - 1 if j0 >= H else j0)
-    j1 = 0 if j1 < 0 else (H - 1 if j1 >= H else j1)
-    return bilinear_corners(texels, W, x, y, i0, i1, j0, j1)
+cdef extern from "parallax/methods/_tile_sampling.h" nogil:
+    # The tile sampler (bilinear_height of parallax/_sampling.pxd, operation for operation, over
+    # a tile of points, vectorised); see the header for why it is C.
+    void sample_tile "parallax_sample_tile"(int count, const double* u, const double* v, double* height,
+                                            const float* texels, int W, int H, int repeat)
 
 
 cdef inline double height_at(const float* texels, int W, int H, bint repeat, double u, double v) noexcept nogil:
-    """One sample outside the tile loops (either mode)."""
-    return height_repeat(texels, W, H, u, v) if repeat else height_clamp(texels, W, H, u, v)
+    """One sample, through the tile sampler (so every height of the kernel comes from one code)."""
+    cdef double h
+    sample_tile(1, &u, &v, &h, texels, W, H, repeat)
+    return h
 
 
 DEF TILE = 256
@@ -84,25 +50,13 @@ cdef extern from *:
     ctypedef int* int_r "int * __restrict__"
 
 
-cdef void sample_heights(int count, dbl_r su, dbl_r sv, dbl_r sh, const float* texels, int W, int H,
-                         bint repeat) noexcept nogil:
-    """sh[r] = h(su[r], sv[r]) for a tile: one branch-free loop per addressing mode."""
-    cdef int r
-    if repeat:
-        for r in range(count):
-            sh[r] = height_repeat(texels, W, H, su[r], sv[r])
-    else:
-        for r in range(count):
-            sh[r] = height_clamp(texels, W, H, su[r], sv[r])
-
-
 cdef void march_pass(int count, int step, int_r layers, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy,
                      dbl_r su, dbl_r sv, dbl_r sw, dbl_r sh, dbl_r was, dbl_r active, dbl_r fw, dbl_r fh,
                      dbl_r pw, dbl_r ph, int_r its, const float* texels, int W, int H, bint repeat) noexcept nogil:
     """Sample ``step`` of every ray of a tile that is still above the surface (see ``layered_tile``).
 
-    Two loops: the samples, then the state updates (vectorised); gcc 12 vectorises neither when
-    they are one loop.
+    Two loops, both vectorised: the samples (the tile sampler, with gathers), then the state
+    updates; gcc 12 vectorises neither when they are one loop.
     """
     cdef int r
     cdef double w, t, u, v, h
@@ -113,7 +67,7 @@ cdef void march_pass(int count, int step, int_r layers, dbl_r sc, dbl_r ou, dbl_
         su[r] = ou[r] + dx[r] * t
         sv[r] = ov[r] + dy[r] * t
         sw[r] = w
-    sample_heights(count, su, sv, sh, texels, W, H, repeat)
+    sample_tile(count, su, sv, sh, texels, W, H, repeat)
     for r in range(count):
         w = sw[r]
         h = sh[r]
@@ -143,7 +97,7 @@ cdef void bisect_pass(int count, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r d
         su[r] = ou[r] + dx[r] * t
         sv[r] = ov[r] + dy[r] * t
         sw[r] = mid
-    sample_heights(count, su, sv, sh, texels, W, H, repeat)
+    sample_tile(count, su, sv, sh, texels, W, H, repeat)
     for r in range(count):
         mid = sw[r]
         h = sh[r]
@@ -164,7 +118,7 @@ cdef void layered_tile(
     masked), so per ray the arithmetic is the sequential march's, bit for bit: sample ``k`` of
     ``n`` layers at ``w = (n - k) / n``, stop at the first ``w <= h``, then refine.  Recording,
     when asked for, reads the same arrays afterwards.  Bench view, 709k rays, 2 threads: 32
-    layers with linear refinement 43 -> 35 ms, with 5 bisections 73 -> 41 ms, against the
+    layers with linear refinement 43 -> 32 ms, with 5 bisections 73 -> 38 ms, against the
     per-ray loop this replaced.
     """
     cdef double ou[TILE]
@@ -198,7 +152,7 @@ cdef void layered_tile(
     cdef Py_ssize_t i
     cdef Vec3 d
     cdef double t, h, da, db
-    cdef double left
+    cdef int left
     cdef double* ray_path
     # Set-up, per ray.  A ray that does not descend is answered here (one fetch at its entry).
     for r in range(count):
@@ -245,10 +199,10 @@ cdef void layered_tile(
             for r in range(count):
                 if was[r] > 0.5:
                     record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r], sv[r], sw[r])
-        left = 0.0
+        left = 0  # an int count (a double sum would be a serial chain: no reassociation)
         for r in range(count):
-            left = left + active[r]
-        if left == 0.0:
+            left = left + (active[r] > 0.5)
+        if left == 0:
             break
     for r in range(count):
         fetches[r] = its[r]
