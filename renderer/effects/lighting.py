@@ -73,7 +73,7 @@ def normals_from_height(height_texture, depth: float, uv, pixel=None, counters=N
     out[:, 2] = 1.0
     out /= np.linalg.norm(out, axis=1, keepdims=True)
     if counters is not None and n:
-        counters.array(HEIGHT_FETCHES).reshape(-1)[pixel] += 4
+        counters.add_at(HEIGHT_FETCHES, pixel, 4, num_threads=num_threads)
     return out.astype(np.float32)
 
 
@@ -83,7 +83,7 @@ def normals_from_map(normal_texture, uv, pixel=None, counters=None, num_threads=
     s[:, 1] = -s[:, 1]  # green points up the image; B = dP/dv points down it
     s /= np.linalg.norm(s, axis=1, keepdims=True).clip(1e-12)
     if counters is not None and len(uv):
-        counters.array(NORMAL_MAP_FETCHES).reshape(-1)[pixel] += 1
+        counters.add_at(NORMAL_MAP_FETCHES, pixel, 1, num_threads=num_threads)
     return s.astype(np.float32)
 
 

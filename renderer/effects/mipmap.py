@@ -43,5 +43,5 @@ def sample_albedo(texture, uv, duv_dx, duv_dy, pixel, counters=None, num_threads
     """(N, C) float32 trilinear albedo at ``uv`` with screen derivatives ``duv_dx``, ``duv_dy`` (uv per pixel)."""
     out = texture.sample(uv, filter="trilinear", duv_dx=duv_dx, duv_dy=duv_dy, num_threads=num_threads)
     if counters is not None and len(pixel):
-        counters.array(TEXEL_READS).reshape(-1)[pixel] += 8
+        counters.add_at(TEXEL_READS, pixel, 8, num_threads=num_threads)
     return out

@@ -116,5 +116,5 @@ def visibility(method, heightfield, uv, w, light_tangent, params: Params, pixel=
         fetches[ok] += res.fetches
     if counters is not None and n:
         for name, values in ((RAYS, rays), (ITERATIONS, iters), (FETCHES, fetches)):
-            counters.array(name).reshape(-1)[pixel] += values
+            counters.add_at(name, pixel, values, num_threads=num_threads)
     return (lit / len(offsets)).astype(np.float32)

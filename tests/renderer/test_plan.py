@@ -49,6 +49,11 @@ def test02_every_effect_on_is_built_and_counted():
     for prefix in ("lighting/", "shadow/", "mipmap/", "depth_offset/"):
         assert any(n.startswith(prefix) for n in names), (prefix, names)
     assert r.counters.stats("shadow/rays")["max"] == 2  # two penumbra samples, one light
+    # Per covered pixel, exactly: a trilinear read is 8 texels, a normal from the height map 4 reads.
+    for name, per_pixel in (("mipmap/texel_reads", 8), ("lighting/height_fetches", 4)):
+        st = r.counters.stats(name)
+        assert st["mean"] == st["max"] == per_pixel, (name, st)
+        assert st["total"] == per_pixel * int(r.counters.covered.sum()), name
 
 
 def test03_plain_colour_scene_needs_no_uv_and_no_parallax():
