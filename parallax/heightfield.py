@@ -22,6 +22,10 @@ __all__ = ["HeightField", "ADDRESSING_MODES"]
 ADDRESSING_MODES = ("repeat", "clamp")
 
 
+#: Most texels a height field may have: the tiled kernels index texels with 32-bit integers (a
+#: 2^31-texel map would be 8 GiB of float32 anyway).
+MAX_TEXELS = 2**31 - 1
+
 class HeightField:
     """A height map with its physical relief depth.
 
@@ -47,6 +51,9 @@ class HeightField:
             raise ValueError(f"{label}: heights must be 2-D (H, W), got shape {arr.shape}")
         if arr.size == 0:
             raise ValueError(f"{label}: heights are empty (shape {arr.shape})")
+        if arr.size > MAX_TEXELS:
+            raise ValueError(f"{label}: {arr.shape[1]}x{arr.shape[0]} heights are too many "
+                             f"({arr.size} > {MAX_TEXELS} texels; the kernels index them with 32-bit integers)")
         arr = arr.astype(np.float64, copy=False)
         bad = ~np.isfinite(arr)
         if bad.any():

@@ -147,3 +147,14 @@ def test16_with_depth_shares_the_texels_and_changes_the_digest():
     assert other.digest() != hf.digest()
     assert HeightField(HEIGHTS, 0.1).digest() == hf.digest()
     assert not hf.heights.flags.writeable
+
+
+def test16_more_texels_than_32_bit_indices_reach_are_rejected(monkeypatch):
+    """The kernels index texels with 32-bit integers; a larger map is refused up front, by name
+    (the real limit, 2^31 - 1 texels, is lowered here rather than allocating 8 GiB)."""
+    import parallax.heightfield
+
+    monkeypatch.setattr(parallax.heightfield, "MAX_TEXELS", 15)
+    with pytest.raises(ValueError, match=r"big: 4x4 heights are too many \(16 > 15 texels"):
+        HeightField(np.zeros((4, 4)), 0.1, name="big")
+    HeightField(np.zeros((3, 5)), 0.1, name="fits")  # 15 texels: accepted
