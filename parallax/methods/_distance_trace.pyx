@@ -42,6 +42,7 @@ ctypedef fused mapval:
 cdef struct VolumeMap:
     int W, H, D
     bint repeat
+    bint small  # every voxel index (both maps, plus the 4-byte pad) fits a 32-bit int
 
 
 cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
@@ -107,6 +108,14 @@ cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g,
 cdef inline double fetch(const mapval* m, long long idx) noexcept nogil:
     """One stored value.  uint8 maps are read as the low byte of a 32-bit load (so a vectorised
     loop can gather them; ``kernel_maps`` pads the array by 4 bytes so the load stays inside)."""
+    if mapval is float:
+        return m[idx]
+    else:
+        return (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+
+
+cdef inline double fetch32(const mapval* m, int idx) noexcept nogil:
+    """:func:`fetch` with a 32-bit index (for ``steps_repeat``: 32-bit gathers)."""
     if mapval is float:
         return m[idx]
     else:
@@ -222,9 +231,11 @@ cdef inline void steps_repeat(
     cdef int it, r
     cdef int W = g.W, H = g.H, D = g.D
     cdef double Wd = W, Hd = H, Dd = D, Dm1 = D - 1
-    cdef long long plane = <long long>W * H
+    # 32-bit voxel indices (the caller checks ``g.small``): gathers with 32-bit indices are
+    # faster than with 64-bit ones (measured on the layered kernel's sampler: 9 %).
+    cdef int plane = W * H
     cdef double t, u, v, w, x, y, z, x0, y0, z0, fx, fy, fz, c00, c10, c01, c11, c0, c1
-    cdef long long i0, i1, j0, j1, k0, k1, a, b, r0, r1
+    cdef int i0, i1, j0, j1, k0, k1, a, b, r0, r1
     for it in range(iterations):
         for r in range(count):
             t = tt[r]
@@ -246,9 +257,9 @@ cdef inline void steps_repeat(
             fx = x - x0
             fy = y - y0
             fz = z - z0
-            i0 = <long long>x0
-            j0 = <long long>y0
-            k0 = <long long>z0
+            i0 = <int>x0
+            j0 = <int>y0
+            k0 = <int>z0
             i0 = i0 + W * (i0 < 0)
             j0 = j0 + H * (j0 < 0)
             i1 = i0 + 1
@@ -257,14 +268,14 @@ cdef inline void steps_repeat(
             j1 = j1 - H * (j1 >= H)
             k1 = k0 + 1
             k1 = k1 - (k1 >= D)
-            a = off[r] + k0 * plane
-            b = off[r] + k1 * plane
+            a = <int>off[r] + k0 * plane
+            b = <int>off[r] + k1 * plane
             r0 = j0 * W
             r1 = j1 * W
-            c00 = fetch(m, a + r0 + i0) * (1.0 - fx) + fetch(m, a + r0 + i1) * fx
-            c10 = fetch(m, a + r1 + i0) * (1.0 - fx) + fetch(m, a + r1 + i1) * fx
-            c01 = fetch(m, b + r0 + i0) * (1.0 - fx) + fetch(m, b + r0 + i1) * fx
-            c11 = fetch(m, b + r1 + i0) * (1.0 - fx) + fetch(m, b + r1 + i1) * fx
+            c00 = fetch32(m, a + r0 + i0) * (1.0 - fx) + fetch32(m, a + r0 + i1) * fx
+            c10 = fetch32(m, a + r1 + i0) * (1.0 - fx) + fetch32(m, a + r1 + i1) * fx
+            c01 = fetch32(m, b + r0 + i0) * (1.0 - fx) + fetch32(m, b + r0 + i1) * fx
+            c11 = fetch32(m, b + r1 + i0) * (1.0 - fx) + fetch32(m, b + r1 + i1) * fx
             c0 = c00 * (1.0 - fy) + c10 * fy
             c1 = c01 * (1.0 - fy) + c11 * fy
             tt[r] = t + (c0 * (1.0 - fz) + c1 * fz) * sc[r]
@@ -352,7 +363,7 @@ cdef void fixed_tile(
             off[r] = fb_off
             sc[r] = 0.0
             desc[r] = 0
-    if g.repeat and path_base == NULL:
+    if g.repeat and g.small and path_base == NULL:
         steps_repeat(base, g, ou, ov, du, dv, dw, tt, off, sc, count, iterations)
     else:
         steps_general(base, g, ou, ov, du, dv, dw, tt, off, sc, count, iterations, fb_off, fb_scale, path_base, capacity, start)
@@ -430,6 +441,7 @@ def distance_trace(
     g.W = maps.shape[3]
     g.repeat = repeat
     cdef long long volume = <long long>g.D * g.H * g.W
+    g.small = maps.shape[0] * volume + 4 < 2147483647
     cdef const mapval* base = &maps[0, 0, 0, 0]
     # primary = maps[0], fallback = maps[M - 1] (the same map for donnelly)
     cdef long long fb_off = (maps.shape[0] - 1) * volume
