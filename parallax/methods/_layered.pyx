@@ -50,6 +50,20 @@ cdef extern from *:
     ctypedef int* int_r "int * __restrict__"
 
 
+cdef inline void sample_heights_at(int count, dbl_r sw, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy,
+                                   dbl_r su, dbl_r sv, dbl_r sh, const float* texels, int W, int H,
+                                   bint repeat) noexcept nogil:
+    """The point of each ray of a tile at height ``sw[r]`` (``t = (1 - w) * sc``, uv = uv0 + t V.xy)
+    into ``su``, ``sv``, and the surface height there into ``sh``."""
+    cdef int r
+    cdef double t
+    for r in range(count):
+        t = (1.0 - sw[r]) * sc[r]
+        su[r] = ou[r] + dx[r] * t
+        sv[r] = ov[r] + dy[r] * t
+    sample_tile(count, su, sv, sh, texels, W, H, repeat)
+
+
 cdef void march_pass(int count, int step, int_r layers, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy,
                      dbl_r su, dbl_r sv, dbl_r sw, dbl_r sh, dbl_r was, dbl_r active, dbl_r fw, dbl_r fh,
                      dbl_r pw, dbl_r ph, int_r its, const float* texels, int W, int H, bint repeat) noexcept nogil:
@@ -59,15 +73,11 @@ cdef void march_pass(int count, int step, int_r layers, dbl_r sc, dbl_r ou, dbl_
     updates; gcc 12 vectorises neither when they are one loop.
     """
     cdef int r
-    cdef double w, t, u, v, h
+    cdef double w, h
     cdef bint stop, keep
     for r in range(count):
-        w = <double>(layers[r] - step) / layers[r]
-        t = (1.0 - w) * sc[r]
-        su[r] = ou[r] + dx[r] * t
-        sv[r] = ov[r] + dy[r] * t
-        sw[r] = w
-    sample_tile(count, su, sv, sh, texels, W, H, repeat)
+        sw[r] = <double>(layers[r] - step) / layers[r]
+    sample_heights_at(count, sw, sc, ou, ov, dx, dy, su, sv, sh, texels, W, H, repeat)
     for r in range(count):
         w = sw[r]
         h = sh[r]
@@ -90,14 +100,10 @@ cdef void bisect_pass(int count, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r d
     """One bisection of every refined ray of a tile: [lo, hi] halves around the surface (samples,
     then updates, as in :func:`march_pass`)."""
     cdef int r
-    cdef double mid, t, u, v, h
+    cdef double mid, h
     for r in range(count):
-        mid = 0.5 * (hi[r] + lo[r])
-        t = (1.0 - mid) * sc[r]
-        su[r] = ou[r] + dx[r] * t
-        sv[r] = ov[r] + dy[r] * t
-        sw[r] = mid
-    sample_tile(count, su, sv, sh, texels, W, H, repeat)
+        sw[r] = 0.5 * (hi[r] + lo[r])
+    sample_heights_at(count, sw, sc, ou, ov, dx, dy, su, sv, sh, texels, W, H, repeat)
     for r in range(count):
         mid = sw[r]
         h = sh[r]
