@@ -535,7 +535,8 @@ cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
     cdef double dsx = 2.0 / width, dsy = -2.0 / height
     cdef double sy = (y + 0.5) * dsy + 1.0
     cdef double c0, c1, c2, g0, g1, g2, sx, e0, e1, e2, s, sg, inv
-    cdef double de0x, de1x, de2x, de0y, de1y, de2y, sdx, sdy, u0, u1, u2, v0, v1, v2, u, v
+    cdef double de0x, de1x, de2x, de0y, de1y, de2y, sdx, sdy, u, v
+    cdef double u0 = 0.0, u1 = 0.0, u2 = 0.0, v0 = 0.0, v1 = 0.0, v2 = 0.0  # set where uv is read
     cdef double* B0 = scratch
     cdef double* B1 = scratch + width
     cdef double* B2 = scratch + 2 * width
