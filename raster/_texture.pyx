@@ -119,6 +119,22 @@ cdef struct Pyramid:
     bint repeat
 
 
+cdef Pyramid make_pyramid(const float[::1] packed, const long long[::1] level_offset, const int[::1] level_width,
+                          const int[::1] level_height, bint repeat) except *:
+    """The kernel view of ``Texture.kernel_inputs``' packed levels (checked: one size per level)."""
+    cdef Pyramid p
+    if (level_offset.shape[0] < 1 or level_width.shape[0] != level_offset.shape[0]
+            or level_height.shape[0] != level_offset.shape[0] or packed.shape[0] == 0):
+        raise ValueError("texture kernels: packed levels, offsets and sizes do not match")
+    p.packed = &packed[0]
+    p.level_offset = &level_offset[0]
+    p.level_width = &level_width[0]
+    p.level_height = &level_height[0]
+    p.levels = level_offset.shape[0]
+    p.repeat = repeat
+    return p
+
+
 cdef inline Level level(const Pyramid* p, int l) noexcept nogil:
     cdef Level L
     L.texels = p.packed + p.level_offset[l]
@@ -326,12 +342,7 @@ def sample(const float[::1] packed, const long long[::1] level_offset, const int
         return
     if filter == TRILINEAR and (duv_dx.shape[0] != N or duv_dy.shape[0] != N):
         raise ValueError("trilinear sampling needs uv derivatives for every sample")
-    p.packed = &packed[0]
-    p.level_offset = &level_offset[0]
-    p.level_width = &level_width[0]
-    p.level_height = &level_height[0]
-    p.levels = level_offset.shape[0]
-    p.repeat = repeat
+    p = make_pyramid(packed, level_offset, level_width, level_height, repeat)
     if filter == TRILINEAR:
         for n in prange(N, nogil=True, num_threads=num_threads, schedule="static"):
             sample_trilinear(&p, uv[n, 0], uv[n, 1], duv_dx[n, 0], duv_dx[n, 1], duv_dy[n, 0], duv_dy[n, 1],
@@ -444,12 +455,7 @@ def sample_encode(const float[::1] packed, const long long[::1] level_offset, co
         return
     if filter == TRILINEAR and (duv_dx.shape[0] != N or duv_dy.shape[0] != N):
         raise ValueError("trilinear sampling needs uv derivatives for every sample")
-    p.packed = &packed[0]
-    p.level_offset = &level_offset[0]
-    p.level_width = &level_width[0]
-    p.level_height = &level_height[0]
-    p.levels = level_offset.shape[0]
-    p.repeat = repeat
+    p = make_pyramid(packed, level_offset, level_width, level_height, repeat)
     cdef const float* uvp = &uv[0, 0]
     cdef const int* pix = &pixel[0]
     if filter == BILINEAR:
