@@ -9,6 +9,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
+from parallax.methods._tile_sampling cimport sample_tile
 
 # Refinement modes (the order of ``layered.REFINE_MODES``).
 cdef enum:
@@ -25,13 +26,6 @@ cdef inline int layer_count(double abs_vz, int min_layers, int max_layers) noexc
     if n > max_layers:
         n = max_layers
     return n
-
-
-cdef extern from "parallax/methods/_tile_sampling.h" nogil:
-    # The tile sampler (bilinear_height of parallax/_sampling.pxd, operation for operation, over
-    # a tile of points, vectorised); see the header for why it is C.
-    void sample_tile "parallax_sample_tile"(int count, const double* u, const double* v, double* height,
-                                            const float* texels, int W, int H, int repeat)
 
 
 cdef inline double height_at(const float* texels, int W, int H, bint repeat, double u, double v) noexcept nogil:

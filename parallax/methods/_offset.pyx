@@ -8,11 +8,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
-
-cdef extern from "parallax/methods/_tile_sampling.h" nogil:
-    # bilinear_height (parallax/_sampling.pxd) over a block of points, vectorised: see the header.
-    void sample_tile "parallax_sample_tile"(int count, const double* u, const double* v, double* height,
-                                            const float* texels, int W, int H, int repeat)
+from parallax.methods._tile_sampling cimport sample_tile
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
 #: from the normal.  The shift then stays below 1000 x depth texture units (finite) at any angle.
