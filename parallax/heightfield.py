@@ -162,24 +162,10 @@ def _check_depth(depth, label: str) -> float:
 
 def load_height_image(path, invert: bool = False) -> np.ndarray:
     """Read an 8/16-bit grey or RGB(A)-equal image into float64 heights in ``[0, 1]``."""
-    import imageio.v3 as iio
+    from raster.io import read_image
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: height image not found")
-    try:
-        img = iio.imread(path)
-    except Exception as exc:  # imageio raises many types; all mean "not a readable image"
-        raise ValueError(f"{path}: cannot read height image ({exc})") from None
-    img = np.asarray(img)
-    if img.size == 0:
-        raise ValueError(f"{path}: height image is empty")
-    if img.dtype == np.uint8:
-        scale = 255.0
-    elif img.dtype == np.uint16:
-        scale = 65535.0
-    else:
-        raise ValueError(f"{path}: height image must be 8- or 16-bit, got dtype {img.dtype}")
+    img, scale = read_image(path, "height")
     if img.ndim == 3:
         channels = img.shape[2]
         if channels not in (3, 4):

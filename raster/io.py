@@ -1,4 +1,5 @@
-"""Atomic output: a failed or interrupted write never leaves a truncated file, never replaces a good one."""
+"""Image input (one reader with one set of errors for textures and height maps), and atomic output:
+a failed or interrupted write never leaves a truncated file, never replaces a good one."""
 
 from __future__ import annotations
 
@@ -8,7 +9,30 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap"]
+__all__ = ["read_image", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap"]
+
+
+def read_image(path, what: str):
+    """``(pixels, full_scale)`` of an 8- or 16-bit image file: the array as stored (uint8 or uint16,
+    (H, W) or (H, W, C)) and 255 or 65535.  ``what`` ("texture", "height") names the image in the
+    errors, each of which names the file.
+    """
+    import imageio.v3 as iio
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: {what} image not found")
+    try:
+        img = np.asarray(iio.imread(path))
+    except Exception as exc:  # imageio raises many types; all mean "not a readable image"
+        raise ValueError(f"{path}: cannot read {what} image ({exc})") from None
+    if img.size == 0:
+        raise ValueError(f"{path}: {what} image is empty")
+    if img.dtype == np.uint8:
+        return img, 255.0
+    if img.dtype == np.uint16:
+        return img, 65535.0
+    raise ValueError(f"{path}: {what} image must be 8- or 16-bit, got dtype {img.dtype}")
 
 
 def atomic_write_bytes(path, data: bytes) -> None:

@@ -80,23 +80,10 @@ class Texture:
         ``colorspace``: ``"srgb"`` (decode colour channels to linear) or ``"linear"``; default
         ``"srgb"`` for 8-bit images, ``"linear"`` for 16-bit ones.
         """
-        import imageio.v3 as iio
+        from .io import read_image
 
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: texture image not found")
-        try:
-            img = np.asarray(iio.imread(path))
-        except Exception as exc:  # imageio raises many types; all mean "not a readable image"
-            raise ValueError(f"{path}: cannot read texture image ({exc})") from None
-        if img.dtype == np.uint8:
-            scale = 255.0
-        elif img.dtype == np.uint16:
-            scale = 65535.0
-        else:
-            raise ValueError(f"{path}: texture must be 8- or 16-bit, got dtype {img.dtype}")
-        if img.size == 0:
-            raise ValueError(f"{path}: texture image is empty")
+        img, scale = read_image(path, "texture")
         if colorspace is None:
             colorspace = "srgb" if img.dtype == np.uint8 else "linear"
         if colorspace not in ("srgb", "linear"):
