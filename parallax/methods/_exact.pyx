@@ -131,6 +131,24 @@ cdef inline double cell_root(const HeightMap* m, long long i, long long j, doubl
     return first_root(c0, c1, c2, L)
 
 
+cdef inline bint solve_cell(
+    const HeightMap* m, long long ci, long long cj, double u0, double v0, double dx, double dy, double t_start,
+    double xs, double ys, double ws, double ax, double ay, double kw, double tau_a, double tau_b,
+    double* ray_path, int capacity, int* recorded, int* fetches, double* tau_hit,
+) noexcept nogil:
+    """One step of either walk: record the entry of cell (ci, cj) at ``tau_a``, solve the cell on
+    ``[tau_a, tau_b]`` (one fetch of its four texels); True, with ``tau_hit``, at a solid point."""
+    record_point(ray_path, capacity, recorded, u0 + dx * (t_start + tau_a), v0 + dy * (t_start + tau_a),
+                 ws + kw * tau_a)
+    cdef double s = cell_root(m, ci, cj, xs + ax * tau_a - ci, ys + ay * tau_a - cj, ws + kw * tau_a, ax, ay,
+                              kw, tau_b - tau_a)
+    fetches[0] += 1
+    if s >= 0.0:
+        tau_hit[0] = tau_a + s
+        return True
+    return False
+
+
 cdef inline RayResult trace_one(
     const HeightMap* m, const Pyramid* pyr, double hmin, double hmax,
     double u0, double v0, double vx, double vy, double vz, double depth, long long max_cells,
@@ -138,7 +156,7 @@ cdef inline RayResult trace_one(
 ) noexcept nogil:
     cdef RayResult r
     cdef Vec3 d = unit_view(vx, vy, vz)
-    cdef double h0, kw, t_start, tau_end, xs, ys, ws, ax, ay, tau_a, tau_b, tau_x, tau_y, s, tau_hit
+    cdef double h0, kw, t_start, tau_end, xs, ys, ws, ax, ay, tau_a, tau_b, tau_x, tau_y, tau_hit
     cdef double t, wb, block_max, W = m.width, H = m.height
     cdef long long ci, cj, bi, bj, lo_x, lo_y, size, steps = 0
     cdef int fetches = 0, recorded = 0, k, top
@@ -212,13 +230,8 @@ cdef inline RayResult trace_one(
                 if k > 0:
                     k -= 1                # the ray may dip under this block's top: look closer
                     continue
-                record_point(ray_path, capacity, &recorded, u0 + d.x * (t_start + tau_a),
-                             v0 + d.y * (t_start + tau_a), ws + kw * tau_a)
-                s = cell_root(m, ci, cj, xs + ax * tau_a - ci, ys + ay * tau_a - cj,
-                              ws + kw * tau_a, ax, ay, kw, tau_b - tau_a)
-                fetches += 1
-                if s >= 0.0:
-                    tau_hit = tau_a + s
+                if solve_cell(m, ci, cj, u0, v0, d.x, d.y, t_start, xs, ys, ws, ax, ay, kw, tau_a, tau_b,
+                              ray_path, capacity, &recorded, &fetches, &tau_hit):
                     found = True
                     break
             if tau_b >= tau_end:
@@ -281,13 +294,8 @@ cdef inline RayResult trace_one(
                 tau_b = tau_end
             if tau_b < tau_a:
                 tau_b = tau_a
-            record_point(ray_path, capacity, &recorded, u0 + d.x * (t_start + tau_a),
-                         v0 + d.y * (t_start + tau_a), ws + kw * tau_a)
-            s = cell_root(m, ci, cj, xs + ax * tau_a - ci, ys + ay * tau_a - cj,
-                          ws + kw * tau_a, ax, ay, kw, tau_b - tau_a)
-            fetches += 1
-            if s >= 0.0:
-                tau_hit = tau_a + s
+            if solve_cell(m, ci, cj, u0, v0, d.x, d.y, t_start, xs, ys, ws, ax, ay, kw, tau_a, tau_b,
+                          ray_path, capacity, &recorded, &fetches, &tau_hit):
                 found = True
                 break
             if tau_b >= tau_end:
