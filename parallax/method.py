@@ -239,17 +239,17 @@ class ParallaxMethod:
             uv0, view, pixel = fragments.uv, fragments.view, fragments.pixel
         else:
             uv0, view, pixel = fragments.uv[select], fragments.view[select], fragments.pixel[select]
+        threads = resolve_threads(num_threads)
         rays = RayBuffers.allocate(np.ascontiguousarray(uv0), np.ascontiguousarray(view))
         if heightfield.depth == 0.0:
             _identity(rays)
         else:
-            self.run(self.prepared(heightfield), heightfield, rays, resolve_threads(num_threads))
+            self.run(self.prepared(heightfield), heightfield, rays, threads)
         if select is None:
             fragments.uv[...] = rays.uv
         else:
             fragments.uv[select] = rays.uv
         if counters is not None:
-            threads = resolve_threads(num_threads)
             for name, values in (
                 (ITERATIONS, rays.iterations),
                 (HEIGHT_FETCHES, rays.height_fetches),
