@@ -18,6 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._scatter import scatter_add
+from .threads import resolve_threads
+
 __all__ = ["CounterSpec", "Counters", "declare_counter", "declared_counters"]
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*/[a-z][a-z0-9_]*$")
@@ -86,9 +89,6 @@ class Counters:
         """Add per-fragment ``values`` at linear pixel indices ``pixel`` (``y * width + x``);
         repeated pixels add up.  ``values`` may be a scalar.  Pixels in strictly increasing order
         (a rasterized fragment list) are added in parallel; the result never depends on it."""
-        from ._scatter import scatter_add
-        from .threads import resolve_threads
-
         pixel = np.ascontiguousarray(pixel, dtype=np.int32)
         values = np.asarray(values)
         if values.ndim == 0:
