@@ -33,11 +33,31 @@ class DirectionalLight:
         return d / n
 
 
-def _colour3(value, what):
-    c = np.asarray(value, dtype=np.float64).reshape(-1)
-    if c.shape != (3,) or not np.isfinite(c).all() or (c < 0).any():
+def _colour_values(value, what) -> list:
+    """The three channels of a colour as Python floats; ValueError naming ``what`` otherwise.
+
+    A list or tuple of numbers is read without NumPy: this runs on every frame, between kernels,
+    where each NumPy call costs tens of microseconds with cold caches.  Anything else (an array,
+    nested lists) goes through NumPy and is flattened.
+    """
+    channels = None
+    if isinstance(value, (list, tuple)):
+        try:
+            channels = [float(c) for c in value]
+        except (TypeError, ValueError):
+            channels = None
+    if channels is None:
+        try:
+            channels = [float(c) for c in np.asarray(value, dtype=np.float64).reshape(-1)]
+        except (TypeError, ValueError):
+            channels = []
+    if len(channels) != 3 or not all(math.isfinite(c) and c >= 0.0 for c in channels):
         raise ValueError(f"{what} must be 3 finite non-negative numbers, got {value!r}")
-    return c
+    return channels
+
+
+def _colour3(value, what) -> np.ndarray:
+    return np.array(_colour_values(value, what))
 
 
 def shade(fragments: Fragments, albedo, light: DirectionalLight | None = None, ambient: float = 0.1,
@@ -125,13 +145,5 @@ def albedo_to_srgb8(fragments: Fragments, albedo: Texture, filter: str = "biline
 
 def _background8(background) -> np.ndarray:
     """The background's three sRGB bytes, encoded as the kernels encode (``SRGB8_LUT``)."""
-    # Three Python floats, not NumPy calls: this runs on every frame, between kernels, where each
-    # NumPy call costs tens of microseconds with cold caches.
-    try:
-        channels = [float(c) for c in background]
-    except (TypeError, ValueError):
-        channels = []
-    if len(channels) != 3 or not all(math.isfinite(c) and c >= 0.0 for c in channels):
-        raise ValueError(f"background must be 3 finite non-negative numbers, got {background!r}")
     top = len(SRGB8_LUT) - 1
-    return SRGB8_LUT[[int(min(c, 1.0) * top + 0.5) for c in channels]]
+    return SRGB8_LUT[[int(min(c, 1.0) * top + 0.5) for c in _colour_values(background, "background")]]

@@ -157,7 +157,7 @@ def test12_unlit_one_pass_equals_shade_then_encode(filter):
     assert (one_pass[0, 0] == raster.to_srgb8(fr, np.zeros((fr.count, 3), np.float32), (0.1, 0.2, 0.3))[0, 0]).all()
 
 
-@pytest.mark.parametrize("background", [(0.1, 0.2), (0.1, -0.2, 0.3), (np.nan, 0, 0), "red", 3.0])
+@pytest.mark.parametrize("background", [(0.1, 0.2), (0.1, -0.2, 0.3), (np.nan, 0, 0), "red", "123", 3.0])
 def test13_a_bad_background_is_named(background):
     import raster
 
