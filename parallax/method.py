@@ -18,7 +18,8 @@ fragment falls back to plain texture mapping, or is discarded by the ``silhouett
 ``depth = 0`` is the identity for every method and costs nothing (no kernel runs).
 
 Parameters dataclass fields may carry ``metadata`` checked generically by :meth:`from_params`:
-``choices`` (allowed values), ``min`` / ``max`` (inclusive bounds), ``gt`` (exclusive lower bound).
+``choices`` (allowed values), ``min`` / ``max`` (inclusive bounds), ``gt`` (exclusive lower bound),
+``validate`` (a function that returns the checked value or raises ``ValueError``).
 """
 
 from __future__ import annotations
@@ -289,6 +290,12 @@ def _rays_array(a, columns: int, label: str) -> np.ndarray:
 def _check_value(method: str, f: dataclasses.Field, value):
     """Type- and range-check one parameter against its field's default type and metadata."""
     where = f"method {method!r}: parameter {f.name!r}"
+    validate = f.metadata.get("validate")
+    if validate is not None:  # a parameter of its own shape (a size, a vector): its own check
+        try:
+            return validate(value)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"{where}: {exc}") from None
     default = f.default if f.default is not dataclasses.MISSING else None
     if isinstance(default, bool):
         if not isinstance(value, (bool, np.bool_)):

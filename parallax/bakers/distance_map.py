@@ -4,8 +4,13 @@ Layout (both kinds, ``docs/conventions.md`` "Distance maps"): ``values[k, j, i]`
 ``(i, j, k)`` of a ``(D, H, W)`` grid over ``(w, v, u)``; its centre is
 ``((i + 0.5) / W, (j + 0.5) / H, (k + 0.5) / D)`` in ``(u, v, w)``.  A stored value ``x`` means the
 physical distance ``x * scale`` in texture units (``w`` spans ``depth``).  ``float32`` maps store
-the distance itself (``scale = 1``); ``uint8`` maps store ``floor(255 * min(dist / range, 1))``
-with ``scale = range / 255`` — rounded *down*, so quantisation never overstates a distance.
+the distance itself (``scale = 1``); ``uint8`` maps store ``q = floor(255 * sqrt(min(dist / range, 1)))``
+and mean ``q^2 * scale`` with ``scale = range / 255^2`` — rounded *down*, so quantisation never
+overstates a distance.  The square-root code spends its 256 levels where a sphere tracer needs them:
+its steps are a fixed fraction of the distance, so the relative precision matters (about ``2 / q``:
+0.1 texel at one texel from the surface of an 82-texel relief, against 0.3 for a linear code), and a
+bin map, whose range is 16 depths, keeps small distances (a linear code would store 0 below five
+texels).  The kernels read ``q`` and square it.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import numpy as np
 __all__ = ["DistanceMap", "quantise", "FORMAT_VERSION", "STORAGES"]
 
 #: Bumped whenever a bake's construction or the file layout changes: old cache entries go stale.
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 STORAGES = ("float32", "uint8")
 
 
@@ -28,7 +33,8 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
     """``(values, scale)`` storing ``dist`` (texture units, >= 0) as ``storage``, never overstating.
 
     ``float32``: the distance rounded toward zero to float32, ``scale = 1``.
-    ``uint8``: ``floor(255 * min(dist / value_range, 1))``, ``scale = value_range / 255``.
+    ``uint8``: ``q = floor(255 * sqrt(min(dist / value_range, 1)))``, meaning ``q^2 * scale`` with
+    ``scale = value_range / 255^2`` (module docstring).
     """
     dist = np.asarray(dist, dtype=np.float64)
     if storage == "float32":
@@ -40,12 +46,13 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
     if storage == "uint8":
         if not value_range > 0:
             raise ValueError(f"uint8 storage needs a positive value range, got {value_range!r}")
-        q = np.floor(np.minimum(dist / value_range, 1.0) * 255.0)
+        q = np.floor(np.sqrt(np.minimum(dist / value_range, 1.0)) * 255.0)
         values = np.clip(q, 0, 255).astype(np.uint8)
-        scale = value_range / 255.0
-        # Guard against floating error in dist/value_range*255: never store above dist.
-        over = values.astype(np.float64) * scale > dist
-        values[over] -= 1
+        scale = value_range / 255.0**2
+        # Guard against floating error in the code: never store above dist.
+        for _ in range(2):
+            over = np.square(values.astype(np.float64)) * scale > dist
+            values[over] -= 1
         return np.ascontiguousarray(values), scale
     raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
 
@@ -79,8 +86,9 @@ class DistanceMap:
         return tuple(self.values.shape)
 
     def distances(self) -> np.ndarray:
-        """The stored distances in texture units, float64 (``values * scale``)."""
-        return self.values.astype(np.float64) * self.scale
+        """The stored distances in texture units, float64 (``values * scale``; uint8 ``values^2 * scale``)."""
+        v = self.values.astype(np.float64)
+        return (v * v if self.values.dtype == np.uint8 else v) * self.scale
 
     def metadata(self) -> dict:
         return {

@@ -8,43 +8,41 @@ the voxel spacing is ``(du, dv, dz) = (1 / W, 1 / H, depth / D)``.  The solid is
 ``w <= h(u, v)`` with ``h`` the *bilinear* surface of the height field (its addressing decides what
 lies beyond the tile), and also everything below ``w = 0`` (the relief has a floor).
 
-How the continuous solid is discretised (``safe=True``)
---------------------------------------------------------
-A voxel *cell* (the box of size ``du x dv x dz`` around a centre) is flagged solid when it
-intersects the solid, i.e. when its bottom ``k / D`` is at most the maximum of ``h`` over its
-footprint.  That maximum is exact: the bilinear surface restricted to an axis-aligned rectangle
-that lies inside one texel patch is extremal at the rectangle's corners, so the maximum over a cell
-is the maximum over the grid formed by the cell's edges and the texel-centre lines crossing it
-(:func:`column_extrema`).  An exact EDT (``scipy.ndimage.distance_transform_edt`` with the
-anisotropic ``sampling``) then gives, at every centre, the distance ``EDT(c)`` to the nearest
-flagged centre.  If ``Q`` is the solid point nearest to ``c``, its cell is flagged and its centre
-is within the half voxel diagonal ``hd`` of ``Q``, so ``EDT(c) - hd <= E(c)``: a lower bound at
-the centres, ``E_lb``.
+The safe construction (``safe=True``): exact box distances, read nearest
+-----------------------------------------------------------------------
+The tracer reads a safe map at the voxel that holds its point (a *nearest* read: one stored value
+per step, no interpolation), so a value is safe when it is at most ``E(X)`` for every point ``X`` of
+its voxel *box* ``C = [i/W, (i+1)/W] x [j/H, (j+1)/H] x [k/D, (k+1)/D]``: the stored value is a lower
+bound of the distance from the box to the solid, ``dist(C, S) = min over X in C of E(X)``.
 
-Safety under trilinear reads (method.md §3)
--------------------------------------------
-The tracer reads the map trilinearly at arbitrary points ``X``; the read is a convex combination of
-the eight corners ``c`` of the cell around ``X``, so it never overstates when every corner's value
-is at most ``E(X)`` for every ``X`` within one voxel of ``c`` along each axis.  Let ``Q`` be the solid
-point nearest to such an ``X`` and ``n`` the offset, in voxels, from ``Q``'s (flagged) cell to ``c``.
-Per axis ``|X - Q| >= max(|n| - 1.5, 0) h`` (``h`` the spacing), while the EDT from ``c`` to the flags
-*dilated by one voxel along every axis* (a 3 x 3 x 3 dilation) is at most the norm of
-``max(|n| - 1, 0) h``; the two vectors differ by at most ``h / 2`` per axis, so
-``E(X) >= EDT_dilated(c) - hd``.  The stored value is ``max(EDT_dilated - hd, 0)``.  Compared with the
-plain 1-Lipschitz margin (``EDT - hd - diag``) this gives back up to one voxel when the nearest solid
-lies along an axis (a floor below, a wall beside) and equals it on the diagonal.  The same bound
-holds in the half voxel beyond the outermost centres, where the read is clamped, and — for ``clamp``
-addressing — beyond the tile, where the clamped surface is invariant along the outward normal so
-``E`` only grows outward.  Each corner value is safe on its own (not only their combination), which
-is what lets the refined map take ``max(R, E)`` voxel by voxel.  uint8 storage rounds down
-(``distance_map.quantise``), which keeps the bound.
+It is computed exactly for a slightly larger solid.  The height map's *patches* (the squares
+between four texel centres, where the surface is one bilinear piece) cover the plane; over a patch
+``P`` the bilinear surface is at most ``hmax_P``, the largest of its four texels (a bilinear
+function on a rectangle is extremal at the corners), so the solid lies inside the union of prisms
+``P x (-inf, hmax_P]`` (the floor ``w <= 0`` included).  A superset is nearer than the solid, so
+``min over P of dist(C, prism_P) <= dist(C, S)``: safe.  The distance from a box to a prism is
+``sqrt(gu^2 + gv^2 + max(0, z0 - hmax_P depth)^2)`` (``gu``, ``gv`` the gaps between their
+intervals along ``u`` and ``v``; ``z0 = k depth / D`` the box's bottom; 0 gap where they
+overlap), and the minimum over all patches separates along ``u`` and ``v``: two passes of a
+lower-envelope transform per layer (Felzenszwalb & Huttenlocher's algorithm, ``_box_distance.pyx``),
+exact and linear in the patches.  Nothing is stacked on top: no half-diagonal, no dilation, no
+Lipschitz margin.  The only slack is the patch maximum (zero over flat ground, at most one patch's
+rise on a slope) and the box itself: a ray stalls (reads 0) only inside a voxel that touches a
+prism, so the tracer's finish (``_distance_trace.pyx``) takes over within about a voxel of the
+surface.
 
-Wrapping
---------
-``repeat``: the flags are evaluated on a domain extended beyond the tile by more than the largest
-possible distance (every column has solid at most ``(D + 1) dz`` below any centre), with the height
-field's own addressing, so the transform wraps across tile edges; the tile is then cropped.
-``clamp``: the same, with the clamped surface beyond the edges (no wrap).
+Patches are taken with the height field's addressing (wrapped for ``repeat``, the clamped surface
+for ``clamp``) on a band around the tile wider than the relief depth: no distance exceeds the
+distance to the floor, ``k depth / D <= depth``, so farther patches cannot matter.  (For a very deep
+relief the band is capped at one tile each side and every value at the band's width, which keeps it
+a lower bound.)
+
+Resolution (``map_size = "auto"``)
+----------------------------------
+Voxels of one texel for height maps up to 256 texels a side, two texels beyond; layers so that a
+voxel is about as tall as it is wide, ``D = ceil(depth / voxel width)``, between 4 and
+:data:`MAX_LAYERS`.  Bricks076C (1024², depth 0.08) gives 512 x 512 x 41: 10.3 MiB in ``uint8``.
+``"match"`` is one voxel per texel with the same rule for the layers.
 
 The textbook construction (``safe=False``)
 ------------------------------------------
@@ -65,10 +63,16 @@ from scipy import ndimage
 
 from .distance_map import STORAGES, DistanceMap, quantise
 
-__all__ = ["MapGrid", "map_grid", "column_extrema", "volume_bounds", "bake_euclidean", "DEFAULT_MATCH_DEPTH"]
+__all__ = [
+    "MapGrid", "map_grid", "resolve_map_size", "column_extrema", "volume_bounds", "box_distances",
+    "bake_euclidean", "MAX_LAYERS", "MIN_LAYERS",
+]
 
-#: Depth resolution of ``map_size = "match"`` (the height map's W x H, this many layers).
-DEFAULT_MATCH_DEPTH = 16
+#: Layers of an ``"auto"`` / ``"match"`` map: a voxel about as tall as it is wide, within these.
+MIN_LAYERS = 4
+MAX_LAYERS = 64
+#: Height maps up to this many texels a side get one-texel voxels from ``"auto"``; larger ones two.
+AUTO_ONE_TEXEL_MAX = 256
 
 
 @dataclass(frozen=True)
@@ -91,13 +95,26 @@ class MapGrid:
         return 2.0 * self.half_diag
 
 
+def policy_layers(depth: float, W: int, H: int) -> int:
+    """Layers so that a voxel is about as tall as it is wide: ``ceil(depth / voxel width)``,
+    between :data:`MIN_LAYERS` and :data:`MAX_LAYERS` (the cap keeps a deep relief's map small;
+    its voxels are then taller than wide)."""
+    width = 1.0 / max(W, H)
+    n = math.ceil(depth / width - 1e-9) if depth > 0 and math.isfinite(depth) else MIN_LAYERS
+    return int(min(max(n, MIN_LAYERS), MAX_LAYERS))
+
+
 def resolve_map_size(heightfield, map_size) -> tuple[int, int, int]:
-    """``(W, H, D)`` from ``map_size`` (a 3-sequence of positive ints, or ``"match"``)."""
+    """``(W, H, D)`` from ``map_size``: ``"auto"`` (the resolution policy in the module docstring),
+    ``"match"`` (one voxel per texel, the same layer rule) or a 3-sequence of positive ints."""
     if isinstance(map_size, str):
-        if map_size != "match":
-            raise ValueError(f"map_size must be 'match' or (W, H, D), got {map_size!r}")
         H, W = heightfield.shape
-        return (W, H, DEFAULT_MATCH_DEPTH)
+        if map_size == "auto":
+            s = 1 if max(W, H) <= AUTO_ONE_TEXEL_MAX else 2
+            W, H = -(-W // s), -(-H // s)
+        elif map_size != "match":
+            raise ValueError(f"map_size must be 'auto', 'match' or (W, H, D), got {map_size!r}")
+        return (W, H, policy_layers(float(heightfield.depth), W, H))
     W, H, D = (int(x) for x in map_size)
     if min(W, H, D) < 1:
         raise ValueError(f"map_size entries must be positive, got {map_size!r}")
@@ -162,9 +179,10 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True) -
     """Distance bounds at the centres of the voxels ``i in [-pad, W + pad)`` (likewise ``j``),
     all ``k``; arrays ``(D, H + 2 pad, W + 2 pad)`` float64.
 
-    ``safe=True``: ``"E_lb"`` (lower bound of the distance to the solid), ``"F_lb"`` (lower bound of
-    the distance to free space; 0 in free cells) and ``"E_safe"`` (the EDT to the flags dilated by
-    one voxel, minus half a voxel diagonal, clipped at 0: safe under trilinear reads).  ``safe=False``: ``"E_centres"`` (Donnelly's
+    ``safe=True``: ``"E_lb"`` (lower bound of the distance from the centre to the solid) and
+    ``"F_lb"`` (lower bound of the distance to free space; 0 in free cells), from an EDT between
+    centres of flagged cells (a cell is solid when it meets the solid) minus half a voxel diagonal;
+    the paper's refined bake needs both.  ``safe=False``: ``"E_centres"`` (Donnelly's
     EDT between centres) and ``"solid_centres"`` (bool: the centre is in the solid).
     """
     e = edt_pad(grid)
@@ -180,13 +198,9 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True) -
         hd = grid.half_diag
         edt_solid = ndimage.distance_transform_edt(~solid, sampling=sampling)
         edt_free = ndimage.distance_transform_edt(~free, sampling=sampling)
-        # the flags dilated by one voxel along every axis (3 x 3 x 3): see "Safety" above
-        grown = ndimage.binary_dilation(solid, structure=np.ones((3, 3, 3), dtype=bool))
-        edt_grown = ndimage.distance_transform_edt(~grown, sampling=sampling)
         crop = (slice(1, D + 1), slice(e, e + grid.H + 2 * pad), slice(e, e + grid.W + 2 * pad))
         out["E_lb"] = np.maximum(edt_solid[crop] - hd, 0.0)
         out["F_lb"] = np.maximum(edt_free[crop] - hd, 0.0)
-        out["E_safe"] = np.maximum(edt_grown[crop] - hd, 0.0)
     else:
         hc = _centre_heights(heightfield, grid.W, grid.H, p)
         solid = ((k + 0.5) / D) <= hc[None]
@@ -198,23 +212,52 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True) -
     return out
 
 
+def box_distances(heightfield, grid: MapGrid, num_threads: int | None = None) -> np.ndarray:
+    """``(D, H, W)`` float64: for every voxel box, the exact distance (texture units) to the prisms
+    of the height map's patches, a lower bound of its distance to the solid (module docstring)."""
+    from raster.threads import resolve_threads
+
+    from ._box_distance import box_distance_volume
+
+    Hh, Wh = heightfield.shape
+    depth = float(heightfield.depth)
+    # patches within the relief depth of the tile, at most one tile each side
+    pu = min(math.ceil(depth * Wh) + 2, Wh + 2)
+    pv = min(math.ceil(depth * Hh) + 2, Hh + 2)
+    mode = "wrap" if heightfield.addressing == "repeat" else "edge"
+    h = np.pad(heightfield.heights.astype(np.float64), ((pv, pv + 1), (pu, pu + 1)), mode=mode)
+    hmax = np.maximum(np.maximum(h[:-1, :-1], h[:-1, 1:]), np.maximum(h[1:, :-1], h[1:, 1:]))
+    out = np.empty((grid.D, grid.H, grid.W), dtype=np.float64)
+    box_distance_volume(np.ascontiguousarray(hmax), (0.5 - pu) / Wh, (0.5 - pv) / Hh, 1.0 / Wh, 1.0 / Hh,
+                        depth, out, resolve_threads(num_threads))
+    # patches beyond the band are at least this far from every box of the tile
+    np.minimum(out, min((pu - 0.5) / Wh, (pv - 0.5) / Hh), out=out)
+    return out
+
+
 def euclidean_params(map_size, storage: str, safe: bool) -> dict:
     return {"map_size": list(map_size), "storage": storage, "safe": bool(safe)}
 
 
-def bake_euclidean(heightfield, map_size=(256, 256, 16), storage: str = "float32", safe: bool = True) -> DistanceMap:
-    """Bake ``E`` (see the module docstring) for ``heightfield``; ``map_size`` is ``(W, H, D)``.
+def bake_euclidean(heightfield, map_size="auto", storage: str = "uint8", safe: bool = True,
+                   num_threads: int | None = None) -> DistanceMap:
+    """Bake ``E`` (see the module docstring) for ``heightfield``; ``map_size`` is ``"auto"``,
+    ``"match"`` or ``(W, H, D)``.
 
-    The uint8 range is ``depth`` (Donnelly's ``min(dist / depth, 1)``).
+    The uint8 range is ``depth`` (Donnelly's ``min(dist / depth, 1)``; no distance to the solid
+    exceeds the depth, because the floor is that close).  ``extra["read"]`` tells the tracer how to
+    read the map: ``"nearest"`` (safe) or ``"trilinear"`` (Donnelly's textbook map).
     """
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
-    start = time.perf_counter()
-    grid = map_grid(heightfield, map_size)
     if heightfield.depth <= 0:
         raise ValueError("a distance map needs depth > 0 (depth = 0 is plain texture mapping)")
-    b = volume_bounds(heightfield, grid, 0, safe)
-    dist = b["E_safe"] if safe else b["E_centres"]
+    start = time.perf_counter()
+    grid = map_grid(heightfield, map_size)
+    if safe:
+        dist = box_distances(heightfield, grid, num_threads)
+    else:
+        dist = volume_bounds(heightfield, grid, 0, safe=False)["E_centres"]
     values, scale = quantise(dist, storage, float(heightfield.depth))
     return DistanceMap(
         values=values,
@@ -223,4 +266,5 @@ def bake_euclidean(heightfield, map_size=(256, 256, 16), storage: str = "float32
         scale=scale,
         bake_seconds=time.perf_counter() - start,
         heightfield_digest=heightfield.digest(),
+        extra={"read": "nearest" if safe else "trilinear"},
     )

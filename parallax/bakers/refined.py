@@ -50,9 +50,11 @@ per layer.  Hence, with ``A = diag + 2 hh``:
 
 ``R`` is not Lipschitz in space or direction, so these fattened tests (a neighbourhood of one voxel
 and the direction's whole cell) replace the single margin that suffices for ``E``.  Finally the
-stored value is ``max(R_lb, E_safe)`` — both are safe lower bounds for a reached point, so their
-maximum is too, and ``R >= E`` holds voxel by voxel.  A voxel that no direction reaches stores
-``E_safe``: the argument above shows that no ray in ``Omega`` ever reads it (all eight corners
+stored value is ``max(R_lb, E)`` (``E`` the Euclidean box distance, :func:`.euclidean.box_distances`)
+— both are safe lower bounds for a reached point, so their maximum is too, and ``R >= E`` holds
+voxel by voxel.  The tracer reads safe maps nearest (the voxel box that holds its point), a subset
+of the one-voxel neighbourhood this argument covers.  A voxel that no direction reaches stores
+``E``: the argument above shows that no ray in ``Omega`` ever reads it (all eight corners
 around a reached point are credited), and a ray outside ``Omega`` uses the Euclidean map, so any
 safe value would do; ``E`` also keeps the map meaningful for tools that display it.  uint8 storage
 rounds down (range ``depth * sqrt(1 + Q^2)``, the longest possible step).
@@ -79,7 +81,7 @@ import time
 import numpy as np
 
 from .distance_map import STORAGES, DistanceMap, quantise
-from .euclidean import map_grid, volume_bounds
+from .euclidean import box_distances, map_grid, volume_bounds
 from ._refined_bake import sweep_directions
 
 __all__ = ["direction_samples", "bake_refined", "refined_params"]
@@ -124,10 +126,10 @@ def refined_params(map_size, storage: str, safe: bool, directions: int, max_angl
 
 def bake_refined(
     heightfield,
-    map_size=(256, 256, 16),
-    storage: str = "float32",
+    map_size="auto",
+    storage: str = "uint8",
     safe: bool = True,
-    directions: int = 256,
+    directions: int = 64,
     max_angle: float = 70.0,
     num_threads: int | None = None,
     progress: bool | None = None,
@@ -170,7 +172,7 @@ def bake_refined(
         for arr, src in ((L, b["E_lb"]), (F, b["F_lb"])):
             over = arr.astype(np.float64) > src
             arr[over] = np.nextafter(arr[over], np.float32(-1))
-        e_safe = b["E_safe"][:, pad : pad + H, pad : pad + W]
+        e_safe = box_distances(heightfield, grid, threads)
         hh = 0.5 * math.hypot(du, dv)
         ang = rho / np.sqrt(1.0 + np.maximum(qn - rho, 0.0) ** 2)
         grow = step * ang
@@ -215,6 +217,7 @@ def bake_refined(
         bake_seconds=time.perf_counter() - start,
         heightfield_digest=heightfield.digest(),
         extra={
+            "read": "nearest" if safe else "trilinear",
             "max_slope": Q,
             # diagnostics: voxels some direction reaches; free voxels where R exceeds E, and by how much
             "reached_fraction": float(np.isfinite(out).mean()),

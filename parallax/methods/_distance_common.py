@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,68 +15,97 @@ from ._distance_trace import distance_trace
 
 STOP_MODES = ("fixed", "adaptive")
 STORAGES = ("float32", "uint8")
+#: Most voxels one map may have (256 MiB in uint8).
+MAX_MAP_VOXELS = 2**28
 
 
 def normalise_map_size(value):
-    """``"match"`` or a tuple of three positive ints (a TOML list is accepted); else ``ValueError``."""
+    """``"auto"``, ``"match"`` or a tuple of three positive ints (a TOML list is accepted); else
+    ``ValueError``."""
     if isinstance(value, str):
-        if value != "match":
-            raise ValueError(f"map_size must be 'match' or [W, H, D], got {value!r}")
+        if value not in ("auto", "match"):
+            raise ValueError(f"map_size must be 'auto', 'match' or [W, H, D], got {value!r}")
         return value
     if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise ValueError(f"map_size must be 'match' or three positive integers [W, H, D], got {value!r}")
+        raise ValueError(f"map_size must be 'auto', 'match' or three positive integers [W, H, D], got {value!r}")
     out = []
     for x in value:
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or x < 1:
-            raise ValueError(f"map_size must be 'match' or three positive integers [W, H, D], got {value!r}")
+            raise ValueError(f"map_size must be 'auto', 'match' or three positive integers [W, H, D], got {value!r}")
         out.append(int(x))
-    if out[0] * out[1] * out[2] > 2**28:
+    if out[0] * out[1] * out[2] > MAX_MAP_VOXELS:
         raise ValueError(f"map_size {out} has more than 2^28 voxels")
     return tuple(out)
 
 
 def check_common(params) -> None:
     object.__setattr__(params, "map_size", normalise_map_size(params.map_size))
-    if params.stop not in STOP_MODES:
-        raise ValueError(f"stop must be one of {STOP_MODES}, got {params.stop!r}")
-    if params.storage not in STORAGES:
-        raise ValueError(f"storage must be one of {STORAGES}, got {params.storage!r}")
 
 
-def kernel_maps(primary, fallback=None):
-    """What :meth:`run` needs: the maps stacked ``(M, D, H, W)`` (primary first, then the fallback if
-    any), their scales ``(M,)``, and (for the caller) nothing else — one array, so the kernel picks a
-    ray's map by an offset."""
-    maps = [primary] if fallback is None else [primary, fallback]
-    if any(m.values.shape != primary.values.shape or m.values.dtype != primary.values.dtype for m in maps):
-        raise ValueError("primary and fallback maps must have the same shape and storage")
-    shape = (len(maps),) + primary.values.shape
+@dataclass
+class KernelMaps:
+    """What the kernel reads: ``values`` ``(M, D, H, W)`` (map 0 the Euclidean map, then the
+    refined maps), one ``scale`` each, each refined map's cone (``axes`` (M, 3) unit, ``cos_half``
+    (M,); row 0 unused) and whether the maps are read trilinearly (textbook) or nearest (safe)."""
+
+    values: np.ndarray
+    scales: np.ndarray
+    axes: np.ndarray
+    cos_half: np.ndarray
+    trilinear: bool
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.values.nbytes)
+
+
+def kernel_maps(euclidean, refined=()) -> KernelMaps:
+    """Stack ``euclidean`` and the ``(map, axis, half_angle_deg)`` triples of ``refined`` into one
+    array, so the kernel picks a ray's map by an offset."""
+    maps = [euclidean] + [m for m, _, _ in refined]
+    first = euclidean.values
+    if any(m.values.shape != first.shape or m.values.dtype != first.dtype for m in maps):
+        raise ValueError("the Euclidean and refined maps must have the same shape and storage")
+    shape = (len(maps),) + first.shape
     # 4 spare bytes after the data: the kernel reads uint8 voxels through 32-bit loads
-    flat = np.zeros(int(np.prod(shape)) * primary.values.itemsize + 4, dtype=np.uint8)
-    values = flat[: flat.size - 4].view(primary.values.dtype).reshape(shape)
+    flat = np.zeros(int(np.prod(shape)) * first.itemsize + 4, dtype=np.uint8)
+    values = flat[: flat.size - 4].view(first.dtype).reshape(shape)
     for k, m in enumerate(maps):
         values[k] = m.values
-    scales = np.array([m.scale for m in maps], dtype=np.float64)
-    return values, scales
+    axes = np.zeros((len(maps), 3))
+    cos_half = np.full(len(maps), 2.0)  # row 0: never chosen
+    for k, (_, axis, half) in enumerate(refined, start=1):
+        a = np.asarray(axis, dtype=np.float64)
+        axes[k] = a / np.linalg.norm(a)
+        cos_half[k] = math.cos(math.radians(half))
+    return KernelMaps(values, np.array([m.scale for m in maps], dtype=np.float64), axes, cos_half,
+                      euclidean.extra.get("read") == "trilinear")
 
 
 class DistanceMapMethod(ParallaxMethod):
-    """Base of the two distance-map methods; :meth:`prepare` returns ``(maps, scales, max_slope)``
-    (see :func:`kernel_maps`)."""
+    """Base of the two distance-map methods.  A subclass's :meth:`prepare` returns what
+    :meth:`kernel_maps_for` turns into :class:`KernelMaps` for a batch of rays."""
 
-    def euclidean_map(self, heightfield: HeightField):
+    def euclidean_map(self, heightfield: HeightField, num_threads=None):
         p = self.params
         size = resolve_map_size(heightfield, p.map_size)
         key = euclidean_params(size, p.storage, p.safe)
-        return cached_bake(heightfield, "euclidean", key, lambda: bake_euclidean(heightfield, size, p.storage, p.safe))
+        return cached_bake(heightfield, "euclidean", key,
+                           lambda: bake_euclidean(heightfield, size, p.storage, p.safe, num_threads))
 
     def record_capacity(self, heightfield: HeightField) -> int:
-        """Every sampled point plus the answer."""
-        return self.params.iterations + 2
+        """Every sampled point, the crossing and the answer."""
+        p = self.params
+        return p.iterations + (p.finish if p.stop == "fixed" else 0) + 2
+
+    def kernel_maps_for(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> KernelMaps:
+        """The maps for these rays (the prepared ones; ``refined`` may pick bins from the rays)."""
+        return prepared
 
     def run(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
-        maps, scales, max_slope = prepared
+        km = self.kernel_maps_for(prepared, heightfield, rays, num_threads)
         p = self.params
+        adaptive = p.stop == "adaptive"
         distance_trace(
             rays.uv0,
             rays.view,
@@ -89,11 +120,14 @@ class DistanceMapMethod(ParallaxMethod):
             heightfield.addressing == "repeat",
             float(heightfield.depth),
             float(heightfield.texel_scale),
-            maps,
-            scales,
-            float(max_slope),
+            km.values,
+            km.scales,
+            km.axes,
+            km.cos_half,
+            km.trilinear,
             int(p.iterations),
-            p.stop == "adaptive",
+            0 if adaptive else int(p.finish),
+            adaptive,
             float(p.tolerance),
             rays.path,
             rays.path_len,

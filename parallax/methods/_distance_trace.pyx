@@ -1,37 +1,41 @@
 # cython: language_level=3
-"""The one sphere-tracing kernel of ``donnelly`` and ``refined``: only the map differs.
+"""The one sphere-tracing kernel of ``donnelly`` and ``refined``: only the maps differ.
 
 Per ray (unit view ``V``, ``V.z < 0``; ``dir = (V.x, V.y, V.z / depth)`` per unit physical length):
 
-``fixed`` (GPU style): exactly ``iterations`` steps ``t += dist(P(t))``, no early exit, no height
-fetch; the answer is ``P(t)`` after the last step.  Rays go in tiles of ``TILE`` advanced
-step-major (struct-of-arrays state); for ``repeat`` without recording the step body is branch-free
-and vectorises (``steps_repeat``), otherwise the same arithmetic runs in scalar form
-(``steps_general``).
+*Map step*: ``t += dist(P(t))``, one read of the ray's map.  Safe maps are read *nearest* (the value
+of the voxel box that holds the point: every value bounds the distance from anywhere in its box);
+Donnelly's textbook map is read trilinearly, as his shader does.
 
-``adaptive``: each iteration reads the map at ``P(t)`` (one trilinear fetch) and the four texels of
-the height-map cell under ``P(t)`` (one bilinear fetch, with ``_sampling``'s addressing).  It stops
-when the ray's height above the surface, ``(w - h(u, v)) * depth * texel_scale`` texels, is at most
-``tolerance`` — a rule that does not depend on the map.  Otherwise, if the ray crosses the bilinear
-patch of that cell, it goes exactly to the crossing and stops (the ray is free up to here, so that
-crossing is its first hit); if not, it advances by the larger of two safe steps: the map's distance
-or the exact step to where the ray leaves the cell.  The second step is what makes a safe map
-converge: near the surface a safe map's values shrink to zero (its margin), and a pure sphere tracer
-would stall short of the tolerance; the exact in-cell step cannot pass the surface, so both maps
-stay safe and converge, through the same code.
+*Finish step* (the map-independent part): one map read and one bilinear height fetch (the four
+texels of the height-map cell under ``P(t)``).  Stop when the ray's height above the surface,
+``(w - h(u, v)) * depth * texel_scale`` texels, is at most ``tolerance``.  Otherwise, if the ray
+crosses the bilinear patch of that cell, go exactly to the crossing and stop (the ray is free up to
+here, so that crossing is its first hit); if not, advance by the larger of two safe steps: the map's
+distance or the exact step to where the ray leaves the cell.  Near the surface a safe map's values
+fall to zero (a voxel that touches the surface reads 0) and a pure sphere tracer would stall there;
+the exact in-cell step cannot pass the surface and carries the ray on, one cell at a time, until
+the map's values grow again or the crossing is found.
 
-Maps: ``maps`` is ``(M, D, H, W)``, ``M = 1`` (donnelly: the Euclidean map) or ``2`` (refined: the
-refined map, then the Euclidean fallback), with one ``scale`` each (texture units per stored unit),
-so a ray picks its map by an offset.  The primary map serves rays whose slope ``|V.xy| / -V.z`` is at
-most ``max_slope`` (the refined map's ``Omega``), the fallback the others; with ``clamp`` addressing
-a point outside the tile ``[0, 1]^2`` reads the fallback too.  Reads are trilinear, repeat-wrapped in
-``u``, ``v`` for ``repeat`` (clamped for ``clamp``) and clamped in ``w``.
+``fixed`` (GPU style): exactly ``iterations`` map steps with no early exit and no height fetch, then
+at most ``finish`` finish steps (each may end the ray early).  Rays go in tiles of ``TILE``
+advanced step-major (struct-of-arrays state); for ``repeat`` without recording the map steps are
+branch-free and vectorise (``steps_repeat_*``), otherwise the same arithmetic runs in scalar form
+(``steps_general``).  ``adaptive``: finish steps only, at most ``iterations`` of them.
+
+Maps: ``maps`` is ``(M, D, H, W)``: map 0 is the Euclidean map (Donnelly's, and every refined
+method's fallback), maps ``1 .. M - 1`` are refined maps, each valid for the unit directions within
+a cone: ``axes[b]`` (unit, physical tangent space) and ``cos_half[b]``.  A ray reads the refined
+map whose axis is nearest to its direction among those whose cone holds it, else map 0; with
+``clamp`` addressing a point outside the tile ``[0, 1]^2`` reads map 0 (the clamped box distances
+stay safe there, a refined map's bound does not).  Every map has its ``scale`` (texture units per
+stored unit).
 """
 
 from libc.math cimport floor, ceil, sqrt, fabs, INFINITY
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, wrap_index, clamp_index, height_map
+from parallax._sampling cimport HeightMap, bilinear_height, clamp_index, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 ctypedef fused mapval:
@@ -42,7 +46,8 @@ ctypedef fused mapval:
 cdef struct VolumeMap:
     int W, H, D
     bint repeat
-    bint small  # every voxel index (both maps, plus the 4-byte pad) fits a 32-bit int
+    bint small      # every voxel index (all maps, plus the 4-byte pad) fits a 32-bit int
+    bint trilinear  # textbook maps: trilinear reads; safe maps: nearest
 
 
 cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
@@ -106,128 +111,127 @@ cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g,
 
 
 cdef inline double fetch(const mapval* m, long long idx) noexcept nogil:
-    """One stored value.  uint8 maps are read as the low byte of a 32-bit load (so a vectorised
+    """One stored value in stored units.  uint8 maps hold ``q`` and mean ``q^2``
+    (``distance_map.quantise``); they are read as the low byte of a 32-bit load (so a vectorised
     loop can gather them; ``kernel_maps`` pads the array by 4 bytes so the load stays inside)."""
+    cdef double q
     if mapval is float:
         return m[idx]
     else:
-        return (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+        q = (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+        return q * q
 
 
 cdef inline double fetch32(const mapval* m, int idx) noexcept nogil:
-    """:func:`fetch` with a 32-bit index (for ``steps_repeat``: 32-bit gathers)."""
+    """:func:`fetch` with a 32-bit index (for ``steps_repeat_*``: 32-bit gathers)."""
+    cdef double q
     if mapval is float:
         return m[idx]
     else:
-        return (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+        q = (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+        return q * q
 
 
-cdef struct CellStep:
-    double above    # w - h at the current point (relief units, w scale)
-    double step     # exact safe advance (t units): to the first crossing, or out of the cell
-    bint crosses    # True: ``step`` ends on the surface
+cdef inline double nearest(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
+    """The stored value of the voxel box holding (u, v, w): repeat-wrapped (or clamped) in ``u``,
+    ``v``, clamped in ``w``.  The clamps are written so that NaN lands on voxel 0, in bounds."""
+    cdef double x, y, z
+    if g.repeat:
+        u = u - floor(u)
+        v = v - floor(v)
+    x = floor(u * g.W)
+    y = floor(v * g.H)
+    z = floor(w * g.D)
+    if not (x >= 0.0):
+        x = 0.0
+    if x > g.W - 1:
+        x = g.W - 1
+    if not (y >= 0.0):
+        y = 0.0
+    if y > g.H - 1:
+        y = g.H - 1
+    if not (z >= 0.0):
+        z = 0.0
+    if z > g.D - 1:
+        z = g.D - 1
+    return fetch(m, off + (<long long>z * g.H + <long long>y) * g.W + <long long>x)
 
 
-cdef inline CellStep cell_step(
-    const HeightMap* hm, double u, double v, double w, double du_dt, double dv_dt, double dw_dt
-) noexcept nogil:
-    """Height above the bilinear surface at (u, v, w) and the exact in-cell step along the ray.
+cdef inline double read_map(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
+    """One map read at (u, v, w), in stored units: nearest for safe maps, trilinear for textbook."""
+    if g.trilinear:
+        return trilinear(m, off, g, u, v, w)
+    return nearest(m, off, g, u, v, w)
 
-    The cell is the texel-centre patch the ray is in, chosen by the direction's sign on a boundary
-    so that the step is never zero.  One bilinear fetch (four texels, ``_sampling``'s addressing).
-    """
-    cdef CellStep r
-    cdef double x = u * hm.width - 0.5
-    cdef double y = v * hm.height - 0.5
-    cdef double a = du_dt * hm.width
-    cdef double b = dv_dt * hm.height
-    cdef double x0 = floor(x) if a >= 0.0 else ceil(x) - 1.0
-    cdef double y0 = floor(y) if b >= 0.0 else ceil(y) - 1.0
-    cdef double fx = x - x0, fy = y - y0
-    cdef long long i0 = <long long>x0, j0 = <long long>y0
-    # The four texels of the cell, with _sampling's addressing (wrap_index / clamp_index), each
-    # index resolved once rather than once per texel as four texel() calls would (eight integer
-    # divisions per fetch for repeat): the same values, read from the same HeightMap.
-    cdef int ia, ib, ja, jb
-    if hm.repeat:
-        ia = wrap_index(i0, hm.width)
-        ja = wrap_index(j0, hm.height)
-        ib = ia + 1 if ia + 1 < hm.width else 0
-        jb = ja + 1 if ja + 1 < hm.height else 0
-    else:
-        ia = clamp_index(i0, hm.width)
-        ib = clamp_index(i0 + 1, hm.width)
-        ja = clamp_index(j0, hm.height)
-        jb = clamp_index(j0 + 1, hm.height)
-    cdef const float* row_a = hm.texels + <Py_ssize_t>ja * hm.width
-    cdef const float* row_b = hm.texels + <Py_ssize_t>jb * hm.width
-    cdef double h00 = row_a[ia]
-    cdef double h10 = row_a[ib]
-    cdef double h01 = row_b[ia]
-    cdef double h11 = row_b[ib]
-    cdef double hx = h10 - h00, hy = h01 - h00, hxy = h00 - h10 - h01 + h11
-    cdef double h0 = h00 + hx * fx + hy * fy + hxy * fx * fy
-    cdef double tau = INFINITY, s, qa, qb, qc, disc, sq, qq, r1, r2, best
-    r.above = w - h0
-    r.crosses = False
-    if a > 0.0:
-        tau = (1.0 - fx) / a
-    elif a < 0.0:
-        tau = fx / (-a)
-    if b > 0.0:
-        s = (1.0 - fy) / b
-        if s < tau:
-            tau = s
-    elif b < 0.0:
-        s = fy / (-b)
-        if s < tau:
-            tau = s
-    if dw_dt < 0.0:
-        s = (w + 1.0) / (-dw_dt)  # far below the floor: the ray has hit by then
-        if s < tau:
-            tau = s
-    # f(s) = w + dw_dt s - h(fx + a s, fy + b s) = qc + qb s + qa s^2, f(0) = above.
-    qc = r.above
-    qb = dw_dt - (hx * a + hy * b + hxy * (fx * b + fy * a))
-    qa = -hxy * a * b
-    best = INFINITY
-    if qc <= 0.0:
-        best = 0.0
-    elif fabs(qa) < 1e-300 or fabs(qa) * tau < 1e-12 * fabs(qb):
-        if qb < 0.0:
-            best = -qc / qb
-    else:
-        disc = qb * qb - 4.0 * qa * qc
-        if disc >= 0.0:
-            sq = sqrt(disc)
-            qq = -0.5 * (qb + sq) if qb >= 0.0 else -0.5 * (qb - sq)
-            r1 = qq / qa
-            r2 = qc / qq if qq != 0.0 else INFINITY
-            if r1 > 0.0 and r1 < best:
-                best = r1
-            if r2 > 0.0 and r2 < best:
-                best = r2
-    if best <= tau:
-        r.step = best
-        r.crosses = True
-    else:
-        r.step = tau
-        # rounding: a crossing the roots missed still shows as a sign change at the cell's end
-        if qc + (qb + qa * tau) * tau <= 0.0:
-            r.crosses = True
-    return r
+
+cdef struct Selector:
+    const double* axes      # (M, 3) unit cone axes, physical tangent space; row 0 (map 0) unused
+    const double* cos_half  # (M,) cosine of each cone's half-angle
+    const double* scales    # (M,) texture units per stored unit
+    int count               # M
+    long long volume        # voxels per map
+
+
+cdef inline int choose_map(const Selector* sel, Vec3 d) noexcept nogil:
+    """The refined map whose cone holds ``d`` with the nearest axis, else 0 (the Euclidean map)."""
+    cdef int b, best = 0
+    cdef double c, best_c = -2.0
+    for b in range(1, sel.count):
+        c = d.x * sel.axes[3 * b] + d.y * sel.axes[3 * b + 1] + d.z * sel.axes[3 * b + 2]
+        if c >= sel.cos_half[b] and c > best_c:
+            best = b
+            best_c = c
+    return best
+
 
 DEF TILE = 256
 
 
-cdef inline void steps_repeat(
+cdef inline void steps_repeat_nearest(
     const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
     int count, int iterations,
 ) noexcept nogil:
-    """The fixed-mode steps of one tile for ``repeat`` addressing without recording: the same
-    arithmetic as :func:`trilinear`, written branch-free (wraps and clamps as min/max and integer
-    selects) so that the loop over the tile vectorises, with gathers for the eight voxel reads."""
+    """Map steps of one tile, ``repeat``, nearest reads, no recording: :func:`nearest` written
+    branch-free (clamps as compares) so that the loop over the tile vectorises (one gather)."""
+    cdef int it, r
+    cdef int W = g.W, H = g.H
+    cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1
+    cdef double t, u, v, w, x, y, z
+    for it in range(iterations):
+        for r in range(count):
+            t = tt[r]
+            u = ou[r] + t * du[r]
+            v = ov[r] + t * dv[r]
+            w = 1.0 + t * dw[r]
+            u = u - floor(u)
+            v = v - floor(v)
+            x = floor(u * Wd)
+            y = floor(v * Hd)
+            z = floor(w * Dd)
+            if not (x >= 0.0):
+                x = 0.0
+            if x > Wm1:
+                x = Wm1
+            if not (y >= 0.0):
+                y = 0.0
+            if y > Hm1:
+                y = Hm1
+            if not (z >= 0.0):
+                z = 0.0
+            if z > Dm1:
+                z = Dm1
+            tt[r] = t + fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
+
+
+cdef inline void steps_repeat_trilinear(
+    const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
+    const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
+    int count, int iterations,
+) noexcept nogil:
+    """Map steps of one tile for the textbook maps, ``repeat``, no recording: the same arithmetic
+    as :func:`trilinear`, written branch-free (wraps and clamps as min/max and integer selects) so
+    that the loop over the tile vectorises, with gathers for the eight voxel reads."""
     cdef int it, r
     cdef int W = g.W, H = g.H, D = g.D
     cdef double Wd = W, Hd = H, Dd = D, Dm1 = D - 1
@@ -284,14 +288,12 @@ cdef inline void steps_repeat(
 cdef inline void steps_general(
     const mapval* base, const VolumeMap* g, const double* ou, const double* ov, const double* du,
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    int count, int iterations, long long fb_off, double fb_scale, double* path_base, int capacity,
-    Py_ssize_t start,
+    int count, int iterations, double e_scale, double* path_base, int capacity, Py_ssize_t start,
 ) noexcept nogil:
-    """The fixed-mode steps of one tile, any addressing, with recording (the scalar form)."""
+    """Map steps of one tile, any addressing and read, with recording (the scalar form)."""
     cdef int it, r
     cdef double t, u, v, w, ss
     cdef long long o
-    cdef bint repeat = g.repeat
     cdef double* rp
     for it in range(iterations):
         for r in range(count):
@@ -301,109 +303,273 @@ cdef inline void steps_general(
             w = 1.0 + t * dw[r]
             o = off[r]
             ss = sc[r]
-            if not repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
-                o = fb_off
-                ss = fb_scale
+            if not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
+                o = 0
+                ss = e_scale
             if path_base != NULL and it < capacity:
                 rp = path_base + ((start + r) * capacity + it) * 3
                 rp[0] = u
                 rp[1] = v
                 rp[2] = w
-            tt[r] = t + trilinear(base, o, g, u, v, w) * ss
+            tt[r] = t + read_map(base, o, g, u, v, w) * ss
 
 
-cdef void fixed_tile(
+cdef struct Ray:
+    double u0, v0, du, dv, dw   # entry point and derivatives per unit physical length
+    long long off               # the ray's map, as an offset into the stack
+    double scale
+
+
+cdef inline Ray start_ray(const Selector* sel, const real* uv0, const real* view, Py_ssize_t i,
+                          double depth) noexcept nogil:
+    """Ray ``i``, its map chosen; ``dw < 0`` iff it descends (else it stays at its entry point).
+    Returned by value so that, assigned inside ``prange``, it is private to each thread."""
+    cdef Vec3 d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+    cdef int b
+    cdef Ray ray
+    ray.u0 = uv0[2 * i]
+    ray.v0 = uv0[2 * i + 1]
+    ray.du = 0.0
+    ray.dv = 0.0
+    ray.dw = 0.0
+    ray.off = 0
+    ray.scale = 0.0
+    if d.z < 0.0:
+        ray.du = d.x
+        ray.dv = d.y
+        ray.dw = d.z / depth
+        b = choose_map(sel, d)
+        ray.off = b * sel.volume
+        ray.scale = sel.scales[b]
+    return ray
+
+
+cdef inline void write_answer(
+    Py_ssize_t i, const Ray* ray, double t, bint descends, int iterations, int height_fetches,
+    int map_fetches, const HeightMap* hm, real* uv_out, real* w_out, real* t_out,
+    unsigned char* hit_out, int* iterations_out, int* height_fetches_out, int* map_fetches_out,
+    double* ray_path, int capacity, int* recorded, int* path_len,
+) noexcept nogil:
+    """Store ray ``i``'s answer.  A descending ray always hits (the relief has a floor); one that
+    does not descend costs one height fetch and hits iff ``h(uv0) = 1``."""
+    cdef double h
+    if descends:
+        uv_out[2 * i] = <real>(ray.u0 + t * ray.du)
+        uv_out[2 * i + 1] = <real>(ray.v0 + t * ray.dv)
+        w_out[i] = <real>(1.0 + t * ray.dw)
+        t_out[i] = <real>t
+        hit_out[i] = 1
+        iterations_out[i] = iterations
+        height_fetches_out[i] = height_fetches
+        map_fetches_out[i] = map_fetches
+    else:
+        h = bilinear_height(hm, ray.u0, ray.v0)
+        record_point(ray_path, capacity, recorded, ray.u0, ray.v0, 1.0)
+        uv_out[2 * i] = <real>ray.u0
+        uv_out[2 * i + 1] = <real>ray.v0
+        w_out[i] = 1.0
+        t_out[i] = 0.0
+        hit_out[i] = 1 if h >= 1.0 else 0
+        iterations_out[i] = 1
+        height_fetches_out[i] = 1
+        map_fetches_out[i] = 0
+    if path_len != NULL:
+        path_len[i] = recorded[0] if recorded[0] < capacity else capacity
+
+
+cdef struct Tile:
+    # One tile's ray state, struct of arrays (``TILE`` rays): entry point, derivatives per unit
+    # physical length, the ray's map (offset, scale), its ``t``, steps taken and samples recorded.
+    double ou[TILE]
+    double ov[TILE]
+    double du[TILE]
+    double dv[TILE]
+    double dw[TILE]
+    double tt[TILE]
+    double sc[TILE]
+    long long off[TILE]
+    unsigned char desc[TILE]
+    int steps[TILE]
+    int recorded[TILE]
+
+
+cdef struct Going:
+    # The rays of a tile still in their finish, packed at the front (compacted after every pass,
+    # so the passes read contiguous state and vectorise): ray state as in ``Tile``, ``tile_index``
+    # the ray's slot in its tile.
+    double ou[TILE]
+    double ov[TILE]
+    double du[TILE]
+    double dv[TILE]
+    double dw[TILE]
+    double tt[TILE]
+    double sc[TILE]
+    long long off[TILE]
+    int tile_index[TILE]
+
+
+cdef extern from "parallax/methods/_distance_finish.h" nogil:
+    ctypedef struct parallax_finish_ctx:
+        const float* texels
+        int tw, th, repeat, mw, mh, md
+        double e_scale, tol_w, min_advance
+    void finish_pass "parallax_finish_pass"(
+        const parallax_finish_ctx* c, const void* map, int u8, int n, const double* ou,
+        const double* ov, const double* du, const double* dv, const double* dw, double* t,
+        const long long* off, const double* scale, const double* dist_in, double* done)
+
+
+cdef inline void textbook_reads(
+    const mapval* m, const VolumeMap* g, const Going* s, double e_scale, int n, double* dist,
+) noexcept nogil:
+    """The trilinear map reads of one finish step (the textbook maps), into ``dist`` (texture
+    units); the safe maps' nearest reads happen inside ``finish_pass``.  With ``clamp``, a point
+    outside the tile reads map 0."""
+    cdef int k
+    cdef double t, u, v, w
+    cdef bint outside
+    for k in range(n):
+        t = s.tt[k]
+        u = s.ou[k] + t * s.du[k]
+        v = s.ov[k] + t * s.dv[k]
+        w = 1.0 + t * s.dw[k]
+        outside = not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0)
+        dist[k] = trilinear(m, 0 if outside else s.off[k], g, u, v, w) * (e_scale if outside else s.sc[k])
+
+
+cdef inline void record_at(Tile* s, int r, double t, double* tile_path, int capacity) noexcept nogil:
+    """Append ray ``r``'s point at ``t`` to its recorded path (``tile_path``: the tile's first row)."""
+    if tile_path != NULL:
+        record_point(tile_path + <Py_ssize_t>r * capacity * 3, capacity, &s.recorded[r],
+                     s.ou[r] + t * s.du[r], s.ov[r] + t * s.dv[r], 1.0 + t * s.dw[r])
+
+
+cdef inline void finish_tile(
+    const mapval* m, const VolumeMap* g, const HeightMap* hm, Tile* s, int count, int max_steps,
+    double e_scale, double tol_w, double min_advance, double* tile_path, int capacity,
+) noexcept nogil:
+    """At most ``max_steps`` finish steps for every descending ray of a tile.  The rays still going
+    are packed at the front of ``Going`` and re-packed after each pass, so a pass costs only those
+    rays and reads contiguous state."""
+    cdef Going c
+    cdef double done[TILE]
+    cdef double dist[TILE]
+    cdef int n = 0, k, r, kept, it
+    cdef parallax_finish_ctx ctx
+    ctx.texels = hm.texels
+    ctx.tw = hm.width
+    ctx.th = hm.height
+    ctx.repeat = hm.repeat
+    ctx.mw = g.W
+    ctx.mh = g.H
+    ctx.md = g.D
+    ctx.e_scale = e_scale
+    ctx.tol_w = tol_w
+    ctx.min_advance = min_advance
+    for r in range(count):
+        if s.desc[r]:
+            c.ou[n] = s.ou[r]
+            c.ov[n] = s.ov[r]
+            c.du[n] = s.du[r]
+            c.dv[n] = s.dv[r]
+            c.dw[n] = s.dw[r]
+            c.tt[n] = s.tt[r]
+            c.sc[n] = s.sc[r]
+            c.off[n] = s.off[r]
+            c.tile_index[n] = r
+            n = n + 1
+    for it in range(max_steps):
+        if n == 0:
+            break
+        if tile_path != NULL:
+            for k in range(n):
+                record_at(s, c.tile_index[k], c.tt[k], tile_path, capacity)
+        if g.trilinear:
+            textbook_reads(m, g, &c, e_scale, n, dist)
+        finish_pass(&ctx, m, mapval is not float, n, c.ou, c.ov, c.du, c.dv, c.dw, c.tt, c.off, c.sc,
+                    dist if g.trilinear else NULL, done)
+        kept = 0
+        for k in range(n):
+            if done[k]:
+                r = c.tile_index[k]
+                s.tt[r] = c.tt[k]
+                s.steps[r] = it + 1
+                if done[k] == 2:
+                    record_at(s, r, c.tt[k], tile_path, capacity)
+            else:
+                c.ou[kept] = c.ou[k]
+                c.ov[kept] = c.ov[k]
+                c.du[kept] = c.du[k]
+                c.dv[kept] = c.dv[k]
+                c.dw[kept] = c.dw[k]
+                c.tt[kept] = c.tt[k]
+                c.sc[kept] = c.sc[k]
+                c.off[kept] = c.off[k]
+                c.tile_index[kept] = c.tile_index[k]
+                kept = kept + 1
+        n = kept
+    for k in range(n):  # the budget ran out after an advance: the answer is where the ray is
+        r = c.tile_index[k]
+        s.tt[r] = c.tt[k]
+        s.steps[r] = max_steps
+        record_at(s, r, c.tt[k], tile_path, capacity)
+
+
+cdef void trace_tile(
     const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
     int* iterations_out, int* height_fetches_out, int* map_fetches_out,
-    const HeightMap* hm, const mapval* base, const VolumeMap* g, long long fb_off, double p_scale,
-    double fb_scale, double max_slope, double depth, int iterations,
+    const HeightMap* hm, const mapval* base, const VolumeMap* g, const Selector* sel,
+    double depth, int map_steps, int finish, double tol_w, double min_advance,
     double* path_base, int capacity, int* path_len, Py_ssize_t start, int count,
 ) noexcept nogil:
-    """``stop = "fixed"`` for rays ``start .. start + count - 1`` (count <= TILE), step-major.
+    """Rays ``start .. start + count - 1`` (count <= TILE): ``map_steps`` map steps, then at most
+    ``finish`` finish steps (``adaptive``: no map steps, ``finish = iterations``).
 
-    The tile's state lives in small arrays (struct of arrays) and the inner loop advances every ray
-    of the tile by one step: a branch-free body over contiguous data that the compiler vectorises
-    (gathers for the eight voxel reads), as ``performance.md`` measures.  Per ray the arithmetic is
-    the per-ray loop's: ``t += dist(P(t))``, ``iterations`` times.
+    The map steps run step-major over the tile's state (struct of arrays): a branch-free body over
+    contiguous data that the compiler vectorises (gathers for the voxel reads), as
+    ``docs/performance.md`` measures; the finish the same way, on the rays still going.
     """
-    cdef double ou[TILE]
-    cdef double ov[TILE]
-    cdef double du[TILE]
-    cdef double dv[TILE]
-    cdef double dw[TILE]
-    cdef double tt[TILE]
-    cdef double sc[TILE]
-    cdef long long off[TILE]
-    cdef unsigned char desc[TILE]
-    cdef int r, k
+    cdef Tile s
+    cdef Ray ray
+    cdef int r
     cdef Py_ssize_t i
-    cdef Vec3 d
-    cdef double u, v, w, t, sl, h
-    cdef bint use_p
-    cdef double* rp
+    cdef double* tile_path = path_base + start * capacity * 3 if path_base != NULL else NULL
     for r in range(count):
-        i = start + r
-        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
-        ou[r] = uv0[2 * i]
-        ov[r] = uv0[2 * i + 1]
-        tt[r] = 0.0
-        if d.z < 0.0:
-            du[r] = d.x
-            dv[r] = d.y
-            dw[r] = d.z / depth
-            sl = sqrt(d.x * d.x + d.y * d.y) / (-d.z)
-            use_p = sl <= max_slope
-            off[r] = 0 if use_p else fb_off
-            sc[r] = p_scale if use_p else fb_scale
-            desc[r] = 1
-        else:  # handled after the loop; the lane idles at its entry point
-            du[r] = 0.0
-            dv[r] = 0.0
-            dw[r] = 0.0
-            off[r] = fb_off
-            sc[r] = 0.0
-            desc[r] = 0
-    if g.repeat and g.small and path_base == NULL:
-        steps_repeat(base, g, ou, ov, du, dv, dw, tt, off, sc, count, iterations)
-    else:
-        steps_general(base, g, ou, ov, du, dv, dw, tt, off, sc, count, iterations, fb_off, fb_scale, path_base, capacity, start)
-    for r in range(count):
-        i = start + r
-        if desc[r]:
-            t = tt[r]
-            u = ou[r] + t * du[r]
-            v = ov[r] + t * dv[r]
-            w = 1.0 + t * dw[r]
-            uv_out[2 * i] = <real>u
-            uv_out[2 * i + 1] = <real>v
-            w_out[i] = <real>w
-            t_out[i] = <real>t
-            hit_out[i] = 1
-            iterations_out[i] = iterations
-            height_fetches_out[i] = 0
-            map_fetches_out[i] = iterations
-            k = iterations
+        ray = start_ray(sel, uv0, view, start + r, depth)
+        s.desc[r] = ray.dw < 0.0
+        s.ou[r] = ray.u0
+        s.ov[r] = ray.v0
+        s.du[r] = ray.du  # a ray that does not descend idles at its entry point
+        s.dv[r] = ray.dv
+        s.dw[r] = ray.dw
+        s.off[r] = ray.off
+        s.sc[r] = ray.scale
+        s.tt[r] = 0.0
+        s.steps[r] = 0
+        s.recorded[r] = 0
+    if map_steps > 0:
+        if g.repeat and g.small and path_base == NULL:
+            if g.trilinear:
+                steps_repeat_trilinear(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, count, map_steps)
+            else:
+                steps_repeat_nearest(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, count, map_steps)
         else:
-            h = bilinear_height(hm, ou[r], ov[r])
-            u = ou[r]
-            v = ov[r]
-            w = 1.0
-            uv_out[2 * i] = <real>u
-            uv_out[2 * i + 1] = <real>v
-            w_out[i] = 1.0
-            t_out[i] = 0.0
-            hit_out[i] = 1 if h >= 1.0 else 0
-            iterations_out[i] = 1
-            height_fetches_out[i] = 1
-            map_fetches_out[i] = 0
-            k = 0
-        if path_base != NULL:
-            if k < capacity:
-                rp = path_base + (i * capacity + k) * 3
-                rp[0] = u
-                rp[1] = v
-                rp[2] = w
-            path_len[i] = k + 1 if k + 1 < capacity else capacity
+            steps_general(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, count, map_steps,
+                          sel.scales[0], path_base, capacity, start)
+            for r in range(count):
+                s.recorded[r] = map_steps if s.desc[r] else 0
+    finish_tile(base, g, hm, &s, count, finish, sel.scales[0], tol_w, min_advance, tile_path, capacity)
+    for r in range(count):
+        i = start + r
+        ray.u0 = s.ou[r]
+        ray.v0 = s.ov[r]
+        ray.du = s.du[r]
+        ray.dv = s.dv[r]
+        ray.dw = s.dw[r]
+        write_answer(i, &ray, s.tt[r], s.desc[r], map_steps + s.steps[r], s.steps[r], map_steps + s.steps[r],
+                     hm, uv_out, w_out, t_out, hit_out, iterations_out, height_fetches_out,
+                     map_fetches_out, tile_path + <Py_ssize_t>r * capacity * 3 if tile_path != NULL else NULL,
+                     capacity, &s.recorded[r], path_len)
 
 
 def distance_trace(
@@ -422,126 +588,59 @@ def distance_trace(
     double texel_scale,
     const mapval[:, :, :, ::1] maps,
     const double[::1] scales,
-    double max_slope,
+    const double[:, ::1] axes,
+    const double[::1] cos_half,
+    bint trilinear,
     int iterations,
+    int finish,
     bint adaptive,
     double tolerance,
     double[:, :, ::1] path,
     int[::1] path_len,
     int num_threads,
 ):
-    """Trace every ray (see the module docstring); fills the output arrays in place."""
-    cdef Py_ssize_t n = uv0.shape[0], i
+    """Trace every ray (see the module docstring); fills the output arrays in place.
+
+    ``fixed``: ``iterations`` map steps then at most ``finish`` finish steps; ``adaptive``: at most
+    ``iterations`` finish steps (``finish`` is ignored).
+    """
+    cdef Py_ssize_t n = uv0.shape[0]
     cdef HeightMap hm = height_map(heights, repeat)
-    if maps.shape[0] < 1 or maps.shape[0] > 2 or scales.shape[0] != maps.shape[0]:
-        raise ValueError("distance_trace: maps must be (1 or 2, D, H, W) with one scale each")
+    cdef int M = maps.shape[0]
+    if M < 1 or scales.shape[0] != M or axes.shape[0] != M or axes.shape[1] != 3 or cos_half.shape[0] != M:
+        raise ValueError("distance_trace: maps (M, D, H, W) need M scales, M axes (M, 3) and M cosines")
+    if iterations < 0 or finish < 0:
+        raise ValueError("distance_trace: iterations and finish must be >= 0")
     cdef VolumeMap g
     g.D = maps.shape[1]
     g.H = maps.shape[2]
     g.W = maps.shape[3]
     g.repeat = repeat
-    cdef long long volume = <long long>g.D * g.H * g.W
-    g.small = maps.shape[0] * volume + 4 < 2147483647
+    g.trilinear = trilinear
+    cdef Selector sel
+    sel.axes = &axes[0, 0]
+    sel.cos_half = &cos_half[0]
+    sel.scales = &scales[0]
+    sel.count = M
+    sel.volume = <long long>g.D * g.H * g.W
+    g.small = M * sel.volume + 4 < 2147483647
     cdef const mapval* base = &maps[0, 0, 0, 0]
-    # primary = maps[0], fallback = maps[M - 1] (the same map for donnelly)
-    cdef long long fb_off = (maps.shape[0] - 1) * volume
-    cdef double p_scale = scales[0], fb_scale = scales[maps.shape[0] - 1]
     cdef bint recording = path is not None
     cdef int capacity = path.shape[1] if recording else 0
-    cdef double* path_base = &path[0, 0, 0] if recording else NULL
-    cdef double* ray_path
-    cdef Vec3 d
-    cdef double u0, v0, u, v, w, t, dist, slope, du_dt, dv_dt, dw_dt, h
-    cdef int it, mf, hf, recorded
-    cdef bint use_primary, here_primary, done
-    cdef CellStep cs
+    cdef double* path_base = &path[0, 0, 0] if recording and n > 0 else NULL
     cdef double tol_w = tolerance / (depth * texel_scale)  # tolerance in w units
     cdef double min_advance = 1e-7 / texel_scale
     cdef Py_ssize_t ntiles = (n + TILE - 1) // TILE, tile
     cdef int* path_len_ptr = &path_len[0] if recording and n > 0 else NULL
+    cdef int map_steps = 0 if adaptive else iterations
+    cdef int finish_steps = iterations if adaptive else finish
     if n == 0:
         return
-    if not adaptive:
-        for tile in prange(ntiles, nogil=True, num_threads=num_threads, schedule="static"):
-            fixed_tile(
-                &uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit_out[0],
-                &iterations_out[0], &height_fetches_out[0], &map_fetches_out[0],
-                &hm, base, &g, fb_off, p_scale, fb_scale, max_slope, depth, iterations,
-                path_base, capacity, path_len_ptr, tile * TILE,
-                TILE if (tile + 1) * TILE <= n else <int>(n - tile * TILE),
-            )
-        return
-    for i in prange(n, nogil=True, num_threads=num_threads, schedule="guided"):
-        ray_path = path_base + i * capacity * 3 if recording else NULL
-        recorded = 0
-        d = unit_view(view[i, 0], view[i, 1], view[i, 2])
-        u0 = uv0[i, 0]
-        v0 = uv0[i, 1]
-        mf = 0
-        hf = 0
-        if not (d.z < 0.0):
-            h = bilinear_height(&hm, u0, v0)
-            record_point(ray_path, capacity, &recorded, u0, v0, 1.0)
-            uv_out[i, 0] = <real>u0
-            uv_out[i, 1] = <real>v0
-            w_out[i] = 1.0
-            t_out[i] = 0.0
-            hit_out[i] = 1 if h >= 1.0 else 0
-            iterations_out[i] = 1
-            height_fetches_out[i] = 1
-            map_fetches_out[i] = 0
-            if recording:
-                path_len[i] = recorded if recorded < capacity else capacity
-            continue
-        du_dt = d.x
-        dv_dt = d.y
-        dw_dt = d.z / depth
-        slope = sqrt(d.x * d.x + d.y * d.y) / (-d.z)
-        use_primary = slope <= max_slope
-        t = 0.0
-        it = 0
-        done = False
-        while it < iterations and not done:
-            u = u0 + t * du_dt
-            v = v0 + t * dv_dt
-            w = 1.0 + t * dw_dt
-            record_point(ray_path, capacity, &recorded, u, v, w)
-            here_primary = use_primary
-            if not repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
-                here_primary = False
-            if here_primary:
-                dist = trilinear(base, 0, &g, u, v, w) * p_scale
-            else:
-                dist = trilinear(base, fb_off, &g, u, v, w) * fb_scale
-            mf = mf + 1
-            it = it + 1
-            cs = cell_step(&hm, u, v, w, du_dt, dv_dt, dw_dt)
-            hf = hf + 1
-            if cs.above <= tol_w:
-                done = True
-            elif cs.crosses:
-                t = t + cs.step
-                done = True
-                record_point(ray_path, capacity, &recorded, u0 + t * du_dt, v0 + t * dv_dt, 1.0 + t * dw_dt)
-            else:
-                # Both steps are safe: take the longer.  A ray sitting on a cell edge (to
-                # rounding) next to the surface could get two steps below t's resolution and
-                # stall: advance at least min_advance (1e-7 texel).
-                if cs.step > dist:
-                    dist = cs.step
-                if dist < min_advance:
-                    dist = min_advance
-                t = t + dist
-        u = u0 + t * du_dt
-        v = v0 + t * dv_dt
-        w = 1.0 + t * dw_dt
-        uv_out[i, 0] = <real>u
-        uv_out[i, 1] = <real>v
-        w_out[i] = <real>w
-        t_out[i] = <real>t
-        hit_out[i] = 1
-        iterations_out[i] = it
-        height_fetches_out[i] = hf
-        map_fetches_out[i] = mf
-        if recording:
-            path_len[i] = recorded if recorded < capacity else capacity
+    for tile in prange(ntiles, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=4):
+        trace_tile(
+            &uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit_out[0],
+            &iterations_out[0], &height_fetches_out[0], &map_fetches_out[0],
+            &hm, base, &g, &sel, depth, map_steps, finish_steps, tol_w, min_advance,
+            path_base, capacity, path_len_ptr, tile * TILE,
+            TILE if (tile + 1) * TILE <= n else <int>(n - tile * TILE),
+        )

@@ -10,43 +10,48 @@ Parameters
 ==============  ===============  =============  ====================================================
 name            type             default        meaning
 ==============  ===============  =============  ====================================================
-``map_size``    [int, int, int]  [256,256,16]   voxels ``[W, H, D]`` of the map, or ``"match"``: the
-                or "match"                      height map's ``W x H`` with 16 layers
-``iterations``  int              16             steps (``fixed``) or the most steps (``adaptive``)
-``stop``        str              "fixed"        ``"fixed"``: exactly ``iterations`` steps, no early
-                                                exit (as a GPU runs it); ``"adaptive"``: stop when
-                                                the ray is ``tolerance`` texels above the surface
-``tolerance``   float            0.25           texels; ``adaptive`` only; > 0
-``storage``     str              "float32"      ``"float32"`` or ``"uint8"`` (rounded down; 1 MiB at
-                                                256x256x16)
-``safe``        bool             true           margin so that trilinear reads never overstate the
-                                                distance; ``false``: Donnelly's textbook map
+``map_size``    [int, int, int]  "auto"         voxels ``[W, H, D]`` of the map; ``"auto"``: voxels
+                or str                          of one texel (maps up to 256²) or two, layers as
+                                                tall as a voxel is wide (4..64); ``"match"``: one
+                                                voxel per texel, the same layers
+``iterations``  int              16             map steps (``fixed``) or the most finish steps
+                                                (``adaptive``)
+``finish``      int              8              ``fixed`` only: the most finish steps after the
+                                                map steps (0: none, Donnelly's original)
+``stop``        str              "fixed"        ``"fixed"``: ``iterations`` map steps, no early
+                                                exit (as a GPU runs it), then the finish;
+                                                ``"adaptive"``: finish steps until the ray is
+                                                ``tolerance`` texels above the surface or on it
+``tolerance``   float            0.25           texels above the surface that end a finish; > 0
+``storage``     str              "uint8"        ``"uint8"`` (rounded down, range ``depth``) or
+                                                ``"float32"``
+``safe``        bool             true           the exact box-distance map, read nearest;
+                                                ``false``: Donnelly's textbook map (distances
+                                                between voxel centres, read trilinearly)
 ==============  ===============  =============  ====================================================
 
-Example scene snippet::
+Example scene snippet (a material's ``parallax`` table, ``docs/scenes.md``)::
 
-    [materials.bricks.parallax]
-    method = "donnelly"
-    map_size = [256, 256, 16]
-    iterations = 16
-    stop = "fixed"
-    storage = "uint8"
+    [materials.bricks]
+    albedo = "textures/bricks_ambientcg/Bricks076C_diffuse.png"
+    height = "textures/bricks_ambientcg/Bricks076C_height.png"
+    depth = 0.08
+    parallax = { method = "donnelly", iterations = 16, finish = 8 }
 
-Cost model: ``iterations`` = loop iterations; ``map_fetches`` = one trilinear read per iteration;
-``height_fetches`` = one bilinear read per iteration with ``stop = "adaptive"`` (the
-map-independent stopping test and the exact in-cell step share it), none with ``"fixed"``.  Every
-descending ray reports a hit (the relief has a floor): its answer after the budget.  The bake
-(``prepare``) goes through the on-disk cache (:mod:`parallax.bakers.cache`).
+Cost model: ``iterations`` = map steps plus finish steps; ``map_fetches`` = one read per step (one
+voxel, nearest, for the safe map; eight, trilinear, for the textbook one); ``height_fetches`` = one
+bilinear read per finish step (the map-independent stopping test and the exact in-cell step share
+it).  Every descending ray reports a hit (the relief has a floor): its answer after the budget.
+The bake (``prepare``) goes through the on-disk cache (:mod:`parallax.bakers.cache`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from ..heightfield import HeightField
 from ..registry import register
-from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps
+from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps, normalise_map_size
 
 __all__ = ["DonnellyParallax"]
 
@@ -59,16 +64,16 @@ class DonnellyParallax(DistanceMapMethod):
     class Params:
         """See the module docstring's parameter table."""
 
-        map_size: tuple = (256, 256, 16)
+        map_size: tuple | str = field(default="auto", metadata={"validate": normalise_map_size})
         iterations: int = field(default=16, metadata={"min": 1, "max": 100_000})
+        finish: int = field(default=8, metadata={"min": 0, "max": 100_000})
         stop: str = field(default="fixed", metadata={"choices": STOP_MODES})
         tolerance: float = field(default=0.25, metadata={"gt": 0.0})
-        storage: str = field(default="float32", metadata={"choices": STORAGES})
+        storage: str = field(default="uint8", metadata={"choices": STORAGES})
         safe: bool = True
 
         def __post_init__(self):
             check_common(self)
 
     def prepare(self, heightfield: HeightField):
-        maps, scales = kernel_maps(self.euclidean_map(heightfield))
-        return (maps, scales, math.inf)
+        return kernel_maps(self.euclidean_map(heightfield))

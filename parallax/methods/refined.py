@@ -1,12 +1,21 @@
-"""``refined``: Donnelly's sphere tracing through the refined distance map of Romanyuk, Dudnyk and
-Romanyuk (2017).
+"""``refined``: Donnelly's sphere tracing through refined distance maps: the paper's (Romanyuk,
+Dudnyk and Romanyuk, 2017) and direction-binned ones.
 
-The map (:mod:`parallax.bakers.refined`) stores at ``P`` the shortest distance to the surface along
-the view directions ``Omega`` (within ``max_angle`` of the normal) that reach ``P`` unblocked, which
-is at least the Euclidean distance.  The tracing loop is Donnelly's, unchanged — the same kernel,
-``_distance_trace.pyx`` — only the data differ.  A ray whose direction lies outside ``Omega`` is
-traced through the Euclidean map instead (so it stays correct); with ``clamp`` addressing, so is
-any point outside the tile.
+A refined map stores at ``P`` the shortest distance to the surface along the view directions that
+the map is baked for, which is at least the Euclidean distance.  The tracing loop is Donnelly's,
+unchanged — the same kernel, ``_distance_trace.pyx`` — only the data differ.  ``omega`` chooses the
+directions:
+
+* ``"hemisphere"`` — the paper's map: every direction within ``max_angle`` of the normal, with the
+  paper's visibility rule (only directions that reach ``P`` unblocked count;
+  :mod:`parallax.bakers.refined`).  On real relief it hardly differs from the Euclidean map.
+* ``"cone"`` — one bin: the directions within ``bin_angle`` of ``axis`` (:mod:`parallax.bakers.cone`).
+* ``"auto"`` — bins of ``bin_angle`` on a fixed lattice of directions, chosen to cover the rays being
+  traced (at fragment level the material's tangent-space view vectors in the frame, at ray level the
+  ``view`` array); each ray reads the bin that holds its direction.
+
+A ray outside every bin reads the Euclidean map, and so does (with ``clamp`` addressing) any point
+outside the tile, so every answer stays correct.
 
 Parameters
 ----------
@@ -14,74 +23,150 @@ Parameters
 ==============  ===============  =============  ====================================================
 name            type             default        meaning
 ==============  ===============  =============  ====================================================
-``map_size``    [int, int, int]  [256,256,16]   voxels ``[W, H, D]``, or ``"match"`` (height map's
-                or "match"                      ``W x H``, 16 layers)
-``iterations``  int              16             steps (``fixed``) or the most steps (``adaptive``)
-``stop``        str              "fixed"        ``"fixed"`` or ``"adaptive"`` (as ``donnelly``)
-``tolerance``   float            0.25           texels above the surface; ``adaptive`` only; > 0
-``storage``     str              "float32"      ``"float32"`` or ``"uint8"`` (rounded down)
-``safe``        bool             true           conservative construction (see the baker);
-                                                ``false``: the textbook one, which overshoots
-``directions``  int              256            direction samples of ``Omega`` (sunflower in slope
-                                                space), >= 1
-``max_angle``   float            70.0           degrees from the normal that ``Omega`` spans,
-                                                in [0, 89]
+``map_size``    [int, int, int]  "auto"         as ``donnelly``
+                or str
+``iterations``  int              16             as ``donnelly``
+``finish``      int              8              as ``donnelly``
+``stop``        str              "fixed"        as ``donnelly``
+``tolerance``   float            0.25           as ``donnelly``
+``storage``     str              "uint8"        as ``donnelly`` (a bin map's uint8 range is 16
+                                                depths)
+``safe``        bool             true           ``false``: the paper's map built the textbook way
+                                                (only with ``omega = "hemisphere"``)
+``omega``       str              "auto"         ``"auto"``, ``"cone"`` or ``"hemisphere"``
+``bin_angle``   float            10.0           half-angle (degrees) of a bin, in (0, 45]
+``axis``        [float x 3]      [0, 0, -1]     ``"cone"``: the bin's axis, a tangent-space view
+                                                direction (eye to fragment, ``z < 0``)
+``max_bins``    int              32             ``"auto"``: the most bins one batch of rays may use
+                                                (the most populous are kept)
+``directions``  int              64             ``"hemisphere"``: direction samples of ``Omega``
+``max_angle``   float            70.0           ``"hemisphere"``: degrees from the normal that
+                                                ``Omega`` spans, in [0, 89]
 ==============  ===============  =============  ====================================================
 
-Example scene snippet::
+Example scene snippet (a material's ``parallax`` table, ``docs/scenes.md``)::
 
-    [materials.rock.parallax]
-    method = "refined"
-    map_size = [256, 256, 16]
-    stop = "adaptive"
-    iterations = 64
-    tolerance = 0.25
-    directions = 256
-    max_angle = 70
+    [materials.rock]
+    albedo = "textures/rock_ambientcg/Rock20_diffuse.png"
+    height = "textures/rock_ambientcg/Rock20_height.png"
+    depth = 0.1
+    parallax = { method = "refined", omega = "auto", bin_angle = 10, stop = "adaptive", iterations = 64 }
 
-Cost model: as ``donnelly`` (one trilinear fetch per iteration, plus one bilinear fetch per
-iteration with ``stop = "adaptive"``).  ``prepare`` bakes both the refined and the Euclidean map
-(the fallback), through the on-disk cache.
+Cost model: as ``donnelly``.  ``prepare`` bakes the Euclidean map (every ray's fallback); the
+refined maps are baked when first needed (a bin when a batch of rays first falls in it), all through
+the on-disk cache.
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..bakers.cache import cached_bake
-from ..bakers.euclidean import resolve_map_size
+from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params
+from ..bakers.euclidean import box_distances, map_grid, resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
+from ..method import RayBuffers
 from ..registry import register
-from ._distance_common import DistanceMapMethod, kernel_maps
+from ._distance_common import DistanceMapMethod, KernelMaps, kernel_maps
 from .donnelly import DonnellyParallax
 
-__all__ = ["RefinedParallax"]
+__all__ = ["RefinedParallax", "OMEGAS"]
+
+OMEGAS = ("auto", "cone", "hemisphere")
+#: Bin sets whose stacked maps a method keeps in memory (one per recent camera).
+STACKS_KEPT = 2
+
+
+def normalise_axis(value) -> tuple:
+    """A finite, non-zero 3-vector that descends (``z < 0``), as a tuple of floats."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"axis must be three numbers, got {value!r}") from None
+    if a.shape != (3,) or not np.isfinite(a).all() or not np.linalg.norm(a) > 0 or not a[2] < 0:
+        raise ValueError(f"axis must be three finite numbers with z < 0 (a view direction, eye to fragment), got {value!r}")
+    return tuple(float(x) for x in a)
 
 
 @register("refined")
 class RefinedParallax(DistanceMapMethod):
-    """Sphere tracing through the refined (visibility-aware) distance map."""
+    """Sphere tracing through refined (direction-restricted) distance maps."""
 
     @dataclass(frozen=True)
     class Params(DonnellyParallax.Params):
         """See the module docstring's parameter table: donnelly's tracer parameters plus the bake's."""
 
-        directions: int = field(default=256, metadata={"min": 1, "max": 65_536})
+        omega: str = field(default="auto", metadata={"choices": OMEGAS})
+        bin_angle: float = field(default=10.0, metadata={"gt": 0.0, "max": 45.0})
+        axis: tuple = field(default=(0.0, 0.0, -1.0), metadata={"validate": normalise_axis})
+        max_bins: int = field(default=32, metadata={"min": 1, "max": 256})
+        directions: int = field(default=64, metadata={"min": 1, "max": 65_536})
         max_angle: float = field(default=70.0, metadata={"min": 0.0, "max": 89.0})
 
+        def __post_init__(self):
+            super().__post_init__()
+            if not self.safe and self.omega != "hemisphere":
+                raise ValueError("safe = false (the textbook construction) exists for omega = 'hemisphere' only")
+
+    # -- maps -----------------------------------------------------------------------------------
     def refined_map(self, heightfield: HeightField, num_threads=None):
+        """The paper's map over the hemisphere up to ``max_angle``."""
         p = self.params
         size = resolve_map_size(heightfield, p.map_size)
         key = refined_params(size, p.storage, p.safe, p.directions, p.max_angle)
-        return cached_bake(
-            heightfield,
-            "refined",
-            key,
-            lambda: bake_refined(heightfield, size, p.storage, p.safe, p.directions, p.max_angle, num_threads),
-        )
+        return cached_bake(heightfield, "refined", key, lambda: bake_refined(
+            heightfield, size, p.storage, p.safe, p.directions, p.max_angle, num_threads))
+
+    def bin_map(self, heightfield: HeightField, axis, half_angle: float, num_threads=None, box=None):
+        """The map of the cone ``half_angle`` degrees around ``axis``; ``box``: a callable giving the
+        Euclidean box distances if a bake is needed (so several bins share one computation)."""
+        p = self.params
+        size = resolve_map_size(heightfield, p.map_size)
+        key = cone_params(size, p.storage, np.asarray(axis) / np.linalg.norm(axis), half_angle)
+        return cached_bake(heightfield, "cone", key, lambda: bake_cone(
+            heightfield, axis, half_angle, size, p.storage, num_threads, box() if box else None))
 
     def prepare(self, heightfield: HeightField):
-        maps, scales = kernel_maps(self.refined_map(heightfield), self.euclidean_map(heightfield))
-        return (maps, scales, math.tan(math.radians(self.params.max_angle)))
+        p = self.params
+        e = self.euclidean_map(heightfield)
+        if p.omega == "hemisphere":
+            return kernel_maps(e, [(self.refined_map(heightfield), (0.0, 0.0, -1.0), p.max_angle)])
+        if p.omega == "cone":
+            return kernel_maps(e, [(self.bin_map(heightfield, p.axis, p.bin_angle), p.axis, p.bin_angle)])
+        return {"euclidean": e, "stacks": OrderedDict()}
+
+    def kernel_maps_for(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> KernelMaps:
+        if isinstance(prepared, KernelMaps):
+            return prepared
+        bins = tuple(choose_bins(rays.view, self.params.bin_angle, self.params.max_bins))
+        stacks = prepared["stacks"]
+        if bins not in stacks:
+            stacks[bins] = kernel_maps(prepared["euclidean"], self._bin_maps(heightfield, bins, num_threads))
+            while len(stacks) > STACKS_KEPT:
+                stacks.popitem(last=False)
+        stacks.move_to_end(bins)
+        return stacks[bins]
+
+    def bins_for(self, view) -> list[Bin]:
+        """The bins ``omega = "auto"`` would choose for rays along ``view`` (N, 3)."""
+        return choose_bins(np.asarray(view, dtype=np.float64), self.params.bin_angle, self.params.max_bins)
+
+    def _bin_maps(self, heightfield, bins, num_threads):
+        box = None
+
+        def shared_box():
+            nonlocal box
+            if box is None:
+                box = box_distances(heightfield, map_grid(heightfield, self.params.map_size), num_threads)
+            return box
+
+        out = []
+        for b in bins:
+            axis = b.axis
+            out.append((self.bin_map(heightfield, axis, b.half_angle, num_threads, shared_box), axis, b.half_angle))
+        return out

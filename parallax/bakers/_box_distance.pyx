@@ -1,0 +1,217 @@
+# cython: language_level=3
+"""Kernels of the distance-map bakes: box distances by lower envelopes, and the cone march.
+
+``box_distance_volume``
+-----------------------
+For every voxel box ``C`` of the map and every height-map *patch* ``P`` (the square between four
+texel centres, where the surface is one bilinear piece) the distance from ``C`` to the prism
+``P x (-inf, hmax_P]`` is ``sqrt(gx^2 + gy^2 + max(0, z0 - hmax_P)^2)``: ``gx``, ``gy`` the gaps
+between the box's and the patch's intervals along ``u`` and ``v``, ``z0`` the box's bottom.  The
+stored value is the minimum over all patches (``euclidean.py`` proves why that is a safe, tight
+bound).  The minimum separates: along ``u`` first (each row of patches, for every column of boxes),
+then along ``v``.  One axis is a 1-D problem
+
+    ``out[q] = min_i gap([X0_q, X1_q], [l_i, l_i + p])^2 + f[i]``
+
+with patches of width ``p`` starting at ``l_i = l_0 + i p`` and query intervals
+``[X0_q, X1_q] = [x_0 + q w, x_0 + (q + 1) w]``.  ``gap^2`` is the squared distance to the nearer
+edge, or 0 when the intervals overlap, so the minimum is the least of three exact parts: patches to
+the right, ``min_i (l_i - X1)^2 + f_i``; patches to the left, ``min_i (X0 - p - l_i)^2 + f_i``; and
+the overlapping ones, ``min f_i``.  Each one-sided part, taken over *all* patches, only adds terms
+that are no smaller than the true ones, so both are the lower envelope of the parabolas
+``(x - l_i)^2 + f_i`` (Felzenszwalb & Huttenlocher's linear-time algorithm) read at ``X1`` and at
+``X0 - p``.  Exact, O(patches + queries) per row.
+
+``cone_march_volume``
+---------------------
+The sphere march along a bin's axis that bounds the bin's free distance (``cone.py``).
+
+Both run without the GIL over rows (or voxels) with ``prange``; rows are independent, so results
+are identical for any thread count.
+"""
+
+from libc.math cimport floor, sqrt, fabs, INFINITY
+from libc.stdlib cimport malloc, free
+from cython.parallel cimport prange, parallel, threadid
+
+
+cdef void envelope_row(
+    const double* f, int n, double l0, double p, int nq, double x0, double w, double* out,
+    int* v, double* z,
+) noexcept nogil:
+    """One row of the 1-D transform (see the module docstring); ``v``, ``z`` scratch of n + 1."""
+    cdef int k = 0, i, q, lo, hi
+    cdef double s, xi, xv, best, val, X0, X1, xq
+    # lower envelope of (x - l_i)^2 + f_i over i (Felzenszwalb & Huttenlocher 2012, fig. 2)
+    v[0] = 0
+    z[0] = -INFINITY
+    z[1] = INFINITY
+    for i in range(1, n):
+        xi = l0 + i * p
+        while True:  # z[0] = -inf ends the loop at k = 0 at the latest
+            xv = l0 + v[k] * p
+            s = ((f[i] + xi * xi) - (f[v[k]] + xv * xv)) / (2.0 * (xi - xv))
+            if s <= z[k]:
+                k = k - 1
+            else:
+                break
+        k = k + 1
+        v[k] = i
+        z[k] = s
+        z[k + 1] = INFINITY
+    # right-hand parts at X1 (increasing in q), then the left-hand ones at X0 - p (also increasing)
+    k = 0
+    for q in range(nq):
+        xq = x0 + (q + 1) * w
+        while z[k + 1] < xq:
+            k = k + 1
+        xv = l0 + v[k] * p
+        out[q] = (xq - xv) * (xq - xv) + f[v[k]]
+    k = 0
+    for q in range(nq):
+        xq = x0 + q * w - p
+        while z[k + 1] < xq:
+            k = k + 1
+        xv = l0 + v[k] * p
+        val = (xq - xv) * (xq - xv) + f[v[k]]
+        if val < out[q]:
+            out[q] = val
+        # overlapping patches: l_i <= X1 and l_i + p >= X0
+        X0 = x0 + q * w
+        X1 = X0 + w
+        lo = <int>floor((X0 - p - l0) / p)
+        hi = <int>floor((X1 - l0) / p) + 1
+        if lo < 0:
+            lo = 0
+        if hi > n - 1:
+            hi = n - 1
+        for i in range(lo, hi + 1):
+            xi = l0 + i * p
+            if xi <= X1 and xi + p >= X0 and f[i] < out[q]:
+                out[q] = f[i]
+
+
+def box_distance_volume(
+    const double[:, ::1] hmax,
+    double pu0,
+    double pv0,
+    double pu,
+    double pv,
+    double depth,
+    double[:, :, ::1] out,
+    int num_threads,
+):
+    """Squared-distance transform of every layer, then the square root: ``out`` (D, Hm, Wm) is the
+    distance (texture units) from voxel box ``(i, j, k)`` to the prisms of the patches.
+
+    ``hmax`` (Hp, Wp): each patch's maximum height (the largest of its four texels, ``[0, 1]``);
+    patch ``(a, b)`` spans ``u in [pu0 + a pu, pu0 + (a + 1) pu]``, ``v`` likewise with ``pv0``,
+    ``pv``.  Box ``(i, j, k)`` spans ``[i / Wm, (i + 1) / Wm] x [j / Hm, (j + 1) / Hm]`` and
+    ``w in [k / D, (k + 1) / D]`` (physical ``z = w * depth``).
+    """
+    cdef int D = out.shape[0], Hm = out.shape[1], Wm = out.shape[2]
+    cdef int Hp = hmax.shape[0], Wp = hmax.shape[1]
+    cdef int k, a, i, j, t = 0, nmax = Hp if Hp > Wp else Wp
+    cdef double z0, g
+    cdef double* rows = <double*>malloc(<size_t>Hp * Wm * sizeof(double))   # pass 1: (Hp, Wm)
+    cdef double* cols = <double*>malloc(<size_t>Wm * Hp * sizeof(double))   # transposed (Wm, Hp)
+    cdef double* fl = <double*>malloc(<size_t>Hp * Wp * sizeof(double))     # one layer's f
+    cdef double* res = <double*>malloc(<size_t>Wm * Hm * sizeof(double))    # pass 2: (Wm, Hm)
+    cdef int* vs = <int*>malloc(<size_t>num_threads * (nmax + 1) * sizeof(int))
+    cdef double* zs = <double*>malloc(<size_t>num_threads * (nmax + 2) * sizeof(double))
+    if rows == NULL or cols == NULL or fl == NULL or res == NULL or vs == NULL or zs == NULL:
+        free(rows); free(cols); free(fl); free(res); free(vs); free(zs)
+        raise MemoryError("box_distance_volume: scratch buffers")
+    try:
+        with nogil:
+            for k in range(D):
+                z0 = (<double>k / D) * depth
+                for a in prange(Hp, num_threads=num_threads, schedule="static"):
+                    for i in range(Wp):
+                        g = z0 - hmax[a, i] * depth
+                        fl[<size_t>a * Wp + i] = g * g if g > 0.0 else 0.0
+                with parallel(num_threads=num_threads):
+                    t = threadid()
+                    for a in prange(Hp, schedule="static"):
+                        envelope_row(&fl[<size_t>a * Wp], Wp, pu0, pu, Wm, 0.0, 1.0 / Wm,
+                                     &rows[<size_t>a * Wm], &vs[t * (nmax + 1)], &zs[t * (nmax + 2)])
+                for i in prange(Wm, num_threads=num_threads, schedule="static"):
+                    for a in range(Hp):
+                        cols[<size_t>i * Hp + a] = rows[<size_t>a * Wm + i]
+                with parallel(num_threads=num_threads):
+                    t = threadid()
+                    for i in prange(Wm, schedule="static"):
+                        envelope_row(&cols[<size_t>i * Hp], Hp, pv0, pv, Hm, 0.0, 1.0 / Hm,
+                                     &res[<size_t>i * Hm], &vs[t * (nmax + 1)], &zs[t * (nmax + 2)])
+                for j in prange(Hm, num_threads=num_threads, schedule="static"):
+                    for i in range(Wm):
+                        out[k, j, i] = sqrt(res[<size_t>i * Hm + j])
+    finally:
+        free(rows); free(cols); free(fl); free(res); free(vs); free(zs)
+
+
+def cone_march_volume(
+    const float[:, :, ::1] box,
+    double du,
+    double dv,
+    double dz,
+    double ax,
+    double ay,
+    double az,
+    double chord,
+    bint repeat,
+    double stop_margin,
+    int max_steps,
+    float[:, :, ::1] out,
+    int num_threads,
+):
+    """For every voxel, the bin's free distance along its axis (see ``cone.py``), texture units.
+
+    ``box`` (D, Hm, Wm): the Euclidean box distances (texture units) ``B``; ``du, dv, dz`` the voxel
+    size (texture units; ``dz = depth / D``); ``(ax, ay, az)`` the bin's unit axis in physical
+    tangent space (``az < 0``); ``chord = 2 sin(half_angle / 2)``, the most a unit direction of the
+    bin differs from the axis.  From the voxel centre ``c`` the march advances ``s`` by
+    ``m / (1 + chord)`` while the margin ``m = B[n] - |c + s a - c_n| - s chord`` (``n`` the voxel
+    holding ``c + s a``, ``c_n`` its centre) exceeds ``stop_margin``, at most ``max_steps`` times;
+    the result is the ``s`` reached (0 where the first margin is already too small).
+    """
+    cdef int D = out.shape[0], H = out.shape[1], W = out.shape[2]
+    cdef int i, j, k, n, ni, nj, nk
+    cdef double cx, cy, cz, s, px, py, pz, fx, fy, fz, ex, ey, ez, m
+    if box.shape[0] != D or box.shape[1] != H or box.shape[2] != W:
+        raise ValueError("cone_march_volume: box and out must have the same shape")
+    for k in prange(D, nogil=True, num_threads=num_threads, schedule="dynamic"):
+        for j in range(H):
+            for i in range(W):
+                cx = (i + 0.5) * du
+                cy = (j + 0.5) * dv
+                cz = (k + 0.5) * dz
+                s = 0.0
+                for n in range(max_steps):
+                    px = cx + s * ax
+                    py = cy + s * ay
+                    pz = cz + s * az
+                    if pz < 0.0:
+                        break
+                    fx = floor(px / du)
+                    fy = floor(py / dv)
+                    fz = floor(pz / dz)
+                    ex = px - (fx + 0.5) * du
+                    ey = py - (fy + 0.5) * dv
+                    ez = pz - (fz + 0.5) * dz
+                    nk = <int>fz
+                    if nk > D - 1:
+                        nk = D - 1
+                    if repeat:
+                        ni = <int>(fx - W * floor(fx / W))
+                        nj = <int>(fy - H * floor(fy / H))
+                    else:
+                        ni = <int>fx
+                        nj = <int>fy
+                        if ni < 0 or ni >= W or nj < 0 or nj >= H:
+                            break  # clamp: no bound outside the tile; stop here (safe)
+                    m = box[nk, nj, ni] - sqrt(ex * ex + ey * ey + ez * ez) - s * chord
+                    if not (m > stop_margin):
+                        break
+                    s = s + m / (1.0 + chord)
+                out[k, j, i] = <float>s

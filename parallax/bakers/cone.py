@@ -1,0 +1,197 @@
+"""Direction-binned refined maps: ``R`` over a narrow cone of view directions (beyond the paper).
+
+The paper refines Donnelly's map over every view direction up to ``max_angle`` from the normal; on
+real relief that map hardly differs from ``E`` (``docs/tradeoff.md``), because among so many
+directions some always head straight into the nearest wall.  A *bin* is a narrow cone of unit
+directions ``K = {d : angle(d, a) <= theta}`` around an axis ``a``; its map stores, per voxel, a
+lower bound of the distance a ray of ``K`` can travel from anywhere in the voxel before it meets the
+solid.  A scene's rays occupy a small part of the hemisphere, so a few bins cover them, and each
+ray reads the bin that holds its direction (``_distance_trace.pyx``).
+
+What a bin map stores, and why it is safe
+-----------------------------------------
+Grid and voxel boxes are those of the Euclidean map (:mod:`.euclidean`), read the same way
+(nearest: the value of the box that holds the point).  For a voxel box ``C`` (centre ``c``) the
+value ``L(C)`` must satisfy: every ray ``X + s d`` with ``X`` in ``C`` and ``d`` in ``K`` is free
+for ``0 <= s < L(C)``.  (That is a lower bound of the paper's ``R`` over ``K``, which takes the
+minimum over fewer rays, only those that reach ``X`` unblocked; this construction does not use
+reachability, so it is safe for *every* point of the box, reached or not.)
+
+Write ``Y = X + s d = (X + s a) + s (d - a)`` with ``|d - a| <= chord = 2 sin(theta / 2)``: ``Y``
+lies within ``s chord`` of the box ``C + s a`` (``C`` moved along the axis).  With ``B`` the
+Euclidean box distances (exact for the prisms, :func:`.euclidean.box_distances`), the distance from
+``C + s a`` to the solid is at least ``B(C_n) - |c + s a - c_n|``, ``C_n`` the voxel holding
+``c + s a`` (moving a box by ``e`` changes its distance by at most ``|e|``).  So the *margin*
+
+    ``m(s) = B(C_n) - |c + s a - c_n| - s chord``
+
+is positive only where every such ``Y`` is free, and it falls by at most ``(1 + chord)`` per unit of
+``s``.  The bake marches ``s`` from 0 by ``m(s) / (1 + chord)`` — each step provably keeps
+``m >= 0`` over the interval it crosses — until the margin drops below a quarter of a voxel or
+48 steps are taken, and stores ``max(s, B(C))`` (both are safe).  ``L >= E`` voxel by voxel.
+
+Cost: one march per voxel and bin, a few to a few tens of map reads each (``_box_distance.pyx``,
+``prange`` over layers, identical for any thread count).  Memory: one map of the Euclidean map's
+size per bin.
+
+Choosing bins (``choose_bins``)
+-------------------------------
+Bin axes sit on a fixed lattice of directions, rings of constant angle from the normal spaced
+``spacing = half_angle * sqrt(2)`` apart, each ring with as many axes as fit at that spacing: a
+lattice fixed once, so the bins a scene picks are the same from frame to frame and their maps come
+from the cache.  Each traced direction goes to the nearest lattice axis; the bins that receive any
+direction are baked (at most ``max_bins``, the most populous first).  A direction farther than
+``half_angle`` from every chosen axis reads ``E``, so the result stays correct for any ray.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .distance_map import STORAGES, DistanceMap, quantise
+from .euclidean import box_distances, map_grid
+
+__all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "MAX_VALUE_DEPTHS"]
+
+#: A bin map's values are capped at this many relief depths (the uint8 range): far beyond any
+#: useful step, and a cap only lowers a bound.
+MAX_VALUE_DEPTHS = 16.0
+
+
+class Bin(tuple):
+    """``(ring, index, half_angle_deg)``: a lattice axis and the cone's half-angle (degrees)."""
+
+    __slots__ = ()
+
+    def __new__(cls, ring: int, index: int, half_angle: float):
+        return super().__new__(cls, (int(ring), int(index), float(half_angle)))
+
+    @property
+    def half_angle(self) -> float:
+        return self[2]
+
+    @property
+    def axis(self) -> np.ndarray:
+        return lattice_axis(self[0], self[1], self[2])
+
+
+def _ring_layout(half_angle: float):
+    spacing = math.radians(half_angle) * math.sqrt(2.0)
+    rings = int(math.ceil((math.pi / 2) / spacing)) + 1
+    counts = [1] + [max(1, int(math.ceil(2 * math.pi * math.sin(r * spacing) / spacing))) for r in range(1, rings)]
+    return spacing, counts
+
+
+def lattice_axis(ring: int, index: int, half_angle: float) -> np.ndarray:
+    """Unit axis (physical tangent space, eye to fragment: ``z < 0`` descends) of lattice point
+    ``index`` on ``ring`` for bins of ``half_angle`` degrees."""
+    spacing, counts = _ring_layout(half_angle)
+    polar = min(ring * spacing, math.pi / 2)
+    az = 2 * math.pi * index / counts[ring]
+    return np.array([math.sin(polar) * math.cos(az), math.sin(polar) * math.sin(az), -math.cos(polar)])
+
+
+def _nearest_lattice(d: np.ndarray, half_angle: float):
+    """``(ring, index, cos_angle)`` of the nearest lattice axis to each unit direction ``d`` (N, 3)."""
+    spacing, counts = _ring_layout(half_angle)
+    counts = np.asarray(counts)
+    polar = np.arccos(np.clip(-d[:, 2], -1.0, 1.0))
+    az = np.arctan2(d[:, 1], d[:, 0]) % (2 * math.pi)
+    best_ring = np.zeros(len(d), dtype=np.int64)
+    best_idx = np.zeros(len(d), dtype=np.int64)
+    best_cos = np.full(len(d), -2.0)
+    base = np.floor(polar / spacing).astype(np.int64)
+    for dr in (0, 1):
+        ring = np.clip(base + dr, 0, len(counts) - 1)
+        n = counts[ring]
+        idx = np.rint(az * n / (2 * math.pi)).astype(np.int64) % n
+        p = np.minimum(ring * spacing, math.pi / 2)
+        a = 2 * math.pi * idx / n
+        c = np.sin(polar) * np.sin(p) * np.cos(az - a) + np.cos(polar) * np.cos(p)
+        better = c > best_cos
+        best_ring[better], best_idx[better], best_cos[better] = ring[better], idx[better], c[better]
+    return best_ring, best_idx, best_cos
+
+
+def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int = 65536) -> list[Bin]:
+    """The bins that cover the descending directions of ``view`` (N, 3), most populous first, at
+    most ``max_bins`` (module docstring).  ``sample``: at most this many rays are looked at (evenly
+    strided), so the choice costs the same for any frame size."""
+    view = np.asarray(view, dtype=np.float64)
+    if len(view) > sample:
+        view = view[:: int(math.ceil(len(view) / sample))]
+    norm = np.linalg.norm(view, axis=1)
+    ok = np.isfinite(norm) & (norm > 0)
+    d = view[ok] / norm[ok, None]
+    d = d[d[:, 2] < 0]
+    if len(d) == 0:
+        return []
+    ring, idx, _ = _nearest_lattice(d, half_angle)
+    key = ring * 1_000_003 + idx
+    uniq, counts = np.unique(key, return_counts=True)
+    order = np.argsort(-counts, kind="stable")[:max_bins]
+    return sorted(Bin(int(k // 1_000_003), int(k % 1_000_003), half_angle) for k in uniq[order])
+
+
+def cone_params(map_size, storage: str, axis, half_angle: float) -> dict:
+    return {"map_size": list(map_size), "storage": storage, "axis": [float(x) for x in axis],
+            "half_angle": float(half_angle), "safe": True}
+
+
+def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: str = "uint8",
+              num_threads: int | None = None, box=None) -> DistanceMap:
+    """Bake the bin map of the cone ``half_angle`` degrees around ``axis`` (a view direction in
+    tangent space, eye to fragment; normalised here), see the module docstring.
+
+    ``box``: the Euclidean box distances (:func:`.euclidean.box_distances`, float64 ``(D, H, W)``)
+    when the caller has them, else computed here.
+    """
+    from raster.threads import resolve_threads
+
+    from ._box_distance import cone_march_volume
+
+    if storage not in STORAGES:
+        raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+    if heightfield.depth <= 0:
+        raise ValueError("a distance map needs depth > 0 (depth = 0 is plain texture mapping)")
+    if not (0.0 < half_angle < 90.0):
+        raise ValueError(f"half_angle must be in (0, 90) degrees, got {half_angle!r}")
+    a = np.asarray(axis, dtype=np.float64).reshape(3)
+    n = np.linalg.norm(a)
+    if not (np.isfinite(n) and n > 0):
+        raise ValueError(f"axis must be a non-zero finite 3-vector, got {axis!r}")
+    a = a / n
+    start = time.perf_counter()
+    grid = map_grid(heightfield, map_size)
+    if box is None:
+        box = box_distances(heightfield, grid, num_threads)
+    chord = 2.0 * math.sin(math.radians(half_angle) / 2.0)
+    voxel = min(grid.du, grid.dv, grid.dz)
+    out = np.empty(box.shape, dtype=np.float32)
+    box32 = np.ascontiguousarray(box, dtype=np.float32)
+    # float32 rounding of the box distances must not raise them
+    over = box32.astype(np.float64) > box
+    box32[over] = np.nextafter(box32[over], np.float32(-1))
+    cone_march_volume(box32, grid.du, grid.dv, grid.dz, a[0], a[1], a[2], chord,
+                      heightfield.addressing == "repeat", voxel / 4.0, 48, out, resolve_threads(num_threads))
+    value_range = MAX_VALUE_DEPTHS * float(heightfield.depth)
+    dist = np.minimum(np.maximum(out.astype(np.float64), box), value_range)
+    values, scale = quantise(dist, storage, value_range)
+    free = box > 0
+    return DistanceMap(
+        values=values,
+        kind="cone",
+        params=cone_params((grid.W, grid.H, grid.D), storage, a, half_angle),
+        scale=scale,
+        bake_seconds=time.perf_counter() - start,
+        heightfield_digest=heightfield.digest(),
+        extra={
+            "read": "nearest",
+            "axis": [float(x) for x in a],
+            "half_angle": float(half_angle),
+            "mean_over_euclidean": float(dist[free].mean() / box[free].mean()) if free.any() else 1.0,
+        },
+    )
