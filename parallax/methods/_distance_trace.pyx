@@ -190,14 +190,14 @@ DEF TILE = 256
 cdef inline void steps_repeat_nearest(
     const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    int count, int iterations,
+    double* live, double* fetches, int count, int iterations,
 ) noexcept nogil:
     """Map steps of one tile, ``repeat``, nearest reads, no recording: :func:`nearest` written
     branch-free (clamps as compares) so that the loop over the tile vectorises (one gather)."""
     cdef int it, r
     cdef int W = g.W, H = g.H
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1
-    cdef double t, u, v, w, x, y, z
+    cdef double t, u, v, w, x, y, z, d
     for it in range(iterations):
         for r in range(count):
             t = tt[r]
@@ -221,13 +221,16 @@ cdef inline void steps_repeat_nearest(
                 z = 0.0
             if z > Dm1:
                 z = Dm1
-            tt[r] = t + fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
+            d = fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
+            tt[r] = t + d
+            fetches[r] = fetches[r] + live[r]
+            live[r] = live[r] if d > 0.0 else 0.0
 
 
 cdef inline void steps_repeat_trilinear(
     const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    int count, int iterations,
+    double* live, double* fetches, int count, int iterations,
 ) noexcept nogil:
     """Map steps of one tile for the textbook maps, ``repeat``, no recording: the same arithmetic
     as :func:`trilinear`, written branch-free (wraps and clamps as min/max and integer selects) so
@@ -238,7 +241,7 @@ cdef inline void steps_repeat_trilinear(
     # 32-bit voxel indices (the caller checks ``g.small``): gathers with 32-bit indices are
     # faster than with 64-bit ones (measured on the layered kernel's sampler: 9 %).
     cdef int plane = W * H
-    cdef double t, u, v, w, x, y, z, x0, y0, z0, fx, fy, fz, c00, c10, c01, c11, c0, c1
+    cdef double t, u, v, w, x, y, z, x0, y0, z0, fx, fy, fz, c00, c10, c01, c11, c0, c1, d
     cdef int i0, i1, j0, j1, k0, k1, a, b, r0, r1
     for it in range(iterations):
         for r in range(count):
@@ -282,21 +285,27 @@ cdef inline void steps_repeat_trilinear(
             c11 = fetch32(m, b + r1 + i0) * (1.0 - fx) + fetch32(m, b + r1 + i1) * fx
             c0 = c00 * (1.0 - fy) + c10 * fy
             c1 = c01 * (1.0 - fy) + c11 * fy
-            tt[r] = t + (c0 * (1.0 - fz) + c1 * fz) * sc[r]
+            d = (c0 * (1.0 - fz) + c1 * fz) * sc[r]
+            tt[r] = t + d
+            fetches[r] = fetches[r] + live[r]
+            live[r] = live[r] if d > 0.0 else 0.0
 
 
 cdef inline void steps_general(
     const mapval* base, const VolumeMap* g, const double* ou, const double* ov, const double* du,
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    int count, int iterations, double e_scale, double* path_base, int capacity, Py_ssize_t start,
+    double* live, double* fetches, int count, int iterations, double e_scale, double* path_base,
+    int capacity, Py_ssize_t start,
 ) noexcept nogil:
-    """Map steps of one tile, any addressing and read, with recording (the scalar form)."""
-    cdef int it, r
-    cdef double t, u, v, w, ss
+    """Map steps of one tile, any addressing and read, with recording (the scalar form of the same
+    arithmetic; a ray whose read was 0 takes no more steps: it would not move)."""
+    cdef int it, r, k
+    cdef double t, u, v, w, ss, d
     cdef long long o
-    cdef double* rp
     for it in range(iterations):
         for r in range(count):
+            if live[r] == 0.0:
+                continue
             t = tt[r]
             u = ou[r] + t * du[r]
             v = ov[r] + t * dv[r]
@@ -306,12 +315,14 @@ cdef inline void steps_general(
             if not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
                 o = 0
                 ss = e_scale
-            if path_base != NULL and it < capacity:
-                rp = path_base + ((start + r) * capacity + it) * 3
-                rp[0] = u
-                rp[1] = v
-                rp[2] = w
-            tt[r] = t + read_map(base, o, g, u, v, w) * ss
+            if path_base != NULL:
+                k = <int>fetches[r]
+                record_point(path_base + (start + r) * capacity * 3, capacity, &k, u, v, w)
+            d = read_map(base, o, g, u, v, w) * ss
+            tt[r] = t + d
+            fetches[r] = fetches[r] + 1.0
+            if not (d > 0.0):
+                live[r] = 0.0
 
 
 cdef struct Ray:
@@ -377,9 +388,14 @@ cdef inline void write_answer(
         path_len[i] = recorded[0] if recorded[0] < capacity else capacity
 
 
+DEF POOL = 512
+
+
 cdef struct Tile:
-    # One tile's ray state, struct of arrays (``TILE`` rays): entry point, derivatives per unit
-    # physical length, the ray's map (offset, scale), its ``t``, steps taken and samples recorded.
+    # One tile's ray state for its map steps, struct of arrays (``TILE`` rays): entry point,
+    # derivatives per unit physical length, the ray's map (offset, scale), its ``t``; ``live``
+    # 1.0 until a map read of 0 ends its map phase, ``fetches`` its map reads (doubles: the
+    # vectorised loops keep every lane the same width).
     double ou[TILE]
     double ov[TILE]
     double du[TILE]
@@ -388,24 +404,28 @@ cdef struct Tile:
     double tt[TILE]
     double sc[TILE]
     long long off[TILE]
+    double live[TILE]
+    double fetches[TILE]
     unsigned char desc[TILE]
-    int steps[TILE]
-    int recorded[TILE]
 
 
-cdef struct Going:
-    # The rays of a tile still in their finish, packed at the front (compacted after every pass,
-    # so the passes read contiguous state and vectorise): ray state as in ``Tile``, ``tile_index``
-    # the ray's slot in its tile.
-    double ou[TILE]
-    double ov[TILE]
-    double du[TILE]
-    double dv[TILE]
-    double dw[TILE]
-    double tt[TILE]
-    double sc[TILE]
-    long long off[TILE]
-    int tile_index[TILE]
+cdef struct Pool:
+    # The rays in their finish, packed at the front (re-packed after every pass, refilled from the
+    # next tiles, so the passes stay full and read contiguous state): ray state as in ``Tile``;
+    # ``ray`` the ray's index, ``steps`` its finish steps, ``map_fetches`` its map phase's reads,
+    # ``recorded`` its recorded samples.
+    double ou[POOL]
+    double ov[POOL]
+    double du[POOL]
+    double dv[POOL]
+    double dw[POOL]
+    double tt[POOL]
+    double sc[POOL]
+    long long off[POOL]
+    Py_ssize_t ray[POOL]
+    int steps[POOL]
+    int map_fetches[POOL]
+    int recorded[POOL]
 
 
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
@@ -420,7 +440,7 @@ cdef extern from "parallax/methods/_distance_finish.h" nogil:
 
 
 cdef inline void textbook_reads(
-    const mapval* m, const VolumeMap* g, const Going* s, double e_scale, int n, double* dist,
+    const mapval* m, const VolumeMap* g, const Pool* s, double e_scale, int n, double* dist,
 ) noexcept nogil:
     """The trilinear map reads of one finish step (the textbook maps), into ``dist`` (texture
     units); the safe maps' nearest reads happen inside ``finish_pass``.  With ``clamp``, a point
@@ -437,139 +457,159 @@ cdef inline void textbook_reads(
         dist[k] = trilinear(m, 0 if outside else s.off[k], g, u, v, w) * (e_scale if outside else s.sc[k])
 
 
-cdef inline void record_at(Tile* s, int r, double t, double* tile_path, int capacity) noexcept nogil:
-    """Append ray ``r``'s point at ``t`` to its recorded path (``tile_path``: the tile's first row)."""
-    if tile_path != NULL:
-        record_point(tile_path + <Py_ssize_t>r * capacity * 3, capacity, &s.recorded[r],
-                     s.ou[r] + t * s.du[r], s.ov[r] + t * s.dv[r], 1.0 + t * s.dw[r])
+
+cdef struct Out:
+    # Where answers go (the kernel's output arrays, as pointers) and what recording needs.
+    void* uv
+    void* w
+    void* t
+    unsigned char* hit
+    int* iterations
+    int* height_fetches
+    int* map_fetches
+    double* path
+    int capacity
+    int* path_len
 
 
-cdef inline void finish_tile(
-    const mapval* m, const VolumeMap* g, const HeightMap* hm, Tile* s, int count, int max_steps,
-    double e_scale, double tol_w, double min_advance, double* tile_path, int capacity,
+cdef inline void retire(const Out* out, const HeightMap* hm, const Ray* ray, Py_ssize_t i, double t,
+                        bint descends, int map_fetches, int finish_steps, int* recorded, real dummy) noexcept nogil:
+    """Write ray ``i``'s answer (``dummy`` only picks the output type)."""
+    write_answer(i, ray, t, descends, map_fetches + finish_steps, finish_steps, map_fetches + finish_steps,
+                 hm, <real*>out.uv, <real*>out.w, <real*>out.t, out.hit, out.iterations,
+                 out.height_fetches, out.map_fetches,
+                 out.path + i * out.capacity * 3 if out.path != NULL else NULL, out.capacity, recorded,
+                 out.path_len)
+
+
+cdef inline void record_pool(const Out* out, Pool* p, int k) noexcept nogil:
+    """Append pool ray ``k``'s current point to its recorded path."""
+    cdef double t = p.tt[k]
+    if out.path != NULL:
+        record_point(out.path + p.ray[k] * out.capacity * 3, out.capacity, &p.recorded[k],
+                     p.ou[k] + t * p.du[k], p.ov[k] + t * p.dv[k], 1.0 + t * p.dw[k])
+
+
+cdef inline int pool_pass(
+    const mapval* m, const VolumeMap* g, const HeightMap* hm, const parallax_finish_ctx* ctx, Pool* p,
+    int n, int finish, const Out* out, real dummy,
 ) noexcept nogil:
-    """At most ``max_steps`` finish steps for every descending ray of a tile.  The rays still going
-    are packed at the front of ``Going`` and re-packed after each pass, so a pass costs only those
-    rays and reads contiguous state."""
-    cdef Going c
-    cdef double done[TILE]
-    cdef double dist[TILE]
-    cdef int n = 0, k, r, kept, it
-    cdef parallax_finish_ctx ctx
-    ctx.texels = hm.texels
-    ctx.tw = hm.width
-    ctx.th = hm.height
-    ctx.repeat = hm.repeat
-    ctx.mw = g.W
-    ctx.mh = g.H
-    ctx.md = g.D
-    ctx.e_scale = e_scale
-    ctx.tol_w = tol_w
-    ctx.min_advance = min_advance
-    for r in range(count):
-        if s.desc[r]:
-            c.ou[n] = s.ou[r]
-            c.ov[n] = s.ov[r]
-            c.du[n] = s.du[r]
-            c.dv[n] = s.dv[r]
-            c.dw[n] = s.dw[r]
-            c.tt[n] = s.tt[r]
-            c.sc[n] = s.sc[r]
-            c.off[n] = s.off[r]
-            c.tile_index[n] = r
-            n = n + 1
-    for it in range(max_steps):
-        if n == 0:
-            break
-        if tile_path != NULL:
-            for k in range(n):
-                record_at(s, c.tile_index[k], c.tt[k], tile_path, capacity)
-        if g.trilinear:
-            textbook_reads(m, g, &c, e_scale, n, dist)
-        finish_pass(&ctx, m, mapval is not float, n, c.ou, c.ov, c.du, c.dv, c.dw, c.tt, c.off, c.sc,
-                    dist if g.trilinear else NULL, done)
-        kept = 0
-        for k in range(n):
-            if done[k]:
-                r = c.tile_index[k]
-                s.tt[r] = c.tt[k]
-                s.steps[r] = it + 1
-                if done[k] == 2:
-                    record_at(s, r, c.tt[k], tile_path, capacity)
-            else:
-                c.ou[kept] = c.ou[k]
-                c.ov[kept] = c.ov[k]
-                c.du[kept] = c.du[k]
-                c.dv[kept] = c.dv[k]
-                c.dw[kept] = c.dw[k]
-                c.tt[kept] = c.tt[k]
-                c.sc[kept] = c.sc[k]
-                c.off[kept] = c.off[k]
-                c.tile_index[kept] = c.tile_index[k]
-                kept = kept + 1
-        n = kept
-    for k in range(n):  # the budget ran out after an advance: the answer is where the ray is
-        r = c.tile_index[k]
-        s.tt[r] = c.tt[k]
-        s.steps[r] = max_steps
-        record_at(s, r, c.tt[k], tile_path, capacity)
-
-
-cdef void trace_tile(
-    const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
-    int* iterations_out, int* height_fetches_out, int* map_fetches_out,
-    const HeightMap* hm, const mapval* base, const VolumeMap* g, const Selector* sel,
-    double depth, int map_steps, int finish, double tol_w, double min_advance,
-    double* path_base, int capacity, int* path_len, Py_ssize_t start, int count,
-) noexcept nogil:
-    """Rays ``start .. start + count - 1`` (count <= TILE): ``map_steps`` map steps, then at most
-    ``finish`` finish steps (``adaptive``: no map steps, ``finish = iterations``).
-
-    The map steps run step-major over the tile's state (struct of arrays): a branch-free body over
-    contiguous data that the compiler vectorises (gathers for the voxel reads), as
-    ``docs/performance.md`` measures; the finish the same way, on the rays still going.
-    """
-    cdef Tile s
+    """One finish step for the ``n`` pooled rays; finished ones are answered and leave the pool.
+    Returns how many remain (packed at the front)."""
+    cdef double done[POOL]
+    cdef double dist[POOL]
+    cdef int k, kept = 0
     cdef Ray ray
-    cdef int r
-    cdef Py_ssize_t i
-    cdef double* tile_path = path_base + start * capacity * 3 if path_base != NULL else NULL
-    for r in range(count):
-        ray = start_ray(sel, uv0, view, start + r, depth)
-        s.desc[r] = ray.dw < 0.0
-        s.ou[r] = ray.u0
-        s.ov[r] = ray.v0
-        s.du[r] = ray.du  # a ray that does not descend idles at its entry point
-        s.dv[r] = ray.dv
-        s.dw[r] = ray.dw
-        s.off[r] = ray.off
-        s.sc[r] = ray.scale
-        s.tt[r] = 0.0
-        s.steps[r] = 0
-        s.recorded[r] = 0
-    if map_steps > 0:
-        if g.repeat and g.small and path_base == NULL:
-            if g.trilinear:
-                steps_repeat_trilinear(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, count, map_steps)
-            else:
-                steps_repeat_nearest(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, count, map_steps)
+    if out.path != NULL:
+        for k in range(n):
+            record_pool(out, p, k)
+    if g.trilinear:
+        textbook_reads(m, g, p, ctx.e_scale, n, dist)
+    finish_pass(ctx, m, mapval is not float, n, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc,
+                dist if g.trilinear else NULL, done)
+    for k in range(n):
+        p.steps[k] = p.steps[k] + 1
+        if done[k] != 0.0 or p.steps[k] >= finish:
+            if done[k] != 1.0:  # the crossing, or the budget ran out after an advance
+                record_pool(out, p, k)
+            ray.u0 = p.ou[k]
+            ray.v0 = p.ov[k]
+            ray.du = p.du[k]
+            ray.dv = p.dv[k]
+            ray.dw = p.dw[k]
+            retire(out, hm, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], p.steps[k], &p.recorded[k], dummy)
         else:
-            steps_general(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, count, map_steps,
-                          sel.scales[0], path_base, capacity, start)
-            for r in range(count):
-                s.recorded[r] = map_steps if s.desc[r] else 0
-    finish_tile(base, g, hm, &s, count, finish, sel.scales[0], tol_w, min_advance, tile_path, capacity)
-    for r in range(count):
-        i = start + r
-        ray.u0 = s.ou[r]
-        ray.v0 = s.ov[r]
-        ray.du = s.du[r]
-        ray.dv = s.dv[r]
-        ray.dw = s.dw[r]
-        write_answer(i, &ray, s.tt[r], s.desc[r], map_steps + s.steps[r], s.steps[r], map_steps + s.steps[r],
-                     hm, uv_out, w_out, t_out, hit_out, iterations_out, height_fetches_out,
-                     map_fetches_out, tile_path + <Py_ssize_t>r * capacity * 3 if tile_path != NULL else NULL,
-                     capacity, &s.recorded[r], path_len)
+            if kept != k:
+                p.ou[kept] = p.ou[k]
+                p.ov[kept] = p.ov[k]
+                p.du[kept] = p.du[k]
+                p.dv[kept] = p.dv[k]
+                p.dw[kept] = p.dw[k]
+                p.tt[kept] = p.tt[k]
+                p.sc[kept] = p.sc[k]
+                p.off[kept] = p.off[k]
+                p.ray[kept] = p.ray[k]
+                p.steps[kept] = p.steps[k]
+                p.map_fetches[kept] = p.map_fetches[k]
+                p.recorded[kept] = p.recorded[k]
+            kept = kept + 1
+    return kept
+
+
+cdef void trace_chunk(
+    const real* uv0, const real* view, const Out* out, const HeightMap* hm, const mapval* base,
+    const VolumeMap* g, const Selector* sel, const parallax_finish_ctx* ctx, double depth,
+    int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
+) noexcept nogil:
+    """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: at most ``map_steps`` map steps
+    (step-major over the tile's state: a branch-free body over contiguous data that the compiler
+    vectorises, gathers for the voxel reads, as ``docs/performance.md`` measures), then the tile's
+    descending rays join the finish pool, which advances whenever it holds a full tile's worth."""
+    cdef Tile s
+    cdef Pool p
+    cdef Ray ray
+    cdef int r, count, n = 0, recorded
+    cdef Py_ssize_t i, first
+    cdef real dummy = 0
+    cdef bint vector_steps = g.repeat and g.small and out.path == NULL
+    first = start
+    while first < stop:
+        count = TILE if first + TILE <= stop else <int>(stop - first)
+        for r in range(count):
+            ray = start_ray(sel, uv0, view, first + r, depth)
+            s.desc[r] = ray.dw < 0.0
+            s.ou[r] = ray.u0
+            s.ov[r] = ray.v0
+            s.du[r] = ray.du  # a ray that does not descend idles at its entry point
+            s.dv[r] = ray.dv
+            s.dw[r] = ray.dw
+            s.off[r] = ray.off
+            s.sc[r] = ray.scale
+            s.tt[r] = 0.0
+            s.live[r] = 1.0 if s.desc[r] else 0.0
+            s.fetches[r] = 0.0
+        if map_steps > 0:
+            if vector_steps and g.trilinear:
+                steps_repeat_trilinear(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live,
+                                       s.fetches, count, map_steps)
+            elif vector_steps:
+                steps_repeat_nearest(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live,
+                                     s.fetches, count, map_steps)
+            else:
+                steps_general(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live, s.fetches,
+                              count, map_steps, sel.scales[0], out.path, out.capacity, first)
+        for r in range(count):
+            i = first + r
+            recorded = <int>s.fetches[r] if out.path != NULL else 0
+            if s.desc[r] and finish > 0:
+                p.ou[n] = s.ou[r]
+                p.ov[n] = s.ov[r]
+                p.du[n] = s.du[r]
+                p.dv[n] = s.dv[r]
+                p.dw[n] = s.dw[r]
+                p.tt[n] = s.tt[r]
+                p.sc[n] = s.sc[r]
+                p.off[n] = s.off[r]
+                p.ray[n] = i
+                p.steps[n] = 0
+                p.map_fetches[n] = <int>s.fetches[r]
+                p.recorded[n] = recorded
+                n = n + 1
+            else:
+                ray.u0 = s.ou[r]
+                ray.v0 = s.ov[r]
+                ray.du = s.du[r]
+                ray.dv = s.dv[r]
+                ray.dw = s.dw[r]
+                if s.desc[r] and out.path != NULL:  # no finish: the answer is where the map left it
+                    record_point(out.path + i * out.capacity * 3, out.capacity, &recorded,
+                                 ray.u0 + s.tt[r] * ray.du, ray.v0 + s.tt[r] * ray.dv, 1.0 + s.tt[r] * ray.dw)
+                retire(out, hm, &ray, i, s.tt[r], s.desc[r], <int>s.fetches[r], 0, &recorded, dummy)
+        while n >= TILE:
+            n = pool_pass(base, g, hm, ctx, &p, n, finish, out, dummy)
+        first = first + count
+    while n > 0:
+        n = pool_pass(base, g, hm, ctx, &p, n, finish, out, dummy)
 
 
 def distance_trace(
@@ -601,8 +641,8 @@ def distance_trace(
 ):
     """Trace every ray (see the module docstring); fills the output arrays in place.
 
-    ``fixed``: ``iterations`` map steps then at most ``finish`` finish steps; ``adaptive``: at most
-    ``iterations`` finish steps (``finish`` is ignored).
+    ``fixed``: at most ``iterations`` map steps, then at most ``finish`` finish steps;
+    ``adaptive``: at most ``iterations`` finish steps (``finish`` is ignored).
     """
     cdef Py_ssize_t n = uv0.shape[0]
     cdef HeightMap hm = height_map(heights, repeat)
@@ -611,6 +651,8 @@ def distance_trace(
         raise ValueError("distance_trace: maps (M, D, H, W) need M scales, M axes (M, 3) and M cosines")
     if iterations < 0 or finish < 0:
         raise ValueError("distance_trace: iterations and finish must be >= 0")
+    if n == 0:
+        return
     cdef VolumeMap g
     g.D = maps.shape[1]
     g.H = maps.shape[2]
@@ -624,23 +666,33 @@ def distance_trace(
     sel.count = M
     sel.volume = <long long>g.D * g.H * g.W
     g.small = M * sel.volume + 4 < 2147483647
+    cdef parallax_finish_ctx ctx
+    ctx.texels = hm.texels
+    ctx.tw = hm.width
+    ctx.th = hm.height
+    ctx.repeat = hm.repeat
+    ctx.mw = g.W
+    ctx.mh = g.H
+    ctx.md = g.D
+    ctx.e_scale = scales[0]
+    ctx.tol_w = tolerance / (depth * texel_scale)  # the tolerance in w units
+    ctx.min_advance = 1e-7 / texel_scale
+    cdef Out out
+    out.uv = &uv_out[0, 0]
+    out.w = &w_out[0]
+    out.t = &t_out[0]
+    out.hit = &hit_out[0]
+    out.iterations = &iterations_out[0]
+    out.height_fetches = &height_fetches_out[0]
+    out.map_fetches = &map_fetches_out[0]
+    out.path = &path[0, 0, 0] if path is not None else NULL
+    out.capacity = path.shape[1] if path is not None else 0
+    out.path_len = &path_len[0] if path is not None else NULL
     cdef const mapval* base = &maps[0, 0, 0, 0]
-    cdef bint recording = path is not None
-    cdef int capacity = path.shape[1] if recording else 0
-    cdef double* path_base = &path[0, 0, 0] if recording and n > 0 else NULL
-    cdef double tol_w = tolerance / (depth * texel_scale)  # tolerance in w units
-    cdef double min_advance = 1e-7 / texel_scale
-    cdef Py_ssize_t ntiles = (n + TILE - 1) // TILE, tile
-    cdef int* path_len_ptr = &path_len[0] if recording and n > 0 else NULL
     cdef int map_steps = 0 if adaptive else iterations
     cdef int finish_steps = iterations if adaptive else finish
-    if n == 0:
-        return
-    for tile in prange(ntiles, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=4):
-        trace_tile(
-            &uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit_out[0],
-            &iterations_out[0], &height_fetches_out[0], &map_fetches_out[0],
-            &hm, base, &g, &sel, depth, map_steps, finish_steps, tol_w, min_advance,
-            path_base, capacity, path_len_ptr, tile * TILE,
-            TILE if (tile + 1) * TILE <= n else <int>(n - tile * TILE),
-        )
+    # chunks of 8 tiles per thread task: long enough for the finish pool to stay full
+    cdef Py_ssize_t chunk = 8 * TILE, nchunks = (n + chunk - 1) // chunk, c
+    for c in prange(nchunks, nogil=True, num_threads=num_threads, schedule="dynamic"):
+        trace_chunk(&uv0[0, 0], &view[0, 0], &out, &hm, base, &g, &sel, &ctx, depth, map_steps,
+                    finish_steps, c * chunk, n if (c + 1) * chunk > n else (c + 1) * chunk)
