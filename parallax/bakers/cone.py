@@ -116,7 +116,7 @@ def _nearest_lattice(d: np.ndarray, half_angle: float):
     return best_ring, best_idx, best_cos
 
 
-def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int = 65536) -> list[Bin]:
+def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int = 4096) -> list[Bin]:
     """The bins that cover the descending directions of ``view`` (N, 3), most populous first, at
     most ``max_bins`` (module docstring).  ``sample``: at most this many rays are looked at (evenly
     strided), so the choice costs the same for any frame size."""

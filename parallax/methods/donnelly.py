@@ -14,9 +14,10 @@ name            type             default        meaning
                 or str                          of one texel (maps up to 256²) or two, layers as
                                                 tall as a voxel is wide (4..64); ``"match"``: one
                                                 voxel per texel, the same layers
-``iterations``  int              16             map steps (``fixed``) or the most finish steps
-                                                (``adaptive``)
-``finish``      int              8              ``fixed`` only: the most finish steps after the
+``iterations``  int              16             the most map steps (``fixed``; a read of 0 ends
+                                                them: the ray would not move) or the most finish
+                                                steps (``adaptive``)
+``finish``      int              32             ``fixed`` only: the most finish steps after the
                                                 map steps (0: none, Donnelly's original)
 ``stop``        str              "fixed"        ``"fixed"``: ``iterations`` map steps, no early
                                                 exit (as a GPU runs it), then the finish;
@@ -36,7 +37,7 @@ Example scene snippet (a material's ``parallax`` table, ``docs/scenes.md``)::
     albedo = "textures/bricks_ambientcg/Bricks076C_diffuse.png"
     height = "textures/bricks_ambientcg/Bricks076C_height.png"
     depth = 0.08
-    parallax = { method = "donnelly", iterations = 16, finish = 8 }
+    parallax = { method = "donnelly", iterations = 16, finish = 32 }
 
 Cost model: ``iterations`` = map steps plus finish steps; ``map_fetches`` = one read per step (one
 voxel, nearest, for the safe map; eight, trilinear, for the textbook one); ``height_fetches`` = one
@@ -66,7 +67,7 @@ class DonnellyParallax(DistanceMapMethod):
 
         map_size: tuple | str = field(default="auto", metadata={"validate": normalise_map_size})
         iterations: int = field(default=16, metadata={"min": 1, "max": 100_000})
-        finish: int = field(default=8, metadata={"min": 0, "max": 100_000})
+        finish: int = field(default=32, metadata={"min": 0, "max": 100_000})
         stop: str = field(default="fixed", metadata={"choices": STOP_MODES})
         tolerance: float = field(default=0.25, metadata={"gt": 0.0})
         storage: str = field(default="uint8", metadata={"choices": STORAGES})

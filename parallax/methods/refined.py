@@ -26,7 +26,7 @@ name            type             default        meaning
 ``map_size``    [int, int, int]  "auto"         as ``donnelly``
                 or str
 ``iterations``  int              16             as ``donnelly``
-``finish``      int              8              as ``donnelly``
+``finish``      int              32             as ``donnelly``
 ``stop``        str              "fixed"        as ``donnelly``
 ``tolerance``   float            0.25           as ``donnelly``
 ``storage``     str              "uint8"        as ``donnelly`` (a bin map's uint8 range is 16
