@@ -82,3 +82,19 @@ def trilinear(values: np.ndarray, scale: float, uvw: np.ndarray, repeat: bool) -
             for xi, wx in ((x0, 1 - fx), (x1, fx)):
                 out = out + m[zi, yi, xi] * wz * wy * wx
     return out
+
+
+def nearest(dm, uvw: np.ndarray, repeat: bool) -> np.ndarray:
+    """NumPy nearest read of a safe :class:`DistanceMap` at points (N, 3): the value (texture
+    units) of the voxel box holding each point, as the tracer reads it (wrapped or clamped in
+    ``u, v``, clamped in ``w``)."""
+    values = dm.distances()
+    D, H, W = values.shape
+    u, v, w = uvw[:, 0], uvw[:, 1], uvw[:, 2]
+    if repeat:
+        u = u - np.floor(u)
+        v = v - np.floor(v)
+    i = np.clip(np.floor(u * W), 0, W - 1).astype(int)
+    j = np.clip(np.floor(v * H), 0, H - 1).astype(int)
+    k = np.clip(np.floor(w * D), 0, D - 1).astype(int)
+    return values[k, j, i]

@@ -1,7 +1,9 @@
-"""Distance-map bakers: the Euclidean map E, the refined map R, storage, and the on-disk cache.
+"""Distance-map bakers: the Euclidean map E, the paper's refined map R, the direction-binned maps,
+storage, and the on-disk cache.
 
-Expected values are computed here independently: brute-force distances over explicit point sets and
-a per-voxel, per-direction march (the definition of R), all in NumPy.
+Expected values are computed here independently: brute-force distances over explicit point sets, a
+brute-force minimum over the height map's prisms, and per-point, per-direction marches along the
+bilinear surface (the definition of R and of a bin's free distance), all in NumPy.
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ from scipy.spatial import cKDTree
 from parallax import HeightField
 from parallax.bakers.cache import cache_path, cached_bake
 from parallax.bakers.distance_map import DistanceMap, quantise
-from parallax.bakers.euclidean import bake_euclidean, map_grid
+from parallax.bakers.cone import bake_cone, choose_bins, lattice_axis
+from parallax.bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
 from parallax.bakers.refined import bake_refined, direction_samples
 
-from _distance_helpers import bundled, trilinear
+from _distance_helpers import bundled, nearest, random_rays, trilinear
 
 
 def tiny_field(addressing="repeat", seed=3, W=6, H=5, depth=0.4):
@@ -76,7 +79,7 @@ def test01_textbook_E_is_the_EDT_between_centres(addressing):
     (centres of the tile and, for repeat, its periodic images; for clamp, the clamped surface beyond)."""
     hf = tiny_field(addressing)
     W, H, D = 6, 5, 4
-    dm = bake_euclidean(hf, (W, H, D), safe=False)
+    dm = bake_euclidean(hf, (W, H, D), storage="float32", safe=False)
     c = centres(W, H, D).reshape(-1, 3)
     # candidate solid centres over three tiles each way, plus the floor layer below w = 0
     ext = centres(W, H, D, np.arange(-W, 2 * W), np.arange(-H, 2 * H), np.arange(-1, D)).reshape(-1, 3)
@@ -86,25 +89,65 @@ def test01_textbook_E_is_the_EDT_between_centres(addressing):
     np.testing.assert_allclose(dm.distances().reshape(-1), d, rtol=1e-6, atol=1e-7)
 
 
+def prism_box_distances(hf, W, H, D):
+    """Brute force of the safe E's construction: per voxel box, the minimum over every patch of a
+    wide band of tiles of the distance from the box to the patch's prism (patch x (-inf, hmax])."""
+    Hh, Wh = hf.shape
+    h = hf.heights.astype(np.float64)
+    ii, jj = np.arange(-2 * Wh, 3 * Wh), np.arange(-2 * Hh, 3 * Hh)
+
+    def idx(a, n):
+        return a % n if hf.addressing == "repeat" else np.clip(a, 0, n - 1)
+
+    hmax = np.maximum.reduce([h[np.ix_(idx(jj + dj, Hh), idx(ii + di, Wh))] for dj in (0, 1) for di in (0, 1)])
+    lu, lv = (ii + 0.5) / Wh, (jj + 0.5) / Hh
+    out = np.empty((D, H, W))
+    for k in range(D):
+        gz = np.maximum(0.0, k / D * hf.depth - hmax * hf.depth) ** 2
+        for j in range(H):
+            gv = np.maximum(0, np.maximum(lv - (j + 1) / H, j / H - (lv + 1 / Hh))) ** 2
+            for i in range(W):
+                gu = np.maximum(0, np.maximum(lu - (i + 1) / W, i / W - (lu + 1 / Wh))) ** 2
+                out[k, j, i] = math.sqrt((gu[None, :] + gv[:, None] + gz).min())
+    return out
+
+
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
-@pytest.mark.parametrize("map_size", [(6, 5, 4), (4, 7, 3)])
-def test02_safe_E_never_overstates_under_trilinear_reads(addressing, map_size):
-    """Safe E, read trilinearly anywhere (centres, random points, beyond the outermost centres),
-    is at most the true distance to the continuous bilinear solid, and not needlessly small."""
+@pytest.mark.parametrize("map_size", [(6, 5, 4), (4, 7, 3), (9, 9, 5)])
+def test02_safe_E_is_the_exact_box_distance_to_the_prisms(addressing, map_size):
+    """The lower-envelope transform gives exactly the brute-force minimum over the prisms."""
     hf = tiny_field(addressing)
-    dm = bake_euclidean(hf, map_size, safe=True)
+    got = box_distances(hf, map_grid(hf, map_size), num_threads=1)
+    np.testing.assert_allclose(got, prism_box_distances(hf, *map_size), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+@pytest.mark.parametrize("storage", ["float32", "uint8"])
+def test02b_safe_E_read_nearest_never_overstates_and_is_tight(addressing, storage):
+    """Anywhere (random points, and for clamp beyond the tile, where the read clamps), the voxel
+    that holds a point stores at most the point's true distance to the continuous bilinear solid;
+    and within a voxel diagonal of it (the box's own extent) where the surface is near."""
+    hf = tiny_field(addressing)
+    map_size = (6, 5, 4)
+    dm = bake_euclidean(hf, map_size, storage=storage)
+    assert dm.extra["read"] == "nearest"
     pts, eps = surface_samples(hf)
     rng = np.random.default_rng(0)
-    X = np.vstack([centres(*map_size).reshape(-1, 3), rng.random((3000, 3))])
+    X = rng.random((6000, 3))
     if addressing == "clamp":
-        X = np.vstack([X, rng.uniform(-0.3, 1.3, (1000, 3)) * [1, 1, 0] + rng.random((1000, 1)) * [0, 0, 1]])
+        X = np.vstack([X, rng.uniform(-0.3, 1.3, (2000, 3)) * [1, 1, 0] + rng.random((2000, 1)) * [0, 0, 1]])
     brute = true_distance(hf, X, pts)  # >= true distance, by at most eps
-    read = trilinear(dm.values, dm.scale, X, addressing == "repeat")
-    assert np.all(read <= np.maximum(brute - eps, 0) + 1e-9), (read - brute).max()
-    hd = map_grid(hf, map_size).half_diag
-    at_centres = dm.distances().reshape(-1)
-    brute_c = brute[: at_centres.size]
-    assert np.all(at_centres >= brute_c - eps - 4 * hd - 1e-9)
+    read = nearest(dm, X, addressing == "repeat")
+    # brute is within eps above the true distance, and a tight map may come that close: the
+    # exact construction is checked in test02, this checks the reads against the real surface
+    assert np.all(read <= brute + 1e-12), (read - brute).max()
+    diag = 2 * map_grid(hf, map_size).half_diag
+    patch = math.hypot(1 / hf.shape[1], 1 / hf.shape[0])
+    inside = (np.abs(X[:, :2] - 0.5) <= 0.5).all(axis=1)
+    slack = brute[inside] - read[inside]
+    quantum = 2 * math.sqrt(hf.depth * dm.scale * 255**2) / 255 if storage == "uint8" else 0.0
+    assert np.all(slack <= diag + patch + hf.depth + quantum)  # never more than the relief allows
+    assert np.median(slack) <= diag + quantum  # and typically within the box's own size
 
 
 def test03_E_wraps_for_repeat_and_not_for_clamp():
@@ -113,35 +156,58 @@ def test03_E_wraps_for_repeat_and_not_for_clamp():
     h = np.zeros((8, 8))
     h[:, 0] = 1.0
     for addressing, near in (("repeat", True), ("clamp", False)):
-        dm = bake_euclidean(HeightField(h, 0.5, addressing), (8, 8, 4), safe=False)
+        hf = HeightField(h, 0.5, addressing)
+        dm = bake_euclidean(hf, (8, 8, 4), storage="float32", safe=False)
         d_edge = dm.distances()[-1, :, -1]  # top layer, last column
+        box = bake_euclidean(hf, (8, 8, 4), storage="float32").distances()[-1, :, -1]
         if near:
             np.testing.assert_allclose(d_edge, 1.0 / 8, rtol=1e-6)
+            # the box of the last column touches the patch that rises to the spike across the edge
+            np.testing.assert_allclose(box, 0.0, atol=1e-7)
         else:
             assert np.all(d_edge > 3.0 / 8)  # the floor below, not the spike across the edge
+            assert np.all(box > 0.3)
+
+
+def test03b_the_resolution_policy():
+    """"auto": two-texel voxels beyond 256 texels a side, one below; layers as tall as a voxel is
+    wide, between 4 and 64."""
+    big = HeightField(np.zeros((1024, 1024)), 0.08)
+    assert resolve_map_size(big, "auto") == (512, 512, 41)  # 0.08 * 512 = 40.96
+    assert resolve_map_size(big, "match") == (1024, 1024, 64)  # 82 layers capped at 64
+    small = HeightField(np.zeros((48, 64)), 0.1)
+    assert resolve_map_size(small, "auto") == (64, 48, 7)  # 0.1 * 64 = 6.4
+    assert resolve_map_size(small.with_depth(0.001), "auto")[2] == 4
+    assert resolve_map_size(HeightField(np.zeros((348, 348)), 0.1), "auto") == (174, 174, 18)
 
 
 # -- storage -----------------------------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(0, 0.5, allow_nan=False), min_size=1, max_size=50), st.floats(0.01, 1.0))
 def test04_quantisation_never_overstates(dist, value_range):
+    """float32 rounds toward zero; uint8 stores q = floor(255 sqrt(d / range)) meaning q^2 scale:
+    never above d, and below it by at most one step of the square-root code."""
     d = np.asarray(dist)
     for storage in ("float32", "uint8"):
         values, scale = quantise(d, storage, value_range)
-        stored = values.astype(np.float64) * scale
+        stored = values.astype(np.float64)
+        stored = (stored * stored if storage == "uint8" else stored) * scale
         assert np.all(stored <= d)
         if storage == "uint8":
-            assert np.all(stored >= np.minimum(d, value_range) - scale * (1 + 1e-9))
+            x = np.minimum(d, value_range)
+            assert np.all(stored >= x - (2 * np.sqrt(x * value_range) / 255 + scale) * (1 + 1e-9))
 
 
-def test05_uint8_maps_are_below_float32_maps_by_at_most_one_quantum():
+def test05_uint8_maps_are_below_float32_maps_by_at_most_one_step():
     hf = bundled("rock_ambientcg", 32)
     for bake in (lambda s: bake_euclidean(hf, (32, 32, 8), s), lambda s: bake_refined(hf, (32, 32, 8), s, directions=32, progress=False)):
         f, b = bake("float32"), bake("uint8")
         assert b.nbytes * 4 == f.nbytes
         df, db = f.distances(), b.distances()
+        value_range = b.scale * 255**2
+        x = np.minimum(df, value_range)
         assert np.all(db <= df)
-        assert np.all(db >= np.minimum(df, 255 * b.scale) - b.scale * 1.0001)
+        assert np.all(db >= x - (2 * np.sqrt(x * value_range) / 255 + b.scale) * 1.0001)
 
 
 # -- R -----------------------------------------------------------------------------------------------
@@ -182,9 +248,9 @@ def march(hf, P, d, steps=400):
 
 def test06_R_is_at_least_E_and_identical_for_any_thread_count():
     hf = bundled("bricks_ambientcg", 32, depth=0.1)
-    e = bake_euclidean(hf, (32, 32, 16))
-    r1 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=1, progress=False)
-    r2 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=2, progress=False)
+    e = bake_euclidean(hf, (32, 32, 16), "float32")
+    r1 = bake_refined(hf, (32, 32, 16), "float32", directions=64, num_threads=1, progress=False)
+    r2 = bake_refined(hf, (32, 32, 16), "float32", directions=64, num_threads=2, progress=False)
     np.testing.assert_array_equal(r1.values, r2.values)
     assert np.all(r1.distances() >= e.distances())
     u1 = bake_refined(hf, (32, 32, 16), directions=64, num_threads=1, safe=False, progress=False)
@@ -196,8 +262,8 @@ def test07_R_equals_E_over_a_flat_patch():
     """Over a flat floor the straight-down ray (a direction sample) reaches every point: R = E."""
     hf = HeightField(np.full((16, 16), 0.3), 0.2)
     for safe in (True, False):
-        e = bake_euclidean(hf, (16, 16, 8), safe=safe).distances()
-        r = bake_refined(hf, (16, 16, 8), safe=safe, directions=32, progress=False).distances()
+        e = bake_euclidean(hf, (16, 16, 8), "float32", safe=safe).distances()
+        r = bake_refined(hf, (16, 16, 8), "float32", safe=safe, directions=32, progress=False).distances()
         free = e > 0
         np.testing.assert_allclose(r[free], e[free], rtol=1e-6)
 
@@ -207,8 +273,8 @@ def test08_R_against_the_definition_by_brute_force():
     Safe R is at most the definition's minimum everywhere; the textbook R follows it closely."""
     hf = tiny_field("repeat", seed=5, W=8, H=8, depth=0.3)
     W, H, D, n = 8, 8, 6, 24
-    safe = bake_refined(hf, (W, H, D), directions=n, max_angle=50, progress=False).distances().reshape(-1)
-    text = bake_refined(hf, (W, H, D), directions=n, max_angle=50, safe=False, progress=False).distances().reshape(-1)
+    safe = bake_refined(hf, (W, H, D), "float32", directions=n, max_angle=50, progress=False).distances().reshape(-1)
+    text = bake_refined(hf, (W, H, D), "float32", directions=n, max_angle=50, safe=False, progress=False).distances().reshape(-1)
     q, _ = direction_samples(n, 50)
     P = centres(W, H, D).reshape(-1, 3)
     R = np.full(len(P), np.inf)
@@ -226,7 +292,8 @@ def test08_R_against_the_definition_by_brute_force():
 
 def test09_R_read_anywhere_never_exceeds_the_hit_distance_of_a_ray_that_got_there():
     """The property the tracer relies on: for random points X and random directions in Omega (not
-    only the samples), when the ray reaches X unblocked, trilinear R at X <= its distance to the hit."""
+    only the samples), when the ray reaches X unblocked, R at X (read nearest, as the tracer does,
+    and trilinearly: the construction covers a voxel's whole neighbourhood) <= its distance to the hit."""
     hf = bundled("terrain_raylib", 32, depth=0.15)
     max_angle = 60.0
     dm = bake_refined(hf, (32, 32, 8), directions=48, max_angle=max_angle, progress=False)
@@ -239,9 +306,9 @@ def test09_R_read_anywhere_never_exceeds_the_hit_distance_of_a_ray_that_got_ther
     above = X[:, 2] > hf.sample(X[:, :2])
     X, d = X[above], d[above]
     reached, t = march(hf, X, d)
-    read = trilinear(dm.values, dm.scale, X, True)
     assert reached.sum() > 1000
-    assert np.all(read[reached] <= t[reached] + 1e-9)
+    for read in (nearest(dm, X, True), trilinear(dm.distances(), 1.0, X, True)):
+        assert np.all(read[reached] <= t[reached] + 1e-9)
 
 
 # -- cache -------------------------------------------------------------------------------------------
@@ -252,7 +319,7 @@ class CountingBake:
 
     def __call__(self):
         self.calls += 1
-        return bake_euclidean(self.hf, (8, 8, 4))
+        return bake_euclidean(self.hf, (8, 8, 4), "float32")
 
 
 PARAMS = {"map_size": [8, 8, 4], "storage": "float32", "safe": True}
@@ -287,7 +354,7 @@ def test11_damaged_or_stale_cache_entries_are_detected_and_rebuilt(tmp_path, mon
     elif damage == "garbage":
         data = bytearray(b"not a distance map")
     else:  # a valid file for another height field at this key
-        other = bake_euclidean(tiny_field(seed=99), (8, 8, 4))
+        other = bake_euclidean(tiny_field(seed=99), (8, 8, 4), "float32")
         data = bytearray(other.to_bytes())
     path.write_bytes(bytes(data))
     with caplog.at_level(logging.WARNING, logger="parallax.bakers.cache"):
@@ -334,3 +401,68 @@ def test14_R_exceeds_E_in_deep_grooves_under_a_narrow_omega():
     safe = bake_refined(hf, (64, 64, 32), directions=128, max_angle=15.0, progress=False)
     assert text.extra["mean_over_euclidean"] > 2.0
     assert safe.extra["above_euclidean_fraction"] > 0.1 and safe.extra["mean_over_euclidean"] > 1.05
+
+
+# -- direction-binned maps ------------------------------------------------------------------------------
+def cone_directions(axis, half_angle, n, rng):
+    """``n`` unit directions uniform in solid angle within ``half_angle`` degrees of ``axis``."""
+    a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0, 0]) if abs(a[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    c = rng.uniform(math.cos(math.radians(half_angle)), 1.0, n)
+    s = np.sqrt(1 - c**2)
+    ph = rng.uniform(0, 2 * math.pi, n)
+    return c[:, None] * a + (s * np.cos(ph))[:, None] * e1 + (s * np.sin(ph))[:, None] * e2
+
+
+@pytest.mark.parametrize("name, addressing", [("bricks_ambientcg", "repeat"), ("terrain_jacksboro", "clamp")])
+@pytest.mark.parametrize("axis_angle, half_angle", [(60.0, 10.0), (30.0, 20.0), (80.0, 5.0)])
+def test15_bin_map_never_exceeds_the_free_distance_of_any_ray_of_its_bin(name, addressing, axis_angle, half_angle):
+    """For random points X (reached or not) and random directions d of the cone, the bin map read
+    at X (nearest, as the tracer reads it) is at most the distance along d to the first hit, by a
+    fine march on the bilinear surface; it is at least E voxel by voxel, and for a narrow bin well
+    above it on average."""
+    hf = bundled(name, 64, depth=0.4, addressing=addressing)
+    axis = np.array([math.sin(math.radians(axis_angle)) * 0.6, math.sin(math.radians(axis_angle)) * 0.8,
+                     -math.cos(math.radians(axis_angle))])
+    dm = bake_cone(hf, axis, half_angle, (64, 64, 24), "float32", num_threads=2)
+    e = bake_euclidean(hf, (64, 64, 24), "float32")
+    assert np.all(dm.distances() >= e.distances())
+    rng = np.random.default_rng(int(axis_angle))
+    X = rng.random((8000, 3))
+    X = X[X[:, 2] > hf.sample(X[:, :2])]
+    d = cone_directions(axis, half_angle, len(X), rng)
+    _, t = march(hf, X, d, steps=600)
+    read = nearest(dm, X, addressing == "repeat")
+    assert np.all(read <= t + 1e-9), (read - t).max()
+    if half_angle <= 10.0:
+        assert dm.extra["mean_over_euclidean"] > 1.3
+
+
+def test16_bin_maps_identical_for_any_thread_count_and_cached_by_their_cone(tmp_path, monkeypatch):
+    monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
+    hf = bundled("rock_ambientcg", 32)
+    axis = lattice_axis(4, 3, 10.0)
+    a = bake_cone(hf, axis, 10.0, "auto", num_threads=1)
+    b = bake_cone(hf, axis, 10.0, "auto", num_threads=2)
+    np.testing.assert_array_equal(a.values, b.values)
+    assert a.kind == "cone" and a.extra["half_angle"] == 10.0 and a.extra["mean_over_euclidean"] > 1.0
+    np.testing.assert_allclose(a.extra["axis"], axis / np.linalg.norm(axis))
+
+
+def test17_choose_bins_covers_the_rays_and_is_stable():
+    """Every descending ray lies within the half-angle of some chosen bin's axis (the lattice's
+    covering radius is the half-angle); the choice depends on the directions only, in a fixed order."""
+    _, view = random_rays(20000, 75.0, seed=3, min_angle_deg=40.0)
+    bins = choose_bins(view, 10.0, 256)
+    again = choose_bins(view[::-1].copy(), 10.0, 256)
+    assert bins == again and bins == sorted(bins)
+    axes = np.array([b.axis for b in bins])
+    d = view / np.linalg.norm(view, axis=1, keepdims=True)
+    best = np.degrees(np.arccos(np.clip((d @ axes.T).max(axis=1), -1, 1)))
+    assert np.mean(best <= 10.0) > 0.999 and best.max() < 12.0
+    few = choose_bins(view, 10.0, 5)
+    assert len(few) == 5 and set(few) <= set(bins)
+    assert choose_bins(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]), 10.0, 8) == []  # none descends

@@ -25,13 +25,14 @@ def height_above(hf, result):
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
 def test01_parameters(name):
     m = parallax.get(name)
-    assert m.params.map_size == (256, 256, 16) and m.params.iterations == 16 and m.params.stop == "fixed"
+    p = m.params
+    assert (p.map_size, p.iterations, p.finish, p.stop, p.storage, p.safe) == ("auto", 16, 32, "fixed", "uint8", True)
     assert parallax.get(name, map_size=[32, 16, 8]).params.map_size == (32, 16, 8)  # a TOML list
     assert parallax.get(name, map_size="match").params.map_size == "match"
-    for bad in ([32, 16], [32, 16, 0], [32, 16, 8.5], "big", 7, [True, 2, 2]):
+    for bad in ([32, 16], [32, 16, 0], [32, 16, 8.5], "big", 7, [True, 2, 2], [2**10, 2**10, 2**9]):
         with pytest.raises(ParameterError, match="map_size"):
             parallax.get(name, map_size=bad)
-    for key, bad in (("stop", "early"), ("tolerance", 0.0), ("iterations", 0), ("storage", "float16"), ("safe", 1)):
+    for key, bad in (("stop", "early"), ("tolerance", 0.0), ("iterations", 0), ("finish", -1), ("storage", "float16"), ("safe", 1)):
         with pytest.raises(ParameterError, match=key):
             parallax.get(name, **{key: bad})
     with pytest.raises(ParameterError, match="unknown parameter"):
@@ -40,26 +41,38 @@ def test01_parameters(name):
 
 
 def test01b_refined_parameters():
-    for key, bad in (("directions", 0), ("max_angle", 89.5), ("max_angle", -1.0)):
+    p = parallax.get("refined").params
+    assert (p.omega, p.bin_angle, p.max_bins, p.axis, p.directions, p.max_angle) == ("auto", 10.0, 32, (0.0, 0.0, -1.0), 64, 70.0)
+    assert parallax.get("refined", axis=[1, 0, -1]).params.axis == (1.0, 0.0, -1.0)
+    for key, bad in (("directions", 0), ("max_angle", 89.5), ("max_angle", -1.0), ("omega", "sphere"),
+                     ("bin_angle", 0.0), ("bin_angle", 50.0), ("max_bins", 0), ("axis", [0, 0, 1]),
+                     ("axis", [0, 0]), ("axis", "down"), ("axis", [0, float("nan"), -1])):
         with pytest.raises(ParameterError, match=key):
             parallax.get("refined", **{key: bad})
+    with pytest.raises(ParameterError, match="hemisphere"):
+        parallax.get("refined", safe=False)  # the textbook construction is the paper's map only
     with pytest.raises(ParameterError, match="directions"):
         parallax.get("donnelly", directions=64)
 
 
 # -- test02: accuracy at equal tolerance ---------------------------------------------------------------
 @pytest.mark.parametrize("hmap", ["terrain_himalaya", "bricks_ambientcg"])
-def test02_refined_needs_no_more_iterations_and_both_land_within_tolerance(hmap):
-    """Random sweep, map-independent stop at a quarter texel: per ray refined <= donnelly iterations on
-    >= 99 % of rays; every answer is within the tolerance above the surface and never beyond the exact
-    first hit (by more than half a texel); and it is where exact's hit is (to a texel) on most rays."""
+@pytest.mark.parametrize("omega", ["auto", "hemisphere"])
+def test02_refined_needs_no_more_iterations_on_average_and_both_land_within_tolerance(hmap, omega):
+    """Random sweep, map-independent stop at a quarter texel: refined (bins, or the paper's map)
+    takes no more iterations than donnelly on average, and no more on >= 90 % of rays (the maps are
+    read nearest, a value that is piecewise constant along the ray, so a ray further along can meet a
+    smaller value: the per-ray order of exact, 1-Lipschitz maps does not carry over); every answer is
+    within the tolerance above the surface, never beyond the exact first hit (by more than half a
+    texel), and where exact's hit is (to a texel) on most rays."""
     hf = bundled(hmap, 48, depth=0.1)
     uv0, view = random_rays(4000, 70.0, seed=2)
-    kw = dict(map_size=(48, 48, 16), stop="adaptive", iterations=2000, tolerance=0.25)
+    kw = dict(stop="adaptive", iterations=2000, tolerance=0.25)
     d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
-    r = parallax.get("refined", directions=64, max_angle=70.0, **kw).trace(hf, uv0, view)
+    r = parallax.get("refined", omega=omega, **kw).trace(hf, uv0, view)
     ex = parallax.get("exact").trace(hf, uv0, view)
-    assert np.mean(r.iterations <= d.iterations) >= 0.99
+    assert r.iterations.mean() <= d.iterations.mean() * 1.005
+    assert np.mean(r.iterations <= d.iterations) >= 0.9
     ts = hf.texel_scale
     for res in (d, r):
         assert res.hit.all() and (res.iterations < 2000).all()
@@ -71,20 +84,40 @@ def test02_refined_needs_no_more_iterations_and_both_land_within_tolerance(hmap)
 
 # -- test03: the kernel's contract ------------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
-def test03_fixed_mode_takes_exactly_the_iterations_and_records_its_path(name):
+def test03_fixed_mode_counts_its_steps_and_records_its_path(name):
+    """Without a finish: at most ``iterations`` map reads, a read of 0 ending them early (the ray
+    would not move again: a longer budget gives the same answer), no height fetch.  With one: the
+    finish steps are the height fetches, at most ``finish``, each with its map read.  The recorded
+    path (the scalar loop) gives the vectorised loop's answers, starts at the entry point, only
+    descends and ends on the answer."""
     hf = bundled("rock_ambientcg", 32)
     uv0, view = random_rays(300, 75.0, seed=3)
-    m = parallax.get(name, map_size="match", iterations=7, **({"directions": 16} if name == "refined" else {}))
+    m = parallax.get(name, map_size="match", iterations=7, finish=0)
     res = m.trace(hf, uv0, view, record=True)
-    assert (res.iterations == 7).all() and (res.map_fetches == 7).all() and (res.height_fetches == 0).all()
+    assert (res.iterations == res.map_fetches).all() and (res.height_fetches == 0).all()
+    assert res.map_fetches.max() == 7 and res.map_fetches.min() >= 1
+    longer = parallax.get(name, map_size="match", iterations=40, finish=0).trace(hf, uv0, view)
+    stalled = res.map_fetches < 7
+    assert stalled.any()
+    np.testing.assert_array_equal(longer.t[stalled], res.t[stalled])
     plain = m.trace(hf, uv0, view)  # the vectorised tile loop; recording takes the scalar one
     np.testing.assert_allclose(plain.t, res.t, rtol=1e-12, atol=1e-15)
     for i, p in enumerate(res.path):
-        assert p.shape == (8, 3)  # 7 samples and the answer
+        assert p.shape == (res.map_fetches[i] + 1, 3)  # each map read and the answer
         np.testing.assert_allclose(p[0], [uv0[i, 0], uv0[i, 1], 1.0])
         np.testing.assert_allclose(p[-1], [res.uv[i, 0], res.uv[i, 1], res.w[i]])
         assert np.all(np.diff(p[:, 2]) <= 1e-12)  # the ray only descends
-    ad = parallax.get(name, map_size="match", iterations=40, stop="adaptive", **({"directions": 16} if name == "refined" else {}))
+    f = parallax.get(name, map_size="match", iterations=7, finish=5)
+    fin = f.trace(hf, uv0, view, record=True)
+    np.testing.assert_allclose(f.trace(hf, uv0, view).t, fin.t, rtol=1e-12, atol=1e-15)
+    assert (fin.height_fetches <= 5).all() and (fin.height_fetches >= 1).all()
+    np.testing.assert_array_equal(fin.map_fetches, res.map_fetches + fin.height_fetches)
+    np.testing.assert_array_equal(fin.iterations, fin.map_fetches)
+    assert np.all(fin.t >= res.t - 1e-12)  # the finish only goes on from where the map left the ray
+    for p, r in zip(fin.path, fin.point()):
+        np.testing.assert_allclose(p[-1], r)
+        assert np.all(np.diff(p[:, 2]) <= 1e-12)
+    ad = parallax.get(name, map_size="match", iterations=40, stop="adaptive")
     res = ad.trace(hf, uv0, view, record=True)
     assert (res.height_fetches == res.iterations).all() and (res.map_fetches == res.iterations).all()
     assert all(len(p) in (k, k + 1) for p, k in zip(res.path, res.iterations))
@@ -107,7 +140,7 @@ def test05_float32_rays_agree_with_float64_rays(storage):
     """``resolve`` hands the kernel float32 rays; the kernel computes in double either way."""
     hf = bundled("panel_bevy", 32)
     uv0, view = random_rays(1000, 60.0, seed=5)
-    m = parallax.get("refined", map_size="match", stop="adaptive", iterations=200, storage=storage, directions=16)
+    m = parallax.get("refined", map_size="match", stop="adaptive", iterations=200, storage=storage)
     ref = m.trace(hf, uv0, view)
     rays = RayBuffers.allocate(uv0.astype(np.float32), view.astype(np.float32))
     m.run(m.prepared(hf), hf, rays, 2)
@@ -122,7 +155,11 @@ def test06_rays_outside_omega_trace_the_euclidean_map():
     uv0, view = random_rays(1000, 80.0, seed=6, min_angle_deg=40.0)
     kw = dict(map_size="match", stop="adaptive", iterations=300)
     d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
-    r = parallax.get("refined", max_angle=30.0, directions=16, **kw).trace(hf, uv0, view)
+    r = parallax.get("refined", omega="hemisphere", max_angle=30.0, directions=16, **kw).trace(hf, uv0, view)
+    np.testing.assert_array_equal(r.t, d.t)
+    np.testing.assert_array_equal(r.iterations, d.iterations)
+    # likewise rays outside a bin: a cone of 5 degrees around the normal
+    r = parallax.get("refined", omega="cone", bin_angle=5.0, **kw).trace(hf, uv0, view)
     np.testing.assert_array_equal(r.t, d.t)
     np.testing.assert_array_equal(r.iterations, d.iterations)
 
@@ -134,7 +171,7 @@ def test07_rays_that_do_not_descend(name):
     hf = HeightField(h, 0.1)
     uv0 = np.array([[3.5 / 8, 2.5 / 8], [0.1, 0.9], [0.3, 0.3]])
     view = np.array([[0.3, 0.0, 0.2], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-    res = parallax.get(name, map_size=(8, 8, 4), **({"directions": 4} if name == "refined" else {})).trace(hf, uv0, view)
+    res = parallax.get(name, map_size=(8, 8, 4)).trace(hf, uv0, view)
     np.testing.assert_array_equal(res.hit, [True, False, False])
     np.testing.assert_array_equal(res.t, 0.0)
     np.testing.assert_array_equal(res.uv, uv0)
@@ -164,18 +201,19 @@ def test09_clamp_addressing_is_safe_outside_the_tile():
 
 
 def test10_refined_takes_fewer_iterations_in_deep_grooves():
-    """The paper's case: deep grooves, views within a narrow Omega (15 degrees).  The textbook refined
-    map saves a quarter of the iterations; the safe one a little (its margins eat most of the gain)."""
+    """The paper's case: deep grooves, views within 15 degrees of the normal.  The paper's own map
+    (hemisphere up to 15 degrees) saves a little (its margins eat most of the gain); bins of
+    +-10 degrees chosen for the rays save a quarter of the iterations; neither ever overshoots."""
     h = np.ones((64, 64))
     h[:, (np.arange(64) % 32) < 14] = 0.0
     hf = HeightField(h, 0.5)
     uv0, view = random_rays(5000, 15.0, seed=1)
     ex = parallax.get("exact").trace(hf, uv0, view)
-    for safe, gain in ((False, 0.8), (True, 1.0)):
-        kw = dict(map_size=(64, 64, 32), stop="adaptive", iterations=4000, safe=safe)
-        d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
-        r = parallax.get("refined", directions=128, max_angle=15.0, **kw).trace(hf, uv0, view)
-        assert r.iterations.mean() < gain * d.iterations.mean()
-        if safe:
-            assert np.mean(r.iterations <= d.iterations) >= 0.99
-            assert not overshoot(r, ex, hf).any()
+    kw = dict(map_size=(64, 64, 32), stop="adaptive", iterations=4000)
+    d = parallax.get("donnelly", **kw).trace(hf, uv0, view)
+    paper = parallax.get("refined", omega="hemisphere", directions=128, max_angle=15.0, **kw).trace(hf, uv0, view)
+    bins = parallax.get("refined", omega="auto", bin_angle=10.0, **kw).trace(hf, uv0, view)
+    assert paper.iterations.mean() < d.iterations.mean()
+    assert bins.iterations.mean() < 0.8 * d.iterations.mean()
+    for r in (d, paper, bins):
+        assert not overshoot(r, ex, hf).any()
