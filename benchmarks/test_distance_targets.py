@@ -1,0 +1,140 @@
+"""The distance-map methods on the bench view: accuracy, cost and safety, per bundled height map.
+
+Full run (``--benchmark-enable``): the bench view's 709k rays (``bench_view.bench_rays(None)``), each
+bundled height map at full resolution and the bench depth, 2 threads; the rays go to the kernel as
+``resolve`` hands them (float32), and the kernel alone is timed (``run``: the parallax stage's work;
+maps baked beforehand, their bake time measured separately).  Printed per height map:
+
+* ``donnelly`` at its defaults (16 map steps plus the finish): mean hit error against ``exact``, map
+  and height fetches per ray, kernel time;
+* equal accuracy (``stop = "adaptive"``, 0.25 texel): ``refined`` with the bins that cover the rays
+  (how many, their memory and bake time) and ``refined`` with the paper's map, against ``donnelly``:
+  mean iterations and fetches and their ratios, mean hit error, kernel time;
+* ``refined`` (bins) at its fixed defaults, like ``donnelly``'s;
+* the overshoot count (a hit more than 0.5 texel beyond the exact first hit) of every run, which
+  must be 0, and the textbook map's for comparison.
+
+``--benchmark-disable`` (the default): maps downsampled to 64 x 64, 4 000 rays, a smoke test.
+
+    python -m pytest benchmarks/test_distance_targets.py --benchmark-enable -s
+"""
+
+import math
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import parallax
+from bench_view import DEPTH, bench_rays
+from parallax import RayBuffers
+from parallax.heightfield import load_height_image
+
+TEXTURES = Path(__file__).resolve().parent.parent / "scenes" / "textures"
+HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
+               for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
+THREADS = 2
+
+
+def _downsample(h, n):
+    fy, fx = h.shape[0] // n, h.shape[1] // n
+    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
+
+
+def _kernel_ms(method, hf, uv32, view32, repeat):
+    """Median wall time (ms) of the kernel on float32 rays, after one warm-up call."""
+    prepared = method.prepared(hf)
+    times = []
+    for k in range(repeat + 1):
+        rays = RayBuffers.allocate(uv32, view32)
+        t0 = time.perf_counter()
+        method.run(prepared, hf, rays, THREADS)
+        if k:
+            times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
+
+
+@pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
+def test_distance_methods_on_the_bench_view(benchmark, request, name):
+    smoke = request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable")
+    rel, invert = HEIGHT_MAPS[name]
+    heights = load_height_image(TEXTURES / rel, invert=invert)
+    if smoke:
+        heights = _downsample(heights, 64)
+    hf = parallax.HeightField(heights, DEPTH, name=name)
+    uv0, view = bench_rays(4_000 if smoke else None)
+    uv32, view32 = uv0.astype(np.float32), view.astype(np.float32)
+    repeat = 1 if smoke else 7
+    ts = hf.texel_scale
+    scale = np.array([ts, ts, ts * hf.depth])
+    ex = parallax.get("exact").trace(hf, uv0, view, num_threads=THREADS)
+
+    def measure(method):
+        res = method.trace(hf, uv0, view, num_threads=THREADS)  # bakes (or loads) the maps first
+        err = np.linalg.norm((res.point() - ex.point()) * scale, axis=1)
+        return {
+            "iterations": float(res.iterations.mean()),
+            "map_fetches": float(res.map_fetches.mean()),
+            "height_fetches": float(res.height_fetches.mean()),
+            "fetches": float(res.fetches.mean()),
+            "error": float(err.mean()),
+            "error_p95": float(np.percentile(err, 95)),
+            "overshoot": int(np.sum((res.t - ex.t) * ts > 0.5)),
+            "kernel_ms": _kernel_ms(method, hf, uv32, view32, repeat),
+        }
+
+    adaptive = dict(stop="adaptive", iterations=256, tolerance=0.25)
+    donnelly = parallax.get("donnelly")
+    runs = {
+        "donnelly": measure(donnelly),
+        "refined bins": measure(parallax.get("refined")),
+        "donnelly adaptive": measure(parallax.get("donnelly", **adaptive)),
+        "refined bins adaptive": measure(bins := parallax.get("refined", **adaptive)),
+        "refined paper adaptive": measure(paper := parallax.get("refined", omega="hemisphere", **adaptive)),
+    }
+    textbook = parallax.get("donnelly", safe=False, map_size=[256, 256, 16], finish=0).trace(hf, uv0, view, num_threads=THREADS)
+    chosen = bins.bins_for(view)
+    bin_maps = [bins.bin_map(hf, b.axis, b.half_angle) for b in chosen]
+    e_map = donnelly.euclidean_map(hf)
+    paper_map = paper.refined_map(hf)
+    d, rb, rp = runs["donnelly adaptive"], runs["refined bins adaptive"], runs["refined paper adaptive"]
+    info = {
+        "height_map": name,
+        "rays": len(uv0),
+        "map_size": list(e_map.shape[::-1]),
+        "euclidean_MiB": e_map.nbytes / 2**20,
+        "euclidean_bake_s": e_map.bake_seconds,
+        "bins": len(chosen),
+        "bins_MiB": sum(m.nbytes for m in bin_maps) / 2**20,
+        "bins_bake_s": sum(m.bake_seconds for m in bin_maps),
+        "bins_mean_over_euclidean": float(np.mean([m.extra["mean_over_euclidean"] for m in bin_maps])) if bin_maps else 1.0,
+        "paper_bake_s": paper_map.bake_seconds,
+        "paper_mean_over_euclidean": paper_map.extra["mean_over_euclidean"],
+        "bins_over_donnelly_iterations": rb["iterations"] / d["iterations"],
+        "bins_over_donnelly_fetches": rb["fetches"] / d["fetches"],
+        "bins_over_donnelly_kernel_time": rb["kernel_ms"] / d["kernel_ms"],
+        "paper_over_donnelly_iterations": rp["iterations"] / d["iterations"],
+        "textbook_overshoot": int(np.sum((textbook.t - ex.t) * ts > 0.5)),
+        "runs": runs,
+    }
+    benchmark.group = "rays/distance-targets"
+    benchmark.extra_info.update(info)
+    benchmark.pedantic(lambda: None, rounds=1, iterations=1)  # the figures are measured above
+    lines = [f"\n{name} ({len(uv0)} rays, map {info['map_size']}, E {info['euclidean_MiB']:.1f} MiB baked in "
+             f"{info['euclidean_bake_s']:.2f} s; {info['bins']} bins {info['bins_MiB']:.1f} MiB baked in "
+             f"{info['bins_bake_s']:.1f} s, mean R/E {info['bins_mean_over_euclidean']:.2f}; paper's map R/E "
+             f"{info['paper_mean_over_euclidean']:.3f}, baked in {info['paper_bake_s']:.1f} s)"]
+    for key, r in runs.items():
+        lines.append(f"  {key:24s} iter {r['iterations']:6.2f}  fetches {r['fetches']:6.2f} (map {r['map_fetches']:5.2f}, "
+                     f"height {r['height_fetches']:5.2f})  error {r['error']:6.3f} (p95 {r['error_p95']:6.3f})  "
+                     f"overshoot {r['overshoot']}  kernel {r['kernel_ms']:7.1f} ms")
+    lines.append(f"  at equal tolerance: bins / donnelly iterations {info['bins_over_donnelly_iterations']:.3f}, fetches "
+                 f"{info['bins_over_donnelly_fetches']:.3f}, kernel time {info['bins_over_donnelly_kernel_time']:.3f}; "
+                 f"paper / donnelly iterations {info['paper_over_donnelly_iterations']:.3f}; textbook map overshoots "
+                 f"on {info['textbook_overshoot']} rays")
+    print("\n".join(lines))
+    for key, r in runs.items():
+        assert r["overshoot"] == 0, key  # every safe map, both modes, finish included
+        assert math.isfinite(r["error"])
