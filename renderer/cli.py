@@ -317,7 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--threads", type=_positive_int, default=2, help="kernel threads (default: 2)")
     tr.add_argument("--quick", action="store_true", help="two points per curve (smoke tests)")
     tr.add_argument("--map-size", type=_map_xy, default=(256, 256), metavar="WxH",
-                    help="distance maps' texels per layer for donnelly/refined (default 256x256, Donnelly's)")
+                    help="texels per layer of donnelly's textbook maps (default 256x256, Donnelly's; the other "
+                         "distance maps follow the resolution policy, map_size = \"auto\")")
     tr.set_defaults(run=_tradeoff)
 
     from . import bake as _bake

@@ -26,15 +26,28 @@ the frame's own rays exactly (the reference hits), then, for every point of ever
   machine may be shared; points are measured with the methods round-robin,
   :func:`measurement_order`, so a drifting load does not favour one method's curve);
 * **precomputation**: bake time (as recorded by the baker when the map was built, even when the map
-  now comes from the on-disk cache) and map memory (the bytes the method's prepared data holds).
+  now comes from the on-disk cache) and map memory of the maps the frame reads: the Euclidean map,
+  plus for ``refined`` the paper's map (``omega = "hemisphere"``), the one bin (``"cone"``) or the
+  bins the frame's rays fall in (``"auto"``, :meth:`~parallax.methods.refined.RefinedParallax.bins_for`;
+  a bin's recorded bake time leaves out the Euclidean box distances it starts from, counted once in
+  the Euclidean map's); for another method, the arrays its prepared data holds.
 
 Knobs (:func:`sweep_points`): ``layered`` ``max_layers`` 4...256 (``min_layers = max_layers / 4``,
-the default's ratio 8:32) for each ``refine`` mode; ``donnelly`` and ``refined``: ``iterations``
-1...64 with ``stop = "fixed"``, ``tolerance`` with ``stop = "adaptive"`` (at most 64 iterations),
-the map's depth (slices) 8...64 at 16 fixed iterations and adaptive at a quarter texel, and the
-textbook (``safe = false``) maps at a few fixed budgets and tolerances (they overshoot: the
-overshoot column shows by how much); the maps are ``map_xy`` (default 256 x 256, Donnelly's) by
-16 slices unless the depth is the knob;
+the default's ratio 8:32) for each ``refine`` mode; ``donnelly`` and ``refined`` (``refined`` with
+``omega = "auto"``: the direction bins that cover the frame's rays), on maps of the resolution
+policy (``map_size = "auto"``, uint8):
+
+* ``fixed``: ``iterations`` 1...64 map steps, then the default finish (at most 32 finish steps);
+* ``fixed-nofinish``: ``iterations`` 16 and 64 with ``finish = 0``: pure sphere tracing, Donnelly's
+  original loop on the new map;
+* ``adaptive``: ``tolerance`` 4...0.1 texel with ``stop = "adaptive"`` (at most 256 finish steps);
+
+``donnelly`` only, Donnelly's original (textbook, ``safe = false``) map at ``map_xy`` (default
+256 x 256, Donnelly's) by 16 layers, kept to compare against a GPU port (it can overshoot: the
+overshoot column shows by how much): ``textbook-fixed`` (``iterations`` 4, 16, 64, no finish) and
+``textbook-adaptive`` (``tolerance`` 1 and 0.25, at most 256 steps); ``refined`` only, the paper's
+map (``omega = "hemisphere"``, its defaults): ``hemisphere-fixed`` (16 map steps and the default
+finish) and ``hemisphere-adaptive`` (tolerance 0.25, at most 256 steps).
 ``offset`` its two forms; ``exact`` one point.  A user-registered method is measured at its
 defaults.
 
@@ -59,7 +72,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["SweepPoint", "sweep_points", "run_sweep", "write_outputs", "psnr", "ssim", "luminance",
-           "pareto_front", "hit_errors", "frame_rays", "COLUMNS", "SweepResult"]
+           "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult"]
 
 #: CSV columns, in order.
 COLUMNS = (
@@ -73,11 +86,17 @@ COLUMNS = (
 
 LAYERS = (4, 8, 16, 32, 64, 128, 256)
 ITERATIONS = (1, 2, 4, 8, 16, 32, 64)
+NOFINISH_ITERATIONS = (16, 64)
 TOLERANCES = (4.0, 2.0, 1.0, 0.5, 0.25, 0.1)
-DEPTHS = (8, 16, 32, 64)
+#: The most finish steps of an adaptive point (every ray should stop well before).
+ADAPTIVE_ITERATIONS = 256
 TEXTBOOK_ITERATIONS = (4, 16, 64)
 TEXTBOOK_TOLERANCES = (1.0, 0.25)
-QUICK = {"layers": (4, 32), "iterations": (4, 16), "tolerances": (1.0, 0.25), "depths": (8, 16),
+#: Layers of the textbook map (Donnelly's 256 x 256 x 16 with the default ``map_xy``).
+TEXTBOOK_LAYERS = 16
+HEMISPHERE_ITERATIONS = 16
+HEMISPHERE_TOLERANCE = 0.25
+QUICK = {"layers": (4, 32), "iterations": (4, 16), "nofinish_iterations": (16, 64), "tolerances": (1.0, 0.25),
          "textbook_iterations": (16,), "textbook_tolerances": (0.25,)}
 
 
@@ -97,11 +116,12 @@ class SweepPoint:
 
 
 def sweep_points(methods, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
-    """The points of each method's knob (module docstring); ``quick``: two per curve."""
+    """The points of each method's knob (module docstring); ``quick``: at most two per curve.
+    ``map_xy``: texels per layer of the textbook maps (the other maps follow the resolution policy)."""
     layers = QUICK["layers"] if quick else LAYERS
     iterations = QUICK["iterations"] if quick else ITERATIONS
+    nofinish = QUICK["nofinish_iterations"] if quick else NOFINISH_ITERATIONS
     tolerances = QUICK["tolerances"] if quick else TOLERANCES
-    depths = QUICK["depths"] if quick else DEPTHS
     textbook_iterations = QUICK["textbook_iterations"] if quick else TEXTBOOK_ITERATIONS
     textbook_tolerances = QUICK["textbook_tolerances"] if quick else TEXTBOOK_TOLERANCES
     W, H = (int(x) for x in map_xy)
@@ -118,25 +138,30 @@ def sweep_points(methods, quick: bool = False, map_xy=(256, 256)) -> list[SweepP
                     out.append(SweepPoint("layered", refine, "max_layers", n,
                                           {"max_layers": n, "min_layers": max(1, n // 4), "refine": refine}))
         elif m in ("donnelly", "refined"):
-            size = [W, H, 16]
             for k in iterations:
-                out.append(SweepPoint(m, "fixed", "iterations", k, {"map_size": size, "iterations": k, "stop": "fixed"}))
+                out.append(SweepPoint(m, "fixed", "iterations", k, {"iterations": k, "stop": "fixed"}))
+            for k in nofinish:
+                out.append(SweepPoint(m, "fixed-nofinish", "iterations", k,
+                                      {"iterations": k, "stop": "fixed", "finish": 0}))
             for tol in tolerances:
                 out.append(SweepPoint(m, "adaptive", "tolerance", tol,
-                                      {"map_size": size, "iterations": 64, "stop": "adaptive", "tolerance": tol}))
-            for d in depths:
-                out.append(SweepPoint(m, "slices-fixed16", "map_depth", d,
-                                      {"map_size": [W, H, d], "iterations": 16, "stop": "fixed"}))
-            for d in depths:
-                out.append(SweepPoint(m, "slices-adaptive", "map_depth", d,
-                                      {"map_size": [W, H, d], "iterations": 64, "stop": "adaptive", "tolerance": 0.25}))
-            for k in textbook_iterations:
-                out.append(SweepPoint(m, "textbook-fixed", "iterations", k,
-                                      {"map_size": size, "iterations": k, "stop": "fixed", "safe": False}))
-            for tol in textbook_tolerances:
-                out.append(SweepPoint(m, "textbook-adaptive", "tolerance", tol,
-                                      {"map_size": size, "iterations": 64, "stop": "adaptive", "tolerance": tol,
-                                       "safe": False}))
+                                      {"iterations": ADAPTIVE_ITERATIONS, "stop": "adaptive", "tolerance": tol}))
+            if m == "donnelly":
+                size = [W, H, TEXTBOOK_LAYERS]
+                for k in textbook_iterations:
+                    out.append(SweepPoint(m, "textbook-fixed", "iterations", k,
+                                          {"map_size": size, "iterations": k, "stop": "fixed", "finish": 0,
+                                           "safe": False}))
+                for tol in textbook_tolerances:
+                    out.append(SweepPoint(m, "textbook-adaptive", "tolerance", tol,
+                                          {"map_size": size, "iterations": ADAPTIVE_ITERATIONS, "stop": "adaptive",
+                                           "tolerance": tol, "safe": False}))
+            else:
+                out.append(SweepPoint(m, "hemisphere-fixed", "iterations", HEMISPHERE_ITERATIONS,
+                                      {"omega": "hemisphere", "iterations": HEMISPHERE_ITERATIONS, "stop": "fixed"}))
+                out.append(SweepPoint(m, "hemisphere-adaptive", "tolerance", HEMISPHERE_TOLERANCE,
+                                      {"omega": "hemisphere", "iterations": ADAPTIVE_ITERATIONS, "stop": "adaptive",
+                                       "tolerance": HEMISPHERE_TOLERANCE}))
         else:
             out.append(SweepPoint(m, "", "default", 0, {}))
     return out
@@ -293,19 +318,60 @@ def _use_method(pipeline, name: str, params: dict):
     return pipeline
 
 
-def _prepared_info(pipeline):
-    """Bake seconds (as recorded by the bakers) and MiB of the prepared data of every parallax material."""
+def distance_maps_used(method, heightfield, view=None, num_threads=None) -> list | None:
+    """The :class:`~parallax.bakers.distance_map.DistanceMap` objects a distance-map method reads for
+    rays along ``view`` (N, 3), loaded or baked (so a timed render bakes nothing); ``None`` for a
+    method without distance maps.
+
+    ``donnelly``: its Euclidean map.  ``refined``: the Euclidean map (every ray's fallback) and the
+    paper's map (``omega = "hemisphere"``), the one bin (``"cone"``) or the bins that cover ``view``
+    (``"auto"``; none without rays), baked from one shared computation of the box distances as the
+    method itself bakes them."""
+    euclidean = getattr(method, "euclidean_map", None)
+    if euclidean is None:
+        return None
+    maps = [euclidean(heightfield, num_threads)]
+    p = method.params
+    omega = getattr(p, "omega", None)
+    if omega == "hemisphere":
+        maps.append(method.refined_map(heightfield, num_threads))
+    elif omega == "cone":
+        maps.append(method.bin_map(heightfield, p.axis, p.bin_angle, num_threads))
+    elif omega == "auto" and view is not None and len(view):
+        from parallax.bakers.euclidean import box_distances, map_grid
+
+        box = []
+
+        def shared_box():
+            if not box:
+                box.append(box_distances(heightfield, map_grid(heightfield, p.map_size), num_threads))
+            return box[0]
+
+        for b in method.bins_for(view):
+            maps.append(method.bin_map(heightfield, b.axis, b.half_angle, num_threads, shared_box))
+    return maps
+
+
+def _prepared_info(pipeline, rays=(), threads=None):
+    """Bake seconds (as recorded by the bakers) and MiB of the data every parallax material's method
+    reads for this frame (:func:`distance_maps_used`, with the views of the material's ``rays``, the
+    frame's :class:`FrameRays`; else the arrays of the method's prepared data)."""
+    views = {}
+    for r in rays:
+        views.setdefault(r.material, []).append(r.view)
     bake, nbytes = 0.0, 0
-    for res in pipeline.materials:
+    for m, res in enumerate(pipeline.materials):
         if res.method is None:
+            continue
+        view = np.concatenate(views[m]) if m in views else None
+        maps = distance_maps_used(res.method, res.heightfield, view, threads)
+        if maps is not None:
+            bake += sum(float(dm.bake_seconds) for dm in maps)
+            nbytes += sum(int(dm.nbytes) for dm in maps)
             continue
         prepared = res.method.prepared(res.heightfield)
         items = prepared if isinstance(prepared, (tuple, list)) else (prepared,)
         nbytes += sum(int(a.nbytes) for a in items if isinstance(a, np.ndarray))
-        for getter in ("refined_map", "euclidean_map"):
-            fn = getattr(res.method, getter, None)
-            if fn is not None:
-                bake += float(fn(res.heightfield).bake_seconds)
     return bake, nbytes / 2 ** 20
 
 
@@ -325,7 +391,7 @@ def _counter_sample(result, name, per):
 def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: int, threads: int) -> dict:
     """Every measure of one sweep point (a CSV row without ``scene`` and ``pareto``) and its image."""
     _use_method(pipeline, point.method, point.params)
-    bake, mib = _prepared_info(pipeline)  # loads or bakes the maps before any timed render
+    bake, mib = _prepared_info(pipeline, rays, threads)  # loads or bakes the maps before any timed render
     pipeline.render()  # warm-up
     runs = [pipeline.render() for _ in range(repeat)]
     total = np.array([r.timings["total"] for r in runs])
@@ -542,10 +608,11 @@ def plot_png(rows, title: str = "") -> bytes:
     colours = {"offset": "tab:gray", "layered": "tab:blue", "donnelly": "tab:orange", "refined": "tab:green",
                "exact": "black"}
     markers = {"limited": "o", "classic": "x", "none": "v", "linear": "o", "binary": "s", "fixed": "o",
-               "adaptive": "s", "slices-fixed16": "^", "slices-adaptive": "D"}
-    markers.update({"textbook-fixed": "P", "textbook-adaptive": "X"})
-    styles = {"none": ":", "binary": "--", "adaptive": "--", "slices-fixed16": ":", "slices-adaptive": "-.",
-              "textbook-fixed": (0, (1, 3)), "textbook-adaptive": (0, (5, 2, 1, 2))}
+               "fixed-nofinish": "^", "adaptive": "s", "textbook-fixed": "P", "textbook-adaptive": "X",
+               "hemisphere-fixed": "D", "hemisphere-adaptive": "d"}
+    styles = {"none": ":", "binary": "--", "adaptive": "--", "fixed-nofinish": ":",
+              "textbook-fixed": (0, (1, 3)), "textbook-adaptive": (0, (5, 2, 1, 2)),
+              "hemisphere-fixed": "-.", "hemisphere-adaptive": (0, (3, 1, 1, 1, 1, 1))}
     palette = iter(["tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"])
     for (method, mode), pts in curves.items():
         colour = colours.get(method) or next(palette, "tab:red")

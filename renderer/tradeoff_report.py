@@ -1,14 +1,17 @@
 """Regenerate ``docs/tradeoff.md`` and ``docs/tradeoff/`` (plots and CSVs) from fresh sweeps.
 
     python -m renderer.tradeoff_report            # every report scene, ~7-10 min on 2 cores
+                                                  # (a cold map cache adds the bakes, ~1 min a scene)
     python -m renderer.tradeoff_report --from-csv # rebuild the Markdown from docs/tradeoff/*.csv
 
 Each scene of :data:`REPORT_SCENES` goes through :func:`renderer.tradeoff.run_sweep` (exactly what
 ``raster tradeoff SCENE -o DIR`` runs, with the overrides listed there), writing
 ``docs/tradeoff/<scene>.csv``, ``.png`` and ``.md``.  The report then adds, per scene, the
 comparisons of ``refined`` with ``donnelly`` at equal accuracy (the cheapest point of each that
-reaches a mean hit error) and at equal step count (the same fixed budget; the same adaptive
-tolerance), the bench view's figures beside the issue's targets and the llvmpipe figures, and the
+reaches a mean hit error) and at equal step count (the same fixed budget, with and without the
+finish; the same adaptive tolerance), each also for the paper's map (``refined``'s
+``hemisphere-*`` points, against ``donnelly`` at the same setting), the bench view's figures beside
+the issue's targets and the llvmpipe figures, and the
 hand-written discussion kept in ``docs/tradeoff/discussion.md`` (spliced in verbatim: it is
 written against the data of the run it describes, so read it with the run's date in mind).
 """
@@ -37,7 +40,8 @@ REPORT_SCENES = (
     ("scenes/roof.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 3),
     ("scenes/panel.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "480")), 3),
 )
-SAFE_MODES = ("fixed", "adaptive", "slices-fixed16", "slices-adaptive")
+#: The curves of the safe maps (every ``donnelly`` / ``refined`` mode but the textbook ones).
+SAFE_MODES = ("fixed", "fixed-nofinish", "adaptive", "hemisphere-fixed", "hemisphere-adaptive")
 THRESHOLDS = (2.0, 1.0, 0.5, 0.25)
 
 #: Issue 5's targets (this project, bench view, 2 threads) and the llvmpipe run of ``performance.md``.
@@ -45,9 +49,12 @@ TARGETS = [
     # label, how to pick our row, target ms, llvmpipe ms, llvmpipe uv error, llvmpipe dB
     ("offset (limited)", dict(method="offset", mode="limited"), 7, 8.7, 32.3, None),
     ("layered 32 (POM, linear)", dict(method="layered", mode="linear", value=32), 40, 50.9, 0.98, 26.1),
-    ("Donnelly 16, 256x256x16 (safe map)", dict(method="donnelly", mode="fixed", value=16), 40, 49.6, 5.86, 18.7),
-    ("Donnelly 16, 256x256x16 (textbook map)", dict(method="donnelly", mode="textbook-fixed", value=16), 40, 49.6,
-     5.86, 18.7),
+    ("Donnelly 16 + finish (safe map, auto size)", dict(method="donnelly", mode="fixed", value=16), 40, 49.6, 5.86,
+     18.7),
+    ("Donnelly 16, no finish (safe map, auto size)", dict(method="donnelly", mode="fixed-nofinish", value=16), 40,
+     49.6, 5.86, 18.7),
+    ("Donnelly 16, 256x256x16 (textbook map, no finish: the GPU port's loop)",
+     dict(method="donnelly", mode="textbook-fixed", value=16), 40, 49.6, 5.86, 18.7),
     ("exact", dict(method="exact"), 200, 680, None, None),
 ]
 
@@ -111,36 +118,59 @@ def best_overall_table(rows) -> str:
     return "\n".join(lines)
 
 
+def _fixed_pairs(rows):
+    """``(label, donnelly row, refined row)`` at equal fixed budgets: the same mode (with the finish,
+    without it), then the paper's map (``hemisphere-fixed``) against ``donnelly``'s ``fixed``."""
+    out = []
+    for mode in ("fixed", "fixed-nofinish"):
+        for k in sorted({r["value"] for r in rows if r["method"] == "donnelly" and r["mode"] == mode}):
+            out.append((f"{mode} {k:g} steps", _pick(rows, method="donnelly", mode=mode, value=k),
+                        _pick(rows, method="refined", mode=mode, value=k)))
+    for k in sorted({r["value"] for r in rows if r["method"] == "refined" and r["mode"] == "hemisphere-fixed"}):
+        out.append((f"fixed {k:g} steps, refined: the paper's map", _pick(rows, method="donnelly", mode="fixed", value=k),
+                    _pick(rows, method="refined", mode="hemisphere-fixed", value=k)))
+    return [(label, d, r) for label, d, r in out if d is not None and r is not None]
+
+
 def equal_steps_table(rows) -> str:
-    lines = ["| budget | donnelly error (texel) | refined error | donnelly overshoot % | refined overshoot % "
-             "| donnelly ms | refined ms |", "|---|---|---|---|---|---|---|"]
-    for mode in ("fixed", "textbook-fixed"):
-        ks = sorted({r["value"] for r in rows if r["method"] == "donnelly" and r["mode"] == mode})
-        for k in ks:
-            d = _pick(rows, method="donnelly", mode=mode, value=k)
-            r = _pick(rows, method="refined", mode=mode, value=k)
-            if d is None or r is None:
-                continue
-            lines.append(f"| {mode} {k:g} steps | {_f(d['hit_error_mean'], 3)} | {_f(r['hit_error_mean'], 3)} "
-                         f"| {_f(100 * d['overshoot_rate'], 2)} | {_f(100 * r['overshoot_rate'], 2)} "
-                         f"| {_f(d['ms_per_frame'])} | {_f(r['ms_per_frame'])} |")
+    lines = ["| budget | donnelly error (texel) | refined error | donnelly iter mean | refined iter mean "
+             "| donnelly overshoot % | refined overshoot % | donnelly ms | refined ms | map MiB donnelly / refined |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for label, d, r in _fixed_pairs(rows):
+        lines.append(f"| {label} | {_f(d['hit_error_mean'], 3)} | {_f(r['hit_error_mean'], 3)} "
+                     f"| {_f(d['iterations_mean'])} | {_f(r['iterations_mean'])} "
+                     f"| {_f(100 * d['overshoot_rate'], 2)} | {_f(100 * r['overshoot_rate'], 2)} "
+                     f"| {_f(d['ms_per_frame'])} | {_f(r['ms_per_frame'])} "
+                     f"| {_f(d['map_mib'])} / {_f(r['map_mib'])} |")
     return "\n".join(lines)
+
+
+def _adaptive_pairs(rows):
+    """``(label, donnelly row, refined row)`` at equal adaptive tolerances, then the paper's map
+    (``hemisphere-adaptive``) against ``donnelly``'s ``adaptive``."""
+    out = []
+    for tol in sorted({r["value"] for r in rows if r["method"] == "donnelly" and r["mode"] == "adaptive"}, reverse=True):
+        out.append((f"adaptive {tol:g}", _pick(rows, method="donnelly", mode="adaptive", value=tol),
+                    _pick(rows, method="refined", mode="adaptive", value=tol)))
+    for tol in sorted({r["value"] for r in rows if r["method"] == "refined" and r["mode"] == "hemisphere-adaptive"},
+                      reverse=True):
+        out.append((f"adaptive {tol:g}, refined: the paper's map",
+                    _pick(rows, method="donnelly", mode="adaptive", value=tol),
+                    _pick(rows, method="refined", mode="hemisphere-adaptive", value=tol)))
+    return [(label, d, r) for label, d, r in out if d is not None and r is not None]
 
 
 def equal_tolerance_table(rows) -> str:
     lines = ["| adaptive stop at (texel above the surface) | donnelly iter mean / p95 | refined iter mean / p95 "
-             "| refined/donnelly iterations | donnelly error | refined error |", "|---|---|---|---|---|---|"]
-    for mode in ("adaptive", "textbook-adaptive"):
-        tols = sorted({r["value"] for r in rows if r["method"] == "donnelly" and r["mode"] == mode}, reverse=True)
-        for tol in tols:
-            d = _pick(rows, method="donnelly", mode=mode, value=tol)
-            r = _pick(rows, method="refined", mode=mode, value=tol)
-            if d is None or r is None:
-                continue
-            ratio = r["iterations_mean"] / d["iterations_mean"] if d["iterations_mean"] else float("nan")
-            lines.append(f"| {mode} {tol:g} | {_f(d['iterations_mean'])} / {_f(d['iterations_p95'], 0)} "
-                         f"| {_f(r['iterations_mean'])} / {_f(r['iterations_p95'], 0)} | {_f(ratio, 3)} "
-                         f"| {_f(d['hit_error_mean'], 3)} | {_f(r['hit_error_mean'], 3)} |")
+             "| refined/donnelly iterations | refined/donnelly fetches | donnelly error | refined error "
+             "| map MiB donnelly / refined |", "|---|---|---|---|---|---|---|---|"]
+    for label, d, r in _adaptive_pairs(rows):
+        ratio = r["iterations_mean"] / d["iterations_mean"] if d["iterations_mean"] else float("nan")
+        fratio = r["fetches_mean"] / d["fetches_mean"] if d["fetches_mean"] else float("nan")
+        lines.append(f"| {label} | {_f(d['iterations_mean'])} / {_f(d['iterations_p95'], 0)} "
+                     f"| {_f(r['iterations_mean'])} / {_f(r['iterations_p95'], 0)} | {_f(ratio, 3)} | {_f(fratio, 3)} "
+                     f"| {_f(d['hit_error_mean'], 3)} | {_f(r['hit_error_mean'], 3)} "
+                     f"| {_f(d['map_mib'])} / {_f(r['map_mib'])} |")
     return "\n".join(lines)
 
 
@@ -201,10 +231,17 @@ def build_markdown(per_scene, meta) -> str:
            "(u, v × texel_scale; w × depth × texel_scale), mean and p95 over every ray; overshoot = hit more than "
            "0.5 texel beyond exact's first hit along the ray. PSNR (RGB) and SSIM (Wang et al. 2004, 11×11 "
            "gaussian σ = 1.5, on Rec. 709 luma) of the sRGB8 frame against the `exact` frame.",
-           "- Knobs: layered `max_layers` 4…256 (`min_layers` = max/4) per refine mode; donnelly/refined "
-           "`iterations` 1…64 (fixed), `tolerance` 4…0.1 texel (adaptive, ≤ 64 steps), map depth 8…64 slices (at "
-           "fixed 16 and at adaptive 0.25), and the textbook (`safe = false`) maps; 256×256 maps; refined with "
-           "its defaults (256 directions, 70°). Bake times are those recorded when each map was baked.", ""]
+           "- Knobs: layered `max_layers` 4…256 (`min_layers` = max/4) per refine mode; donnelly and refined "
+           "(refined: `omega = \"auto\"`, the 10° direction bins that cover the frame's rays) on maps of the "
+           "resolution policy (`map_size = \"auto\"`, uint8): `fixed` = `iterations` 1…64 map steps then the "
+           "default finish (≤ 32 steps), `fixed-nofinish` = 16 and 64 map steps with `finish = 0` (Donnelly's "
+           "original loop on the new map), `adaptive` = `tolerance` 4…0.1 texel (≤ 256 finish steps); donnelly "
+           "also on Donnelly's original map (textbook, `safe = false`, 256×256×16): `textbook-fixed` 4, 16, 64 "
+           "steps without finish and `textbook-adaptive` at 1 and 0.25 texel; refined also on the paper's map "
+           "(`omega = \"hemisphere\"`, 64 directions over 70°): `hemisphere-fixed` 16 steps + finish and "
+           "`hemisphere-adaptive` at 0.25 texel. Bake time and map memory are those of the maps a frame reads "
+           "(for refined: the Euclidean fallback plus the bins, or plus the paper's map); bake times are those "
+           "recorded when each map was baked.", ""]
     bench = next((rows for name, rows, _ in per_scene if name == "bench.toml"), None)
     if bench is not None:
         out += ["## The bench view beside the targets and llvmpipe", "",
@@ -221,9 +258,10 @@ def build_markdown(per_scene, meta) -> str:
                 f"{info}", "", f"![{stem}](tradeoff/{stem}.png)", "",
                 f"**Pareto front (error against time):** {front_list(rows)}.", "",
                 "**Cheapest point at each accuracy** (any method but exact):", "", best_overall_table(rows), "",
-                "**Refined vs Donnelly at equal accuracy** (safe maps; any mode; cheapest by time, and fewest mean "
-                "iterations):", "", equal_accuracy_table(rows), "",
-                "**At equal step count** (fixed budget, no early exit):", "", equal_steps_table(rows), "",
+                "**Refined vs Donnelly at equal accuracy** (safe maps; any mode, the paper's map's included; "
+                "cheapest by time, and fewest mean iterations):", "", equal_accuracy_table(rows), "",
+                "**At equal step count** (the same fixed budget: at most that many map steps, a read of 0 ends "
+                "them, then the finish if any):", "", equal_steps_table(rows), "",
                 "**At equal map-independent stopping rule** (adaptive, same tolerance):", "",
                 equal_tolerance_table(rows), "",
                 f"Every point: [`tradeoff/{stem}.md`](tradeoff/{stem}.md) (CSV: [`tradeoff/{stem}.csv`]"

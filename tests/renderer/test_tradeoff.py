@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+import parallax
 from renderer import tradeoff
 from renderer.cli import main
 from renderer_helpers import SCENES
@@ -67,13 +68,16 @@ def _rows(out):
         return reader.fieldnames, list(reader)
 
 
+DONNELLY_MODES = ("fixed", "fixed-nofinish", "adaptive", "textbook-fixed", "textbook-adaptive")
+REFINED_MODES = ("fixed", "fixed-nofinish", "adaptive", "hemisphere-fixed", "hemisphere-adaptive")
+
+
 def test01_outputs_have_the_columns(sweep_dir):
     header, rows = _rows(sweep_dir)
     assert tuple(header) == tradeoff.COLUMNS
     curves = {(r["method"], r["mode"]) for r in rows}
-    for m in ("donnelly", "refined"):
-        for mode in ("fixed", "adaptive", "slices-fixed16", "slices-adaptive", "textbook-fixed"):
-            assert (m, mode) in curves
+    assert {mode for m, mode in curves if m == "donnelly"} == set(DONNELLY_MODES)
+    assert {mode for m, mode in curves if m == "refined"} == set(REFINED_MODES)
     assert {("layered", "none"), ("layered", "linear"), ("layered", "binary"), ("offset", "limited"),
             ("exact", "")} <= curves
     assert len(rows) == len(tradeoff.sweep_points(["offset", "layered", "donnelly", "refined", "exact"], quick=True))
@@ -84,14 +88,58 @@ def test01_outputs_have_the_columns(sweep_dir):
         assert float(r["hit_error_p95"]) >= 0.0
     dist = [r for r in rows if r["method"] in ("donnelly", "refined")]
     assert all(float(r["map_mib"]) > 0 and float(r["bake_seconds"]) >= 0 for r in dist)
-    fixed16 = [r for r in dist if r["mode"] == "fixed" and r["value"] == "16"]
-    assert all(float(r["iterations_mean"]) == 16.0 for r in fixed16)
     assert any(r["pareto"] == "True" for r in rows)
     assert (sweep_dir / "tradeoff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (sweep_dir / "tradeoff.md").read_text()
     table = [line for line in md.splitlines() if line.startswith("|")]
     assert len(table) == 2 + len(rows)
     assert "ms/frame" in table[0] and "PSNR dB" in table[0] and "SSIM" in table[0]
+
+
+def _row(rows, method, mode, value):
+    (r,) = [r for r in rows if r["method"] == method and r["mode"] == mode and float(r["value"]) == value]
+    return {k: (float(v) if k not in ("scene", "method", "mode", "knob", "params", "pareto") else v) for k, v in r.items()}
+
+
+def test01b_distance_points_cost_and_memory(sweep_dir, tiny_scene):
+    """The counters follow the tracer's contract, the safe maps never overshoot, and the memory is
+    that of the maps the frame reads (the tiny scene's 64 x 64 height map: auto maps 64 x 64 x 6)."""
+    from parallax.bakers.euclidean import resolve_map_size
+
+    _, rows = _rows(sweep_dir)
+    hf = parallax.HeightField.from_image(tiny_scene.parent / "height.png", 0.08)
+    W, H, D = resolve_map_size(hf, "auto")
+    assert (W, H, D) == (64, 64, 6)  # one-texel voxels, ceil(0.08 * 64) layers
+    e_mib = W * H * D / 2**20  # uint8
+    for m, modes in (("donnelly", DONNELLY_MODES), ("refined", REFINED_MODES)):
+        for mode in modes:
+            for r in (r for r in rows if r["method"] == m and r["mode"] == mode):
+                r = _row(rows, m, mode, float(r["value"]))
+                it, mf, hfe = r["iterations_mean"], r["map_fetches_mean"], r["height_fetches_mean"]
+                assert it > 0
+                if not mode.startswith("textbook"):
+                    assert r["overshoot_rate"] == 0.0, (m, mode)  # safe maps
+                    assert mf == pytest.approx(it)  # one nearest read per map or finish step
+                if mode in ("fixed-nofinish", "textbook-fixed"):
+                    assert hfe == 0.0 and r["iterations_p95"] <= r["value"]  # map steps only
+                elif mode.endswith("adaptive"):
+                    assert hfe == pytest.approx(it)  # finish steps only: one height fetch each
+                else:  # map steps, then at most 32 finish steps
+                    assert 0.0 < hfe < it and r["iterations_p95"] <= r["value"] + 32
+    d16, r16 = _row(rows, "donnelly", "fixed", 16), _row(rows, "refined", "fixed", 16)
+    # The finish makes the difference: 16 map steps alone leave the rays short of the surface.
+    assert d16["hit_error_mean"] < 0.5 * _row(rows, "donnelly", "fixed-nofinish", 16)["hit_error_mean"]
+    assert d16["map_mib"] == pytest.approx(e_mib, rel=1e-9)
+    # refined, omega auto: the Euclidean map and the bins the frame's rays fall in, each E's size.
+    bins = r16["map_mib"] / e_mib - 1
+    assert bins >= 1 and bins == pytest.approx(round(bins), abs=1e-9)
+    assert _row(rows, "refined", "adaptive", 0.25)["map_mib"] == pytest.approx(r16["map_mib"])
+    # the paper's map: E and one refined map of the same size
+    assert _row(rows, "refined", "hemisphere-fixed", 16)["map_mib"] == pytest.approx(2 * e_mib, rel=1e-9)
+    # the textbook map: --map-size 32x32 by 16 layers, uint8
+    assert _row(rows, "donnelly", "textbook-fixed", 16)["map_mib"] == pytest.approx(32 * 32 * 16 / 2**20, rel=1e-9)
+    # Donnelly's textbook map steps through walls that the safe one stops at
+    assert _row(rows, "donnelly", "textbook-fixed", 16)["overshoot_rate"] > 0.0
 
 
 def test02_exact_against_itself_is_exact(sweep_dir):
@@ -169,11 +217,47 @@ def test08_knob_ranges():
         layers = [p.value for p in pts if p.method == "layered" and p.mode == refine]
         assert min(layers) == 4 and max(layers) == 256
     for m in ("donnelly", "refined"):
-        its = [p.value for p in pts if p.method == m and p.mode == "fixed"]
-        assert min(its) == 1 and max(its) == 64
-        depths = [p.params["map_size"][2] for p in pts if p.method == m and p.mode.startswith("slices")]
-        assert min(depths) == 8 and max(depths) == 64
-        assert len([p for p in pts if p.method == m and p.mode == "adaptive"]) >= 5
+        mine = [p for p in pts if p.method == m]
+        fixed = [p for p in mine if p.mode == "fixed"]
+        assert [p.value for p in fixed] == list(tradeoff.ITERATIONS) and min(tradeoff.ITERATIONS) == 1
+        assert max(tradeoff.ITERATIONS) == 64
+        assert all(p.params == {"iterations": p.value, "stop": "fixed"} for p in fixed)  # auto map, default finish
+        nofinish = [p for p in mine if p.mode == "fixed-nofinish"]
+        assert [p.value for p in nofinish] == [16, 64]
+        assert all(p.params == {"iterations": p.value, "stop": "fixed", "finish": 0} for p in nofinish)
+        adaptive = [p for p in mine if p.mode == "adaptive"]
+        assert [p.value for p in adaptive] == list(tradeoff.TOLERANCES) and len(adaptive) >= 5
+        assert all(p.params == {"iterations": 256, "stop": "adaptive", "tolerance": p.value} for p in adaptive)
+        assert not any(p.mode.startswith("slices") for p in mine)
+        for p in mine:  # every point is a valid method; only the textbook maps set a size
+            method = parallax.get(m, **p.params)
+            assert ("map_size" in p.params) == p.mode.startswith("textbook")
+            assert method.params.safe == (not p.mode.startswith("textbook"))
+    donnelly = [p for p in pts if p.method == "donnelly"]
+    textbook = [p for p in donnelly if p.mode.startswith("textbook")]
+    assert {p.mode for p in textbook} == {"textbook-fixed", "textbook-adaptive"}
+    assert all(p.params["map_size"] == [256, 256, 16] and p.params["safe"] is False for p in textbook)
+    assert all(p.params["finish"] == 0 for p in textbook if p.mode == "textbook-fixed")
+    assert [p.value for p in textbook if p.mode == "textbook-fixed"] == list(tradeoff.TEXTBOOK_ITERATIONS)
+    assert [p.value for p in textbook if p.mode == "textbook-adaptive"] == list(tradeoff.TEXTBOOK_TOLERANCES)
+    refined = [p for p in pts if p.method == "refined"]
+    assert not any(p.mode.startswith("textbook") for p in refined)
+    hemi = {p.mode: p for p in refined if p.mode.startswith("hemisphere")}
+    assert hemi["hemisphere-fixed"].params == {"omega": "hemisphere", "iterations": 16, "stop": "fixed"}
+    assert hemi["hemisphere-adaptive"].params == {"omega": "hemisphere", "iterations": 256, "stop": "adaptive",
+                                                  "tolerance": 0.25}
+    assert all(parallax.get("refined", **p.params).params.omega == ("hemisphere" if p.mode in hemi else "auto")
+               for p in refined)
+    # the textbook maps' layers per map_xy
+    small = tradeoff.sweep_points(["donnelly"], map_xy=(32, 48))
+    assert {tuple(p.params["map_size"]) for p in small if "map_size" in p.params} == {(32, 48, 16)}
+    # quick: at most two points per curve, every curve kept
+    quick = tradeoff.sweep_points(["donnelly", "refined"], quick=True)
+    per_curve = {}
+    for p in quick:
+        per_curve[p.label] = per_curve.get(p.label, 0) + 1
+    assert set(per_curve) == {p.label for p in pts if p.method in ("donnelly", "refined")}
+    assert max(per_curve.values()) == 2
     # The default layered point (max 32, min 8) is on the curve: the bench view's setting.
     assert any(p.params == {"max_layers": 32, "min_layers": 8, "refine": "linear"} for p in pts)
 
@@ -217,4 +301,15 @@ def test12_report_markdown_from_the_csv(sweep_dir):
     meta = {"date": "today", "commit": "abc", "machine": "m", "load_before": "0", "load_after": "0", "seconds": 60.0}
     md = tradeoff_report.build_markdown([("tiny.toml", rows, "info")], meta)
     assert "## `tiny.toml`" in md and "Refined vs Donnelly at equal accuracy" in md
-    assert "| fixed 16 steps |" in md and "| adaptive 0.25 |" in md
+    assert "| fixed 16 steps |" in md and "| fixed-nofinish 16 steps |" in md and "| adaptive 0.25 |" in md
+    assert "| fixed 16 steps, refined: the paper's map |" in md
+    assert "| adaptive 0.25, refined: the paper's map |" in md
+    # the tables' cells are the rows' figures: donnelly and refined at 16 fixed steps
+    d = next(r for r in rows if r["method"] == "donnelly" and r["mode"] == "fixed" and r["value"] == 16)
+    r = next(r for r in rows if r["method"] == "refined" and r["mode"] == "fixed" and r["value"] == 16)
+    (line,) = [ln for ln in md.splitlines() if ln.startswith("| fixed 16 steps |")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[1] == f"{d['hit_error_mean']:.3f}" and cells[2] == f"{r['hit_error_mean']:.3f}"
+    assert cells[-1] == f"{d['map_mib']:.1f} / {r['map_mib']:.1f}"
+    # the safe curves: the equal-accuracy table picks among them, never the textbook map
+    assert set(tradeoff_report.SAFE_MODES) == {m for m in DONNELLY_MODES + REFINED_MODES if not m.startswith("textbook")}
