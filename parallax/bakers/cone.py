@@ -120,9 +120,9 @@ def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int 
     """The bins that cover the descending directions of ``view`` (N, 3), most populous first, at
     most ``max_bins`` (module docstring).  ``sample``: at most this many rays are looked at (evenly
     strided), so the choice costs the same for any frame size."""
-    view = np.asarray(view, dtype=np.float64)
-    if len(view) > sample:
+    if len(view) > sample:  # subsample before converting: the frame's rays may be float32
         view = view[:: int(math.ceil(len(view) / sample))]
+    view = np.asarray(view, dtype=np.float64)
     norm = np.linalg.norm(view, axis=1)
     ok = np.isfinite(norm) & (norm > 0)
     d = view[ok] / norm[ok, None]
