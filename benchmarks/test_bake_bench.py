@@ -1,72 +1,98 @@
-"""Bake time of the distance maps, and how it grows when the voxels or the directions double.
+"""Bake time and memory of the distance maps the methods bake by default.
 
-Full run (``--benchmark-enable``): the Bricks076C height map at the bench depth; the Euclidean and
-refined maps at 256 x 256 x 16 voxels with 256 directions, then 256 x 256 x 32 (twice the voxels)
-and 512 directions (twice the directions); 2 threads; one round each (a bake takes seconds).
-With ``--benchmark-disable`` the same bakes run once on a 32 x 32 x 8 grid with 16 directions (a
-smoke test).  Sizes, voxel x direction counts and seconds go into ``extra_info``.
+Full run (``--benchmark-enable``): the Bricks076C height map (1024 x 1024) at the bench depth, 2
+threads, one round each (a bake takes seconds), maps at the default resolution policy
+(``map_size = "auto"``: 512 x 512 x 41) in the default ``uint8`` storage:
 
-    python -m pytest benchmarks/test_bake_bench.py --benchmark-enable
+* ``euclidean``: the Euclidean map (``donnelly``'s, and every ``refined`` ray's fallback),
+  :func:`parallax.bakers.euclidean.bake_euclidean`;
+* ``bin``: one direction bin of ``refined`` (``omega = "auto"``), :func:`parallax.bakers.cone.bake_cone`
+  with a 10-degree half-angle around the lattice axis that holds the most bench-view rays (the bin
+  the bench view uses most), its Euclidean box distances computed inside (as a lone bin bakes).
+
+With ``--benchmark-disable`` (the default) the same bakes run once on the height map downsampled to
+64 x 64 (a smoke test).  Map size, voxels, memory (MiB) and seconds go into ``extra_info`` and are
+printed.
+
+    python -m pytest benchmarks/test_bake_bench.py --benchmark-enable -s
 """
 
+import numpy as np
 import pytest
 
 import parallax
-from bench_view import BRICKS_HEIGHT, DEPTH
-from parallax.bakers.euclidean import bake_euclidean
-from parallax.bakers.refined import bake_refined
+from bench_view import BRICKS_HEIGHT, DEPTH, bench_rays
+from parallax.bakers.cone import bake_cone, choose_bins
+from parallax.bakers.euclidean import bake_euclidean, resolve_map_size
+from parallax.heightfield import load_height_image
 
 THREADS = 2
+BIN_ANGLE = 10.0
+SMOKE_SIZE = 64
 
-# (label, (W, H, D), directions)
-CASES = [
-    ("base", (256, 256, 16), 256),
-    ("2x voxels", (256, 256, 32), 256),
-    ("2x directions", (256, 256, 16), 512),
-]
-SMOKE = {"base": ((32, 32, 8), 16), "2x voxels": ((32, 32, 16), 16), "2x directions": ((32, 32, 8), 32)}
+
+def _smoke(request) -> bool:
+    return bool(request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
+
+
+def _downsample(h, n):
+    fy, fx = h.shape[0] // n, h.shape[1] // n
+    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module")
-def bricks():
-    return parallax.HeightField.from_image(BRICKS_HEIGHT, DEPTH)
+def bricks(request):
+    heights = load_height_image(BRICKS_HEIGHT)
+    if _smoke(request):
+        heights = _downsample(heights, SMOKE_SIZE)
+    return parallax.HeightField(heights, DEPTH, name="Bricks076C")
 
 
-def _case(request, label, size, directions):
-    if (request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable")):
-        return SMOKE[label]
-    return size, directions
+@pytest.fixture(scope="module")
+def bench_bin():
+    """The bin (lattice axis, half-angle) that holds the most bench-view rays."""
+    _, view = bench_rays(20_000)
+    (b,) = choose_bins(view, BIN_ANGLE, max_bins=1)
+    return b
 
 
-@pytest.mark.parametrize("label,size,directions", CASES[:2], ids=[c[0] for c in CASES[:2]])
-def test_bake_euclidean(benchmark, request, bricks, label, size, directions):
-    size, _ = _case(request, label, size, directions)
-    benchmark.group = "bake/euclidean"
-    dm = benchmark.pedantic(bake_euclidean, args=(bricks, size), rounds=1, iterations=1)
-    W, H, D = size
-    benchmark.extra_info.update(case=label, map_size=list(size), voxels=W * H * D, mib=dm.nbytes / 2**20)
-
-
-@pytest.mark.parametrize("label,size,directions", CASES, ids=[c[0] for c in CASES])
-def test_bake_refined(benchmark, request, bricks, label, size, directions):
-    size, directions = _case(request, label, size, directions)
-    benchmark.group = "bake/refined"
-    dm = benchmark.pedantic(
-        bake_refined,
-        args=(bricks, size),
-        kwargs=dict(directions=directions, num_threads=THREADS, progress=False),
-        rounds=1,
-        iterations=1,
-    )
-    W, H, D = size
+def _record(benchmark, request, hf, dm, label, **more):
+    W, H, D = dm.params["map_size"]
+    assert dm.shape == (D, H, W) and (W, H, D) == resolve_map_size(hf, "auto")
+    assert dm.values.dtype == np.uint8 and dm.params["storage"] == "uint8"
     benchmark.extra_info.update(
         case=label,
-        map_size=list(size),
-        directions=directions,
+        smoke=_smoke(request),
+        heightfield=list(hf.shape[::-1]),
+        map_size=[W, H, D],
         voxels=W * H * D,
-        voxel_directions=W * H * D * directions,
-        threads=THREADS,
+        storage="uint8",
+        mib=dm.nbytes / 2**20,
         seconds=dm.bake_seconds,
-        ns_per_voxel_direction=dm.bake_seconds * 1e9 / (W * H * D * directions),
+        threads=THREADS,
+        **more,
     )
-    print(f"\nrefined bake {label}: {W}x{H}x{D}, {directions} directions: {dm.bake_seconds:.2f} s")
+    print(f"\n{label} bake: {hf.shape[1]}x{hf.shape[0]} height map -> {W}x{H}x{D} uint8, "
+          f"{dm.nbytes / 2**20:.2f} MiB, {dm.bake_seconds:.2f} s")
+
+
+def test_bake_euclidean(benchmark, request, bricks):
+    benchmark.group = "bake/default"
+    dm = benchmark.pedantic(bake_euclidean, args=(bricks,), kwargs=dict(num_threads=THREADS), rounds=1, iterations=1)
+    assert dm.kind == "euclidean" and dm.extra["read"] == "nearest"
+    _record(benchmark, request, bricks, dm, "euclidean")
+
+
+def test_bake_bin(benchmark, request, bricks, bench_bin):
+    benchmark.group = "bake/default"
+    axis = bench_bin.axis
+    dm = benchmark.pedantic(bake_cone, args=(bricks, axis, bench_bin.half_angle),
+                            kwargs=dict(num_threads=THREADS), rounds=1, iterations=1)
+    assert dm.kind == "cone" and dm.extra["half_angle"] == BIN_ANGLE
+    np.testing.assert_allclose(dm.extra["axis"], axis / np.linalg.norm(axis))
+    gain = dm.extra["mean_over_euclidean"]
+    assert gain >= 1.0  # a bin map is the Euclidean map or more, voxel by voxel
+    _record(benchmark, request, bricks, dm, "bin", axis=[float(x) for x in axis], half_angle=BIN_ANGLE,
+            mean_over_euclidean=gain)
+    print(f"  axis {np.round(axis, 4).tolist()}, {BIN_ANGLE:g} degrees; mean distance over the Euclidean map's "
+          f"{gain:.3f}")

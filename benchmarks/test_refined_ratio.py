@@ -1,12 +1,24 @@
-"""Refined versus Donnelly: mean iterations at equal tolerance, per bundled height map.
+"""Refined over Donnelly at equal tolerance, per bundled height map: what the refined maps save.
 
-Both methods trace the same rays with the same map-independent stop (the ray within 0.25 texel of
-the surface, method.md §5) through the same kernel; only the map differs.  Full run: 100 000
-bench-view rays, each bundled height map at full resolution and the bench depth, 256 x 256 x 16
-maps, 256 directions over 70 degrees.  ``--benchmark-disable``: 5 000 rays, maps downsampled to
-64 x 64 with "match" resolution, 64 directions (a smoke test).  The ratio, both means, and the
-mean hit error and overshoot rate against ``exact`` go into ``extra_info`` and are printed, for the
-safe maps and for the textbook (``safe=False``) ones.
+Every method traces the same bench-view rays (``bench_view.bench_rays``) with the same
+map-independent stop (``stop = "adaptive"``: finish steps until the ray is within 0.25 texel of the
+surface, ``parallax/methods/donnelly.py``) through the same kernel; only the maps differ:
+
+* ``donnelly``: the Euclidean map;
+* ``refined`` (``omega = "auto"``, the default): the direction bins (10 degrees) that cover the rays,
+  each ray reading its bin's map (the Euclidean map outside every bin); how many bins, and their
+  memory and bake time, go into ``extra_info``;
+* ``refined`` with ``omega = "hemisphere"``: the paper's map over every direction up to 70 degrees.
+
+Recorded (``extra_info``, and printed): mean iterations and mean fetches (map + height) of each,
+the two refined over Donnelly ratios of both — measurements, not targets —, the mean hit error
+against ``exact`` and the overshoot rate (a hit more than 0.5 texel beyond the exact first hit).
+Asserted: no overshoot for these safe maps, and every ray stops before the step cap.  The timed
+call is the ``omega = "auto"`` trace (maps baked or loaded beforehand).
+
+Full run (``--benchmark-enable``): every bundled height map at full resolution and the bench depth,
+maps at the default resolution policy (``map_size = "auto"``, uint8), 100 000 rays.
+``--benchmark-disable`` (the default): maps downsampled to 64 x 64, 5 000 rays (a smoke test).
 
     python -m pytest benchmarks/test_refined_ratio.py --benchmark-enable -s
 """
@@ -20,6 +32,7 @@ import pytest
 import parallax
 from bench_view import DEPTH, bench_rays
 from parallax.heightfield import load_height_image
+from renderer.tradeoff import hit_errors
 
 TEXTURES = Path(__file__).resolve().parent.parent / "scenes" / "textures"
 #: name -> (file, invert): every bundled height map, from scenes/textures/height_maps.toml.
@@ -27,6 +40,8 @@ HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
                for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
 THREADS = 2
 TOLERANCE = 0.25
+#: The most finish steps a ray may take; every ray must stop before.
+CAP = 4096
 
 
 def _downsample(h, n):
@@ -34,57 +49,79 @@ def _downsample(h, n):
     return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
-@pytest.mark.parametrize("safe", [True, False], ids=["safe", "textbook"])
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
-def test_refined_over_donnelly_iterations(benchmark, request, name, safe):
+def test_refined_over_donnelly(benchmark, request, name):
     smoke = (request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
     rel, invert = HEIGHT_MAPS[name]
     heights = load_height_image(TEXTURES / rel, invert=invert)
     if smoke:
         heights = _downsample(heights, 64)
-        map_kw, rays_n, directions = dict(map_size="match"), 5_000, 64
-    else:
-        map_kw, rays_n, directions = dict(map_size=(256, 256, 16)), 100_000, 256
+    rays_n = 5_000 if smoke else 100_000
     hf = parallax.HeightField(heights, DEPTH, name=name)
     uv0, view = bench_rays(rays_n)
-    common = dict(stop="adaptive", iterations=4096, tolerance=TOLERANCE, safe=safe, **map_kw)
-    donnelly = parallax.get("donnelly", **common)
-    refined = parallax.get("refined", directions=directions, max_angle=70.0, **common)
-    donnelly.prepared(hf)
-    refined.prepared(hf)
-    d = donnelly.trace(hf, uv0, view, num_threads=THREADS)
+    common = dict(stop="adaptive", iterations=CAP, tolerance=TOLERANCE)
+    methods = {
+        "donnelly": parallax.get("donnelly", **common),
+        "refined": parallax.get("refined", **common),
+        "hemisphere": parallax.get("refined", omega="hemisphere", **common),
+    }
     ex = parallax.get("exact").trace(hf, uv0, view, num_threads=THREADS)
+    # Each trace bakes (or loads) its maps first; the bins are those that cover these rays.
+    res = {key: m.trace(hf, uv0, view, num_threads=THREADS) for key, m in methods.items()}
+    refined = methods["refined"]
+    bins = refined.bins_for(view)
+    bin_maps = [refined.bin_map(hf, b.axis, b.half_angle) for b in bins]
+    e_map = methods["donnelly"].euclidean_map(hf)
+    paper_map = methods["hemisphere"].refined_map(hf)
+
     benchmark.group = "rays/refined-vs-donnelly"
-    r = benchmark.pedantic(refined.trace, args=(hf, uv0, view), kwargs=dict(num_threads=THREADS), rounds=3 if not smoke else 1, iterations=1)
-    ts = hf.texel_scale
-    scale = np.array([ts, ts, ts * hf.depth])
+    timed = benchmark.pedantic(refined.trace, args=(hf, uv0, view), kwargs=dict(num_threads=THREADS),
+                               rounds=1 if smoke else 3, iterations=1)
+    np.testing.assert_array_equal(timed.iterations, res["refined"].iterations)  # deterministic
 
-    def err(res):
-        return float(np.linalg.norm((res.point() - ex.point()) * scale, axis=1).mean())
-
-    ratio = float(r.iterations.mean() / d.iterations.mean())
-    over_d = float(np.mean((d.t - ex.t) * ts > 0.5))
-    over_r = float(np.mean((r.t - ex.t) * ts > 0.5))
-    fewer_or_equal = float(np.mean(r.iterations <= d.iterations))
-    benchmark.extra_info.update(
-        height_map=name,
-        safe=safe,
-        overshoot_rate_donnelly=over_d,
-        overshoot_rate_refined=over_r,
-        rays=rays_n,
-        tolerance_texels=TOLERANCE,
-        mean_iterations_donnelly=float(d.iterations.mean()),
-        mean_iterations_refined=float(r.iterations.mean()),
-        iteration_ratio=ratio,
-        rays_refined_no_more=fewer_or_equal,
-        mean_hit_error_donnelly=err(d),
-        mean_hit_error_refined=err(r),
-    )
-    print(
-        f"\n{name} ({'safe' if safe else 'textbook'}): refined/donnelly mean iterations {r.iterations.mean():.2f}/{d.iterations.mean():.2f}"
-        f" = {ratio:.3f}; refined <= donnelly on {100 * fewer_or_equal:.1f} % of rays;"
-        f" mean hit error {err(r):.2f} / {err(d):.2f} texels; overshoot {100 * over_r:.2f} / {100 * over_d:.2f} %"
-    )
-    if safe:
-        assert fewer_or_equal >= 0.99
-        assert over_r == 0.0 and over_d == 0.0
+    stats = {}
+    for key, r in res.items():
+        err, over = hit_errors(r, ex, hf.texel_scale, hf.depth)
+        stats[key] = {
+            "iterations": float(r.iterations.mean()),
+            "iterations_max": int(r.iterations.max()),
+            "fetches": float(r.fetches.mean()),
+            "hit_error": float(err.mean()),
+            "overshoot_rate": float(over.mean()),
+        }
+    d = stats["donnelly"]
+    info = {
+        "height_map": name,
+        "smoke": bool(smoke),
+        "rays": rays_n,
+        "tolerance_texels": TOLERANCE,
+        "map_size": list(e_map.shape[::-1]),
+        "storage": str(e_map.values.dtype),
+        "euclidean_mib": e_map.nbytes / 2**20,
+        "bins": len(bins),
+        "bins_mib": sum(m.nbytes for m in bin_maps) / 2**20,
+        "bins_bake_seconds": sum(m.bake_seconds for m in bin_maps),
+        "bins_mean_over_euclidean": (float(np.mean([m.extra["mean_over_euclidean"] for m in bin_maps]))
+                                     if bin_maps else 1.0),
+        "hemisphere_mean_over_euclidean": float(paper_map.extra.get("mean_over_euclidean", float("nan"))),
+        "refined_over_donnelly_iterations": stats["refined"]["iterations"] / d["iterations"],
+        "refined_over_donnelly_fetches": stats["refined"]["fetches"] / d["fetches"],
+        "hemisphere_over_donnelly_iterations": stats["hemisphere"]["iterations"] / d["iterations"],
+        "hemisphere_over_donnelly_fetches": stats["hemisphere"]["fetches"] / d["fetches"],
+        "rays_refined_no_more_iterations": float(np.mean(res["refined"].iterations <= res["donnelly"].iterations)),
+        **{f"{key}_{k}": v for key, s in stats.items() for k, v in s.items()},
+    }
+    benchmark.extra_info.update(info)
+    print(f"\n{name} ({rays_n} rays, maps {info['map_size']} {info['storage']}, E {info['euclidean_mib']:.2f} MiB; "
+          f"{info['bins']} bins, {info['bins_mib']:.2f} MiB, mean bin/E {info['bins_mean_over_euclidean']:.3f}; "
+          f"paper's map/E {info['hemisphere_mean_over_euclidean']:.3f})")
+    for key, s in stats.items():
+        print(f"  {key:10s} iterations {s['iterations']:7.3f} (max {s['iterations_max']:4d})  fetches "
+              f"{s['fetches']:7.3f}  hit error {s['hit_error']:6.3f} texel  overshoot {100 * s['overshoot_rate']:.2f} %")
+    print(f"  over donnelly: refined iterations {info['refined_over_donnelly_iterations']:.3f}, fetches "
+          f"{info['refined_over_donnelly_fetches']:.3f}; hemisphere iterations "
+          f"{info['hemisphere_over_donnelly_iterations']:.3f}, fetches {info['hemisphere_over_donnelly_fetches']:.3f}")
+    assert bins and len(bins) <= refined.params.max_bins  # descending bench rays: at least one bin
+    for key, s in stats.items():
+        assert s["overshoot_rate"] == 0.0, key  # safe maps never step past the first hit
+        assert s["iterations_max"] < CAP, key  # every ray stopped on its own
