@@ -8,9 +8,12 @@ scene (``scene/<name>``), so a comparison table lines the methods up side by sid
 covered pixel (``parallax/iterations``, ``parallax/height_fetches + parallax/map_fetches``), the
 counters' totals and the per-stage timings (ms) of the last render.
 
-Measuring (``--benchmark-enable``): the scenes at their own size.  Smoke run (the configured
-``--benchmark-disable``): each scene at 160 x 90 and the distance maps at 32 x 32 x 8 with 16
-directions, so that CI's run of the whole suite stays fast; ``extra_info["smoke"]`` says which.
+Measuring (``--benchmark-enable``): the scenes at their own size, the distance methods at their
+defaults (maps of the resolution policy, ``map_size = "auto"``, uint8; ``refined`` with the
+direction bins that cover the frame's rays, ``omega = "auto"``).  Smoke run (the configured
+``--benchmark-disable``): each scene at 160 x 90 and the distance maps (the Euclidean map and the
+bins) at 32 x 32 x 8, so that CI's run of the whole suite stays fast; ``extra_info["smoke"]`` says
+which.
 
     python -m pytest benchmarks/test_scenes_bench.py --benchmark-enable --benchmark-only
 """
@@ -28,7 +31,7 @@ SCENES = sorted((Path(__file__).resolve().parent.parent / "scenes").glob("*.toml
 METHODS = ["offset", "layered", "donnelly", "refined", "exact"]
 THREADS = 2
 SMOKE_SIZE = [("output.width", "160"), ("output.height", "90")]
-SMOKE_PARAMS = {"donnelly": {"map_size": [32, 32, 8]}, "refined": {"map_size": [32, 32, 8], "directions": 16}}
+SMOKE_PARAMS = {"donnelly": {"map_size": [32, 32, 8]}, "refined": {"map_size": [32, 32, 8]}}
 
 
 def _smoke(request) -> bool:
@@ -39,7 +42,7 @@ def _pipeline(path, method, smoke):
     scene = load_scene(path, overrides=SMOKE_SIZE if smoke else (), method=method)
     pipeline = Pipeline(scene, num_threads=THREADS)
     if smoke and method in SMOKE_PARAMS:
-        for res in pipeline.materials:  # small bakes: a smoke run must not bake 256 x 256 x 16 maps
+        for res in pipeline.materials:  # small bakes: a smoke run must not bake full-resolution maps
             if res.method is not None:
                 res.method = parallax.get(method, **SMOKE_PARAMS[method])
     return pipeline
