@@ -315,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], type=_key_value, metavar="KEY=VALUE",
                     help="override a scene key with a TOML value (output.width=640); repeatable")
     tr.add_argument("--threads", type=_positive_int, default=2, help="kernel threads (default: 2)")
-    tr.add_argument("--quick", action="store_true", help="two points per curve (smoke tests)")
+    tr.add_argument("--quick", action="store_true", help="at most two points per curve (smoke tests)")
     tr.add_argument("--map-size", type=_map_xy, default=(256, 256), metavar="WxH",
                     help="texels per layer of donnelly's textbook maps (default 256x256, Donnelly's; the other "
                          "distance maps follow the resolution policy, map_size = \"auto\")")
