@@ -147,7 +147,8 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     tangent space, eye to fragment; normalised here), see the module docstring.
 
     ``box``: the Euclidean box distances (:func:`.euclidean.box_distances`, float64 ``(D, H, W)``)
-    when the caller has them, else computed here.
+    when the caller has them (several bins share one computation; ``bake_seconds`` then leaves its
+    time out), else computed here.
     """
     from raster.threads import resolve_threads
 

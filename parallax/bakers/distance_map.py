@@ -61,7 +61,7 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
 class DistanceMap:
     """A baked distance map.
 
-    ``values`` (D, H, W) float32 or uint8; ``kind`` ``"euclidean"`` or ``"refined"``; ``params`` the
+    ``values`` (D, H, W) float32 or uint8; ``kind`` ``"euclidean"``, ``"refined"`` (the paper's) or ``"cone"`` (a direction bin); ``params`` the
     bake parameters (JSON-able dict, part of the cache key); ``scale`` texture units per stored unit;
     ``bake_seconds`` wall time of the bake; ``heightfield_digest`` the :meth:`HeightField.digest`
     it was baked from; ``extra`` derived numbers the tracer needs (JSON-able, e.g. the refined map's

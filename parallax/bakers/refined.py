@@ -26,9 +26,11 @@ running maximum from the top) and its distance to the next hit below (a short do
 
 Safety (``safe=True``): why a value never overstates
 ----------------------------------------------------
-The tracer reads ``R`` trilinearly at a point ``X`` its own ray (unit direction ``d'``, slope in
-``Omega``) reached unblocked.  It steps safely if every corner ``c`` of the cell around ``X`` stores
-at most ``t_{d'}(X)``, the distance along that very ray to its first hit.  So the value at ``c``
+The argument is made for trilinear reads, which cover the nearest reads the tracer makes (the voxel
+holding a point is one of the eight corners around it).  A trilinear read of ``R`` at a point ``X``
+its own ray (unit direction ``d'``, slope in ``Omega``) reached unblocked steps safely if every
+corner ``c`` of the cell around ``X`` stores at most ``t_{d'}(X)``, the distance along that very ray
+to its first hit.  So the value at ``c``
 must bound ``t_{d'}(X)`` for every ``X`` within one voxel of ``c`` per axis (``|X - c| <= diag``,
 the voxel diagonal) and every ``d'`` whose slope lies within ``rho_n`` of a sample ``n`` credited
 to ``c``; then ``|d' - d_n| <= a_n = rho_n / sqrt(1 + max(|q_n| - rho_n, 0)^2)`` (the map from slope
@@ -57,7 +59,9 @@ of the one-voxel neighbourhood this argument covers.  A voxel that no direction 
 ``E``: the argument above shows that no ray in ``Omega`` ever reads it (all eight corners
 around a reached point are credited), and a ray outside ``Omega`` uses the Euclidean map, so any
 safe value would do; ``E`` also keeps the map meaningful for tools that display it.  uint8 storage
-rounds down (range ``depth * sqrt(1 + Q^2)``, the longest possible step).
+rounds down (range ``depth * sqrt(1 + Q^2)``, the longest possible step: 2.9 depths at 70 degrees,
+against ``E``'s one depth, so where ``R = E`` the refined map is stored more coarsely and, on the
+bench view, costs 0.3-0.8 % more iterations than ``E``).
 
 Clamp addressing: the bake runs on the clamped surface beyond the tile; a tracer point outside the
 tile reads the Euclidean map (whose clamped reads stay safe there), see

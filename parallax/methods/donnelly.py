@@ -39,8 +39,8 @@ Example scene snippet (a material's ``parallax`` table, ``docs/scenes.md``)::
     depth = 0.08
     parallax = { method = "donnelly", iterations = 16, finish = 32 }
 
-Cost model: ``iterations`` = map steps plus finish steps; ``map_fetches`` = one read per step (one
-voxel, nearest, for the safe map; eight, trilinear, for the textbook one); ``height_fetches`` = one
+Cost model: ``iterations`` = map steps plus finish steps; ``map_fetches`` = one map read per step
+(a read touches one voxel, nearest, for the safe map; eight, trilinear, for the textbook one); ``height_fetches`` = one
 bilinear read per finish step (the map-independent stopping test and the exact in-cell step share
 it).  Every descending ray reports a hit (the relief has a floor): its answer after the budget.
 The bake (``prepare``) goes through the on-disk cache (:mod:`parallax.bakers.cache`).
