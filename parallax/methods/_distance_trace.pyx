@@ -32,10 +32,10 @@ stay safe there, a refined map's bound does not).  Every map has its ``scale`` (
 stored unit).
 """
 
-from libc.math cimport floor, ceil, sqrt, fabs, INFINITY
+from libc.math cimport floor
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, clamp_index, height_map
+from parallax._sampling cimport HeightMap, bilinear_height, height_map
 from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
 
 ctypedef fused mapval:
@@ -43,11 +43,39 @@ ctypedef fused mapval:
     float
 
 
+cdef extern from "parallax/methods/_distance_finish.h" nogil:
+    double nearest_read "parallax_nearest"(
+        const void* map, int u8, int repeat, int mw, int mh, int md, double e_scale, long long off,
+        double scale, double u, double v, double w)
+
+
 cdef struct VolumeMap:
     int W, H, D
     bint repeat
     bint small      # every voxel index (all maps, plus the 4-byte pad) fits a 32-bit int
     bint trilinear  # textbook maps: trilinear reads; safe maps: nearest
+
+
+cdef inline double fetch(const mapval* m, long long idx) noexcept nogil:
+    """One stored value in stored units.  uint8 maps hold ``q`` and mean ``q^2``
+    (``distance_map.quantise``); they are read as the low byte of a 32-bit load (so a vectorised
+    loop can gather them; ``kernel_maps`` pads the array by 4 bytes so the load stays inside)."""
+    cdef double q
+    if mapval is float:
+        return m[idx]
+    else:
+        q = (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+        return q * q
+
+
+cdef inline double fetch32(const mapval* m, int idx) noexcept nogil:
+    """:func:`fetch` with a 32-bit index (for ``steps_repeat_*``: 32-bit gathers)."""
+    cdef double q
+    if mapval is float:
+        return m[idx]
+    else:
+        q = (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
+        return q * q
 
 
 cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
@@ -101,67 +129,14 @@ cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g,
     cdef long long plane = <long long>W * H
     cdef long long a = off + k0 * plane, b = off + k1 * plane
     cdef long long r0 = j0 * W, r1 = j1 * W
-    cdef double c00 = m[a + r0 + i0] * (1.0 - fx) + m[a + r0 + i1] * fx
-    cdef double c10 = m[a + r1 + i0] * (1.0 - fx) + m[a + r1 + i1] * fx
-    cdef double c01 = m[b + r0 + i0] * (1.0 - fx) + m[b + r0 + i1] * fx
-    cdef double c11 = m[b + r1 + i0] * (1.0 - fx) + m[b + r1 + i1] * fx
+    # through fetch(): a uint8 map holds q and means q^2 (the blend is of distances, not of codes)
+    cdef double c00 = fetch(m, a + r0 + i0) * (1.0 - fx) + fetch(m, a + r0 + i1) * fx
+    cdef double c10 = fetch(m, a + r1 + i0) * (1.0 - fx) + fetch(m, a + r1 + i1) * fx
+    cdef double c01 = fetch(m, b + r0 + i0) * (1.0 - fx) + fetch(m, b + r0 + i1) * fx
+    cdef double c11 = fetch(m, b + r1 + i0) * (1.0 - fx) + fetch(m, b + r1 + i1) * fx
     cdef double c0 = c00 * (1.0 - fy) + c10 * fy
     cdef double c1 = c01 * (1.0 - fy) + c11 * fy
     return c0 * (1.0 - fz) + c1 * fz
-
-
-cdef inline double fetch(const mapval* m, long long idx) noexcept nogil:
-    """One stored value in stored units.  uint8 maps hold ``q`` and mean ``q^2``
-    (``distance_map.quantise``); they are read as the low byte of a 32-bit load (so a vectorised
-    loop can gather them; ``kernel_maps`` pads the array by 4 bytes so the load stays inside)."""
-    cdef double q
-    if mapval is float:
-        return m[idx]
-    else:
-        q = (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
-        return q * q
-
-
-cdef inline double fetch32(const mapval* m, int idx) noexcept nogil:
-    """:func:`fetch` with a 32-bit index (for ``steps_repeat_*``: 32-bit gathers)."""
-    cdef double q
-    if mapval is float:
-        return m[idx]
-    else:
-        q = (<const unsigned int*>(<const unsigned char*>m + idx))[0] & 0xFF
-        return q * q
-
-
-cdef inline double nearest(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
-    """The stored value of the voxel box holding (u, v, w): repeat-wrapped (or clamped) in ``u``,
-    ``v``, clamped in ``w``.  The clamps are written so that NaN lands on voxel 0, in bounds."""
-    cdef double x, y, z
-    if g.repeat:
-        u = u - floor(u)
-        v = v - floor(v)
-    x = floor(u * g.W)
-    y = floor(v * g.H)
-    z = floor(w * g.D)
-    if not (x >= 0.0):
-        x = 0.0
-    if x > g.W - 1:
-        x = g.W - 1
-    if not (y >= 0.0):
-        y = 0.0
-    if y > g.H - 1:
-        y = g.H - 1
-    if not (z >= 0.0):
-        z = 0.0
-    if z > g.D - 1:
-        z = g.D - 1
-    return fetch(m, off + (<long long>z * g.H + <long long>y) * g.W + <long long>x)
-
-
-cdef inline double read_map(const mapval* m, long long off, const VolumeMap* g, double u, double v, double w) noexcept nogil:
-    """One map read at (u, v, w), in stored units: nearest for safe maps, trilinear for textbook."""
-    if g.trilinear:
-        return trilinear(m, off, g, u, v, w)
-    return nearest(m, off, g, u, v, w)
 
 
 cdef struct Selector:
@@ -192,8 +167,10 @@ cdef inline void steps_repeat_nearest(
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
     double* live, double* fetches, int count, int iterations,
 ) noexcept nogil:
-    """Map steps of one tile, ``repeat``, nearest reads, no recording: :func:`nearest` written
-    branch-free (clamps as compares) so that the loop over the tile vectorises (one gather)."""
+    """Map steps of one tile, ``repeat``, nearest reads, no recording: ``parallax_nearest``'s read
+    (``_distance_finish.h``) with 32-bit indices, written out here so that the loop over the tile
+    vectorises (one gather a step); ``test_distance_methods.py::test03`` checks it against the
+    scalar form."""
     cdef int it, r
     cdef int W = g.W, H = g.H
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1
@@ -297,8 +274,9 @@ cdef inline void steps_general(
     double* live, double* fetches, int count, int iterations, double e_scale, double* path_base,
     int capacity, Py_ssize_t start,
 ) noexcept nogil:
-    """Map steps of one tile, any addressing and read, with recording (the scalar form of the same
-    arithmetic; a ray whose read was 0 takes no more steps: it would not move)."""
+    """Map steps of one tile, any addressing and read, with recording: the scalar form of the same
+    steps, with the finish's nearest read (``_distance_finish.h``); a ray whose read was 0 takes no
+    more steps (it would not move)."""
     cdef int it, r, k
     cdef double t, u, v, w, ss, d
     cdef long long o
@@ -310,15 +288,18 @@ cdef inline void steps_general(
             u = ou[r] + t * du[r]
             v = ov[r] + t * dv[r]
             w = 1.0 + t * dw[r]
-            o = off[r]
-            ss = sc[r]
-            if not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
-                o = 0
-                ss = e_scale
             if path_base != NULL:
                 k = <int>fetches[r]
                 record_point(path_base + (start + r) * capacity * 3, capacity, &k, u, v, w)
-            d = read_map(base, o, g, u, v, w) * ss
+            if g.trilinear:
+                o = off[r]
+                ss = sc[r]
+                if not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
+                    o = 0
+                    ss = e_scale
+                d = trilinear(base, o, g, u, v, w) * ss
+            else:  # the finish's nearest read (with clamp, outside the tile: map 0)
+                d = nearest_read(base, mapval is not float, g.repeat, g.W, g.H, g.D, e_scale, off[r], sc[r], u, v, w)
             tt[r] = t + d
             fetches[r] = fetches[r] + 1.0
             if not (d > 0.0):

@@ -217,3 +217,23 @@ def test10_refined_takes_fewer_iterations_in_deep_grooves():
     assert bins.iterations.mean() < 0.8 * d.iterations.mean()
     for r in (d, paper, bins):
         assert not overshoot(r, ex, hf).any()
+
+
+@pytest.mark.parametrize("storage", ["float32", "uint8"])
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+def test11_every_read_of_a_map_decodes_it_alike(storage, addressing):
+    """The vectorised map steps, the scalar ones (recording, clamp) and the finish read the same
+    distances, for the textbook map's trilinear reads as for the safe map's nearest ones, in either
+    storage (uint8 holds q and means q^2): recorded and plain traces agree, and so do the safe
+    fixed-mode answers of the two storages to a quantisation step."""
+    hf = bundled("rock_ambientcg", 32, addressing=addressing)
+    uv0, view = random_rays(500, 70.0, seed=11)
+    for safe in (True, False):
+        for kw in (dict(finish=0), dict(finish=8), dict(stop="adaptive", iterations=64)):
+            m = parallax.get("donnelly", map_size="match", storage=storage, safe=safe, **kw)
+            plain, rec = m.trace(hf, uv0, view), m.trace(hf, uv0, view, record=True)
+            np.testing.assert_allclose(plain.t, rec.t, rtol=1e-12, atol=1e-15)
+            np.testing.assert_array_equal(plain.iterations, rec.iterations)
+    f = parallax.get("donnelly", map_size="match", storage="float32", safe=False, finish=0).trace(hf, uv0, view, record=True)
+    b = parallax.get("donnelly", map_size="match", storage="uint8", safe=False, finish=0).trace(hf, uv0, view, record=True)
+    assert np.median(np.abs(f.t - b.t)) * hf.texel_scale < 0.5  # the same map, in two storages
