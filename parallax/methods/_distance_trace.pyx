@@ -49,6 +49,15 @@ cdef extern from "parallax/methods/_distance_finish.h" nogil:
         double scale, double u, double v, double w)
 
 
+cdef extern from *:
+    # The tile arrays as pointers that alias nothing else: without it gcc (Python builds with
+    # -fno-strict-aliasing) gives up on the trilinear step loop ("no vectype"), as on the layered
+    # kernel's passes.
+    ctypedef double* dbl_r "double * __restrict__"
+    ctypedef const double* cdbl_r "const double * __restrict__"
+    ctypedef const long long* cll_r "const long long * __restrict__"
+
+
 cdef struct VolumeMap:
     int W, H, D
     bint repeat
@@ -162,10 +171,20 @@ cdef inline int choose_map(const Selector* sel, Vec3 d) noexcept nogil:
 DEF TILE = 256
 
 
+cdef inline void count_reads(dbl_r live, dbl_r fetches, cdbl_r dstep, int count) noexcept nogil:
+    """After a map step: count the read of every ray still in its map phase, and end the phase of a
+    ray that read 0 (it would not move again).  A loop of its own: gcc 12 does not vectorise a loop
+    that mixes a mask from a double comparison with one from an int comparison (the step loops
+    have int ones)."""
+    cdef int r
+    for r in range(count):
+        fetches[r] = fetches[r] + live[r]
+        live[r] = live[r] if dstep[r] > 0.0 else 0.0
+
+
 cdef inline void steps_repeat_nearest(
-    const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
-    const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    double* live, double* fetches, int count, int iterations,
+    const mapval* m, const VolumeMap* g, cdbl_r ou, cdbl_r ov, cdbl_r du, cdbl_r dv, cdbl_r dw,
+    dbl_r tt, cll_r off, cdbl_r sc, dbl_r live, dbl_r fetches, dbl_r dstep, int count, int iterations,
 ) noexcept nogil:
     """Map steps of one tile, ``repeat``, nearest reads, no recording: ``parallax_nearest``'s read
     (``_distance_finish.h``) with 32-bit indices, written out here so that the loop over the tile
@@ -200,14 +219,13 @@ cdef inline void steps_repeat_nearest(
                 z = Dm1
             d = fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
             tt[r] = t + d
-            fetches[r] = fetches[r] + live[r]
-            live[r] = live[r] if d > 0.0 else 0.0
+            dstep[r] = d
+        count_reads(live, fetches, dstep, count)
 
 
 cdef inline void steps_repeat_trilinear(
-    const mapval* m, const VolumeMap* g, const double* ou, const double* ov, const double* du,
-    const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    double* live, double* fetches, int count, int iterations,
+    const mapval* m, const VolumeMap* g, cdbl_r ou, cdbl_r ov, cdbl_r du, cdbl_r dv, cdbl_r dw,
+    dbl_r tt, cll_r off, cdbl_r sc, dbl_r live, dbl_r fetches, dbl_r dstep, int count, int iterations,
 ) noexcept nogil:
     """Map steps of one tile for the textbook maps, ``repeat``, no recording: the same arithmetic
     as :func:`trilinear`, written branch-free (wraps and clamps as min/max and integer selects) so
@@ -264,8 +282,8 @@ cdef inline void steps_repeat_trilinear(
             c1 = c01 * (1.0 - fy) + c11 * fy
             d = (c0 * (1.0 - fz) + c1 * fz) * sc[r]
             tt[r] = t + d
-            fetches[r] = fetches[r] + live[r]
-            live[r] = live[r] if d > 0.0 else 0.0
+            dstep[r] = d
+        count_reads(live, fetches, dstep, count)
 
 
 cdef inline void steps_general(
@@ -375,8 +393,8 @@ DEF POOL = 512
 cdef struct Tile:
     # One tile's ray state for its map steps, struct of arrays (``TILE`` rays): entry point,
     # derivatives per unit physical length, the ray's map (offset, scale), its ``t``; ``live``
-    # 1.0 until a map read of 0 ends its map phase, ``fetches`` its map reads (doubles: the
-    # vectorised loops keep every lane the same width).
+    # 1.0 until a map read of 0 ends its map phase, ``fetches`` its map reads, ``dstep`` the last
+    # step (doubles: the vectorised loops keep every lane the same width).
     double ou[TILE]
     double ov[TILE]
     double du[TILE]
@@ -387,6 +405,7 @@ cdef struct Tile:
     long long off[TILE]
     double live[TILE]
     double fetches[TILE]
+    double dstep[TILE]
     unsigned char desc[TILE]
 
 
@@ -552,10 +571,10 @@ cdef void trace_chunk(
         if map_steps > 0:
             if vector_steps and g.trilinear:
                 steps_repeat_trilinear(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live,
-                                       s.fetches, count, map_steps)
+                                       s.fetches, s.dstep, count, map_steps)
             elif vector_steps:
                 steps_repeat_nearest(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live,
-                                     s.fetches, count, map_steps)
+                                     s.fetches, s.dstep, count, map_steps)
             else:
                 steps_general(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live, s.fetches,
                               count, map_steps, sel.scales[0], out.path, out.capacity, first)
