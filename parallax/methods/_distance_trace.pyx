@@ -17,11 +17,17 @@ fall to zero (a voxel that touches the surface reads 0) and a pure sphere tracer
 the exact in-cell step cannot pass the surface and carries the ray on, one cell at a time, until
 the map's values grow again or the crossing is found.
 
-``fixed`` (GPU style): exactly ``iterations`` map steps with no early exit and no height fetch, then
-at most ``finish`` finish steps (each may end the ray early).  Rays go in tiles of ``TILE``
-advanced step-major (struct-of-arrays state); for ``repeat`` without recording the map steps are
-branch-free and vectorise (``steps_repeat_*``), otherwise the same arithmetic runs in scalar form
-(``steps_general``).  ``adaptive``: finish steps only, at most ``iterations`` of them.
+``fixed`` (GPU style): at most ``iterations`` map steps, no height fetch (a read of 0 ends them: the
+ray would not move again, so a longer budget gives the same answer), then at most ``finish`` finish
+steps (each may end the ray early).  ``adaptive``: finish steps only, at most ``iterations``.
+
+Shape: chunks of rays per thread task, a tile of ``TILE`` at a time.  A tile's map steps run
+step-major over struct-of-arrays state; for ``repeat`` without recording they are branch-free and
+vectorise (``steps_repeat_*``), otherwise the same steps run in scalar form (``steps_general``).
+The tile's descending rays then join the thread's finish pool (``Pool``), which takes one finish
+step for all its rays whenever it holds a tile's worth and re-packs after each, so the finish pass
+(C, ``_distance_finish.h``) runs on full vectors.  No ray's arithmetic depends on another's: every
+output is the same for any thread count.
 
 Maps: ``maps`` is ``(M, D, H, W)``: map 0 is the Euclidean map (Donnelly's, and every refined
 method's fallback), maps ``1 .. M - 1`` are refined maps, each valid for the unit directions within
