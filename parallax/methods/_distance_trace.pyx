@@ -416,8 +416,8 @@ cdef struct Tile:
 
 
 cdef struct Pool:
-    # The rays in their finish, packed at the front (re-packed after every pass, refilled from the
-    # next tiles, so the passes stay full and read contiguous state): ray state as in ``Tile``;
+    # The rays in their finish, packed at the front (finished ones swap-removed after every pass,
+    # refilled from the next tiles, so the passes stay full and read contiguous state): ray state as in ``Tile``;
     # ``ray`` the ray's index, ``steps`` its finish steps, ``map_fetches`` its map phase's reads,
     # ``recorded`` its recorded samples.
     double ou[POOL]
@@ -504,7 +504,7 @@ cdef inline int pool_pass(
     Returns how many remain (packed at the front)."""
     cdef double done[POOL]
     cdef double dist[POOL]
-    cdef int k, kept = 0
+    cdef int k, kept
     cdef Ray ray
     if out.path != NULL:
         for k in range(n):
@@ -515,6 +515,11 @@ cdef inline int pool_pass(
                 dist if g.trilinear else NULL, done)
     for k in range(n):
         p.steps[k] = p.steps[k] + 1
+    # Finished rays leave by swap-remove, the last pooled ray taking their slot: walking down, every
+    # slot above k is already settled, so a move costs one copy per finished ray, not one per ray
+    # behind it.  The pool's order does not matter: no ray's arithmetic depends on another's.
+    kept = n
+    for k in range(n - 1, -1, -1):
         if done[k] != 0.0 or p.steps[k] >= finish:
             if done[k] != 1.0:  # the crossing, or the budget ran out after an advance
                 record_pool(out, p, k)
@@ -524,21 +529,20 @@ cdef inline int pool_pass(
             ray.dv = p.dv[k]
             ray.dw = p.dw[k]
             retire(out, hm, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], p.steps[k], &p.recorded[k], dummy)
-        else:
-            if kept != k:
-                p.ou[kept] = p.ou[k]
-                p.ov[kept] = p.ov[k]
-                p.du[kept] = p.du[k]
-                p.dv[kept] = p.dv[k]
-                p.dw[kept] = p.dw[k]
-                p.tt[kept] = p.tt[k]
-                p.sc[kept] = p.sc[k]
-                p.off[kept] = p.off[k]
-                p.ray[kept] = p.ray[k]
-                p.steps[kept] = p.steps[k]
-                p.map_fetches[kept] = p.map_fetches[k]
-                p.recorded[kept] = p.recorded[k]
-            kept = kept + 1
+            kept = kept - 1
+            if k != kept:
+                p.ou[k] = p.ou[kept]
+                p.ov[k] = p.ov[kept]
+                p.du[k] = p.du[kept]
+                p.dv[k] = p.dv[kept]
+                p.dw[k] = p.dw[kept]
+                p.tt[k] = p.tt[kept]
+                p.sc[k] = p.sc[kept]
+                p.off[k] = p.off[kept]
+                p.ray[k] = p.ray[kept]
+                p.steps[k] = p.steps[kept]
+                p.map_fetches[k] = p.map_fetches[kept]
+                p.recorded[k] = p.recorded[kept]
     return kept
 
 
