@@ -338,17 +338,7 @@ def distance_maps_used(method, heightfield, view=None, num_threads=None) -> list
     elif omega == "cone":
         maps.append(method.bin_map(heightfield, p.axis, p.bin_angle, num_threads))
     elif omega == "auto" and view is not None and len(view):
-        from parallax.bakers.euclidean import box_distances, map_grid
-
-        box = []
-
-        def shared_box():
-            if not box:
-                box.append(box_distances(heightfield, map_grid(heightfield, p.map_size), num_threads))
-            return box[0]
-
-        for b in method.bins_for(view):
-            maps.append(method.bin_map(heightfield, b.axis, b.half_angle, num_threads, shared_box))
+        maps.extend(m for m, _, _ in method.bin_maps(heightfield, method.bins_for(view), num_threads))
     return maps
 
 

@@ -30,7 +30,7 @@ Both run without the GIL over rows (or voxels) with ``prange``; rows are indepen
 are identical for any thread count.
 """
 
-from libc.math cimport floor, sqrt, fabs, INFINITY
+from libc.math cimport floor, sqrt, fabs, INFINITY, nextafterf
 from libc.stdlib cimport malloc, free
 from cython.parallel cimport prange, parallel, threadid
 
@@ -162,10 +162,12 @@ def cone_march_volume(
     bint repeat,
     double stop_margin,
     int max_steps,
+    double cap,
     float[:, :, ::1] out,
     int num_threads,
 ):
-    """For every voxel, the bin's free distance along its axis (see ``cone.py``), texture units.
+    """For every voxel, the bin's free distance along its axis (see ``cone.py``), texture units, at
+    least the voxel's own box distance and at most ``cap``, rounded toward zero to float32.
 
     ``box`` (D, Hm, Wm): the Euclidean box distances (texture units) ``B``; ``du, dv, dz`` the voxel
     size (texture units; ``dz = depth / D``); ``(ax, ay, az)`` the bin's unit axis in physical
@@ -178,6 +180,7 @@ def cone_march_volume(
     cdef int D = out.shape[0], H = out.shape[1], W = out.shape[2]
     cdef int i, j, k, n, ni, nj, nk
     cdef double cx, cy, cz, s, px, py, pz, fx, fy, fz, ex, ey, ez, m
+    cdef float fs
     if box.shape[0] != D or box.shape[1] != H or box.shape[2] != W:
         raise ValueError("cone_march_volume: box and out must have the same shape")
     for k in prange(D, nogil=True, num_threads=num_threads, schedule="dynamic"):
@@ -214,4 +217,32 @@ def cone_march_volume(
                     if not (m > stop_margin):
                         break
                     s = s + m / (1.0 + chord)
-                out[k, j, i] = <float>s
+                if s < box[k, j, i]:
+                    s = box[k, j, i]  # the box distance bounds every direction's free distance
+                if s > cap:
+                    s = cap  # a cap only lowers a bound
+                fs = <float>s
+                if fs > s:
+                    fs = nextafterf(fs, 0.0)
+                out[k, j, i] = fs
+
+
+def quantise_sqrt_u8(const double[::1] dist, double value_range, unsigned char[::1] out, int num_threads):
+    """``out[i] = floor(255 sqrt(min(dist[i] / value_range, 1)))``, lowered while ``out^2 * scale``
+    exceeds ``dist[i]`` (``scale = value_range / 255^2``): the uint8 code of
+    ``distance_map.quantise``, never above the distance.  Returns ``scale``."""
+    cdef Py_ssize_t n = dist.shape[0], i
+    cdef double scale = value_range / (255.0 * 255.0), x, q
+    if out.shape[0] != n:
+        raise ValueError("quantise_sqrt_u8: dist and out must have the same length")
+    for i in prange(n, nogil=True, num_threads=num_threads, schedule="static"):
+        x = dist[i] / value_range
+        if not (x > 0.0):
+            x = 0.0
+        if x > 1.0:
+            x = 1.0
+        q = floor(255.0 * sqrt(x))
+        while q > 0.0 and q * q * scale > dist[i]:
+            q = q - 1.0
+        out[i] = <unsigned char>q
+    return scale

@@ -54,7 +54,16 @@ import numpy as np
 from .distance_map import STORAGES, DistanceMap, quantise
 from .euclidean import box_distances, map_grid
 
-__all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "MAX_VALUE_DEPTHS"]
+__all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "lower_float32", "MAX_VALUE_DEPTHS"]
+
+
+def lower_float32(box: np.ndarray) -> np.ndarray:
+    """``box`` (float64) as float32 rounded toward zero: what the cone march reads (rounding must not
+    raise a bound).  Bins baked from one set of box distances share one conversion."""
+    box32 = np.ascontiguousarray(box, dtype=np.float32)
+    over = box32.astype(np.float64) > box
+    box32[over] = np.nextafter(box32[over], np.float32(-1))
+    return box32
 
 #: A bin map's values are capped at this many relief depths (the uint8 range): far beyond any
 #: useful step, and a cap only lowers a bound.
@@ -146,9 +155,9 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     """Bake the bin map of the cone ``half_angle`` degrees around ``axis`` (a view direction in
     tangent space, eye to fragment; normalised here), see the module docstring.
 
-    ``box``: the Euclidean box distances (:func:`.euclidean.box_distances`, float64 ``(D, H, W)``)
-    when the caller has them (several bins share one computation; ``bake_seconds`` then leaves its
-    time out), else computed here.
+    ``box``: the Euclidean box distances (:func:`.euclidean.box_distances`, ``(D, H, W)``, float64 or
+    already :func:`lower_float32`) when the caller has them (several bins share one computation;
+    ``bake_seconds`` then leaves its time out), else computed here.
     """
     from raster.threads import resolve_threads
 
@@ -169,19 +178,19 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     grid = map_grid(heightfield, map_size)
     if box is None:
         box = box_distances(heightfield, grid, num_threads)
+    box32 = box if box.dtype == np.float32 else lower_float32(box)
     chord = 2.0 * math.sin(math.radians(half_angle) / 2.0)
     voxel = min(grid.du, grid.dv, grid.dz)
-    out = np.empty(box.shape, dtype=np.float32)
-    box32 = np.ascontiguousarray(box, dtype=np.float32)
-    # float32 rounding of the box distances must not raise them
-    over = box32.astype(np.float64) > box
-    box32[over] = np.nextafter(box32[over], np.float32(-1))
-    cone_march_volume(box32, grid.du, grid.dv, grid.dz, a[0], a[1], a[2], chord,
-                      heightfield.addressing == "repeat", voxel / 4.0, 48, out, resolve_threads(num_threads))
     value_range = MAX_VALUE_DEPTHS * float(heightfield.depth)
-    dist = np.minimum(np.maximum(out.astype(np.float64), box), value_range)
+    out = np.empty(box.shape, dtype=np.float32)
+    cone_march_volume(box32, grid.du, grid.dv, grid.dz, a[0], a[1], a[2], chord,
+                      heightfield.addressing == "repeat", voxel / 4.0, 48, value_range, out,
+                      resolve_threads(num_threads))
+    dist = out.astype(np.float64)  # max(march, box), capped, rounded toward zero (the kernel)
     values, scale = quantise(dist, storage, value_range)
-    free = box > 0
+    # mean over free voxels of dist / the same of E: where E is 0 the march stops at once and dist is
+    # 0 too, so the ratio of plain sums is that ratio, without a masked copy of 10 million voxels
+    e_sum = float(box32.sum(dtype=np.float64))
     return DistanceMap(
         values=values,
         kind="cone",
@@ -193,6 +202,6 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
             "read": "nearest",
             "axis": [float(x) for x in a],
             "half_angle": float(half_angle),
-            "mean_over_euclidean": float(dist[free].mean() / box[free].mean()) if free.any() else 1.0,
+            "mean_over_euclidean": float(dist.sum() / e_sum) if e_sum > 0 else 1.0,
         },
     )

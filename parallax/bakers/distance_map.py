@@ -46,14 +46,14 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
     if storage == "uint8":
         if not value_range > 0:
             raise ValueError(f"uint8 storage needs a positive value range, got {value_range!r}")
-        q = np.floor(np.sqrt(np.minimum(dist / value_range, 1.0)) * 255.0)
-        values = np.clip(q, 0, 255).astype(np.uint8)
-        scale = value_range / 255.0**2
-        # Guard against floating error in the code: never store above dist.
-        for _ in range(2):
-            over = np.square(values.astype(np.float64)) * scale > dist
-            values[over] -= 1
-        return np.ascontiguousarray(values), scale
+        from raster.threads import resolve_threads
+
+        from ._box_distance import quantise_sqrt_u8
+
+        flat = np.ascontiguousarray(dist).reshape(-1)
+        values = np.empty(flat.shape, dtype=np.uint8)
+        scale = quantise_sqrt_u8(flat, float(value_range), values, resolve_threads(None))
+        return values.reshape(dist.shape), scale
     raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
 
 

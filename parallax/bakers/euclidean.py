@@ -240,13 +240,14 @@ def euclidean_params(map_size, storage: str, safe: bool) -> dict:
 
 
 def bake_euclidean(heightfield, map_size="auto", storage: str = "uint8", safe: bool = True,
-                   num_threads: int | None = None) -> DistanceMap:
+                   num_threads: int | None = None, box: np.ndarray | None = None) -> DistanceMap:
     """Bake ``E`` (see the module docstring) for ``heightfield``; ``map_size`` is ``"auto"``,
     ``"match"`` or ``(W, H, D)``.
 
     The uint8 range is ``depth`` (Donnelly's ``min(dist / depth, 1)``; no distance to the solid
     exceeds the depth, because the floor is that close).  ``extra["read"]`` tells the tracer how to
-    read the map: ``"nearest"`` (safe) or ``"trilinear"`` (Donnelly's textbook map).
+    read the map: ``"nearest"`` (safe) or ``"trilinear"`` (Donnelly's textbook map).  ``box``: the
+    box distances (:func:`box_distances`) when the caller has computed them (``safe`` only).
     """
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
@@ -255,7 +256,7 @@ def bake_euclidean(heightfield, map_size="auto", storage: str = "uint8", safe: b
     start = time.perf_counter()
     grid = map_grid(heightfield, map_size)
     if safe:
-        dist = box_distances(heightfield, grid, num_threads)
+        dist = box if box is not None else box_distances(heightfield, grid, num_threads)
     else:
         dist = volume_bounds(heightfield, grid, 0, safe=False)["E_centres"]
     values, scale = quantise(dist, storage, float(heightfield.depth))

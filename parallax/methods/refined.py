@@ -59,15 +59,15 @@ the on-disk cache.
 
 from __future__ import annotations
 
-import math
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..bakers.cache import cached_bake
-from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params
-from ..bakers.euclidean import box_distances, map_grid, resolve_map_size
+from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float32
+from ..bakers.euclidean import bake_euclidean, box_distances, euclidean_params, map_grid, resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
 from ..method import RayBuffers
@@ -122,6 +122,23 @@ class RefinedParallax(DistanceMapMethod):
         return cached_bake(heightfield, "refined", key, lambda: bake_refined(
             heightfield, size, p.storage, p.safe, p.directions, p.max_angle, num_threads))
 
+    def euclidean_map(self, heightfield: HeightField, num_threads=None):
+        """As ``donnelly``'s, but a bake keeps its box distances for the bins baked right after it
+        (one computation for both; :meth:`bin_maps` lets them go)."""
+        p = self.params
+        size = resolve_map_size(heightfield, p.map_size)
+
+        def bake():
+            start = time.perf_counter()
+            box = box_distances(heightfield, map_grid(heightfield, size), num_threads) if p.safe else None
+            dm = bake_euclidean(heightfield, size, p.storage, p.safe, num_threads, box=box)
+            dm.bake_seconds = time.perf_counter() - start
+            if box is not None:
+                self._kept_box = (heightfield.digest(), size, lower_float32(box))
+            return dm
+
+        return cached_bake(heightfield, "euclidean", euclidean_params(size, p.storage, p.safe), bake)
+
     def bin_map(self, heightfield: HeightField, axis, half_angle: float, num_threads=None, box=None):
         """The map of the cone ``half_angle`` degrees around ``axis``; ``box``: a callable giving the
         Euclidean box distances if a bake is needed (so several bins share one computation)."""
@@ -146,7 +163,7 @@ class RefinedParallax(DistanceMapMethod):
         bins = tuple(choose_bins(rays.view, self.params.bin_angle, self.params.max_bins))
         stacks = prepared["stacks"]
         if bins not in stacks:
-            stacks[bins] = kernel_maps(prepared["euclidean"], self._bin_maps(heightfield, bins, num_threads))
+            stacks[bins] = kernel_maps(prepared["euclidean"], self.bin_maps(heightfield, bins, num_threads))
             while len(stacks) > STACKS_KEPT:
                 stacks.popitem(last=False)
         stacks.move_to_end(bins)
@@ -156,13 +173,18 @@ class RefinedParallax(DistanceMapMethod):
         """The bins ``omega = "auto"`` would choose for rays along ``view`` (N, 3)."""
         return choose_bins(np.asarray(view, dtype=np.float64), self.params.bin_angle, self.params.max_bins)
 
-    def _bin_maps(self, heightfield, bins, num_threads):
-        box = None
+    def bin_maps(self, heightfield: HeightField, bins, num_threads=None) -> list:
+        """``(map, axis, half_angle)`` for each of ``bins``, from the cache or baked from one shared
+        computation of the Euclidean box distances."""
+        size = resolve_map_size(heightfield, self.params.map_size)
+        kept = getattr(self, "_kept_box", None)
+        box = kept[2] if kept is not None and kept[:2] == (heightfield.digest(), size) else None
+        self._kept_box = None
 
         def shared_box():
             nonlocal box
             if box is None:
-                box = box_distances(heightfield, map_grid(heightfield, self.params.map_size), num_threads)
+                box = lower_float32(box_distances(heightfield, map_grid(heightfield, size), num_threads))
             return box
 
         out = []
