@@ -123,8 +123,8 @@ class RefinedParallax(DistanceMapMethod):
             heightfield, size, p.storage, p.safe, p.directions, p.max_angle, num_threads))
 
     def euclidean_map(self, heightfield: HeightField, num_threads=None):
-        """As ``donnelly``'s, but a bake keeps its box distances for the bins baked right after it
-        (one computation for both; :meth:`bin_maps` lets them go)."""
+        """As ``donnelly``'s, but with ``omega = "auto"`` a bake keeps its box distances for the bins
+        baked right after it (one computation for both; :meth:`bin_maps` lets them go)."""
         p = self.params
         size = resolve_map_size(heightfield, p.map_size)
 
@@ -133,7 +133,7 @@ class RefinedParallax(DistanceMapMethod):
             box = box_distances(heightfield, map_grid(heightfield, size), num_threads) if p.safe else None
             dm = bake_euclidean(heightfield, size, p.storage, p.safe, num_threads, box=box)
             dm.bake_seconds = time.perf_counter() - start
-            if box is not None:
+            if box is not None and p.omega == "auto":  # the bins come next
                 self._kept_box = (heightfield.digest(), size, lower_float32(box))
             return dm
 
@@ -171,7 +171,7 @@ class RefinedParallax(DistanceMapMethod):
 
     def bins_for(self, view) -> list[Bin]:
         """The bins ``omega = "auto"`` would choose for rays along ``view`` (N, 3)."""
-        return choose_bins(np.asarray(view, dtype=np.float64), self.params.bin_angle, self.params.max_bins)
+        return choose_bins(np.asarray(view), self.params.bin_angle, self.params.max_bins)
 
     def bin_maps(self, heightfield: HeightField, bins, num_threads=None) -> list:
         """``(map, axis, half_angle)`` for each of ``bins``, from the cache or baked from one shared
