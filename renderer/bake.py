@@ -36,11 +36,13 @@ KIND_NAMES = {
     "refined": "refined map over the hemisphere (the paper's; refined, omega = \"hemisphere\")",
     "cone": "direction-bin map (refined, omega = \"cone\" or one bin of \"auto\")",
 }
-#: Defaults of the options that only some methods take (the methods' own defaults).
-DIRECTIONS = 64
-MAX_ANGLE = 70.0
-AXIS = (0.0, 0.0, -1.0)
-BIN_ANGLE = 10.0
+
+
+def _refined_defaults():
+    """``refined``'s parameter defaults: those of the options that only some methods take."""
+    from parallax.methods.refined import RefinedParallax
+
+    return RefinedParallax.Params()
 
 
 def _size_arg(text: str):
@@ -115,6 +117,7 @@ def _bake(args) -> int:
         raise UsageError(f"--depth must be a positive finite number, got {args.depth!r}")
     hf = parallax.HeightField.from_image(args.heightmap, args.depth, args.addressing, invert=args.invert)
     safe = not args.textbook
+    d = _refined_defaults()
     t0 = time.perf_counter()
     if args.method == "donnelly":
         from parallax.bakers.euclidean import bake_euclidean
@@ -124,13 +127,13 @@ def _bake(args) -> int:
         from parallax.bakers.refined import bake_refined
 
         dm = bake_refined(hf, args.size, args.storage, safe,
-                          DIRECTIONS if args.directions is None else args.directions,
-                          MAX_ANGLE if args.max_angle is None else args.max_angle, args.threads, progress=None)
+                          d.directions if args.directions is None else args.directions,
+                          d.max_angle if args.max_angle is None else args.max_angle, args.threads, progress=None)
     else:
         from parallax.bakers.cone import bake_cone
 
-        dm = bake_cone(hf, AXIS if args.axis is None else args.axis,
-                       BIN_ANGLE if args.bin_angle is None else args.bin_angle, args.size, args.storage,
+        dm = bake_cone(hf, d.axis if args.axis is None else args.axis,
+                       d.bin_angle if args.bin_angle is None else args.bin_angle, args.size, args.storage,
                        args.threads)
     dm.save(args.output)
     D, H, W = dm.shape
@@ -194,6 +197,7 @@ def _inspect(args) -> int:
 def add_commands(sub, positive_int) -> None:
     from parallax.bakers.distance_map import STORAGES
 
+    defaults = _refined_defaults()
     bk = sub.add_parser("bake", help="bake a distance map (donnelly's Euclidean map, the paper's refined map or one "
                                      "refined direction bin) from a height map")
     bk.add_argument("heightmap", type=Path, help="8/16-bit grey height image (white = high)")
@@ -211,14 +215,14 @@ def add_commands(sub, positive_int) -> None:
     bk.add_argument("--textbook", action="store_true",
                     help="Donnelly's textbook construction (safe = false; donnelly and refined only)")
     bk.add_argument("--directions", type=positive_int, default=None,
-                    help=f"refined: view directions sampled (default {DIRECTIONS})")
+                    help=f"refined: view directions sampled (default {defaults.directions})")
     bk.add_argument("--max-angle", type=_float_in(0.0, 89.0, False), default=None,
-                    help=f"refined: widest view angle from the normal, degrees (default {MAX_ANGLE:g})")
+                    help=f"refined: widest view angle from the normal, degrees (default {defaults.max_angle:g})")
     bk.add_argument("--axis", type=_axis_arg, default=None, metavar="X,Y,Z",
                     help="cone: the bin's axis, a tangent-space view direction, eye to fragment, z < 0 "
-                         "(default 0,0,-1)")
+                         f"(default {','.join(f'{x:g}' for x in defaults.axis)})")
     bk.add_argument("--bin-angle", type=_float_in(0.0, 45.0, True), default=None, metavar="DEG",
-                    help=f"cone: the bin's half-angle in degrees, in (0, 45] (default {BIN_ANGLE:g})")
+                    help=f"cone: the bin's half-angle in degrees, in (0, 45] (default {defaults.bin_angle:g})")
     bk.add_argument("--threads", type=positive_int, default=None)
     bk.set_defaults(run=_bake)
 

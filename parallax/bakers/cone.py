@@ -51,19 +51,14 @@ import time
 
 import numpy as np
 
+from raster.threads import resolve_threads
+
+from ._box_distance import cone_march_volume
 from .distance_map import STORAGES, DistanceMap, quantise
 from .euclidean import box_distances, map_grid
 
 __all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "lower_float32", "MAX_VALUE_DEPTHS"]
 
-
-def lower_float32(box: np.ndarray) -> np.ndarray:
-    """``box`` (float64) as float32 rounded toward zero: what the cone march reads (rounding must not
-    raise a bound).  Bins baked from one set of box distances share one conversion."""
-    box32 = np.ascontiguousarray(box, dtype=np.float32)
-    over = box32.astype(np.float64) > box
-    box32[over] = np.nextafter(box32[over], np.float32(-1))
-    return box32
 
 #: A bin map's values are capped at this many relief depths (the uint8 range): far beyond any
 #: useful step, and a cap only lowers a bound.
@@ -85,6 +80,15 @@ class Bin(tuple):
     @property
     def axis(self) -> np.ndarray:
         return lattice_axis(self[0], self[1], self[2])
+
+
+def lower_float32(box: np.ndarray) -> np.ndarray:
+    """``box`` (float64) as float32 rounded toward zero: what the cone march reads (rounding must not
+    raise a bound).  Bins baked from one set of box distances share one conversion."""
+    box32 = np.ascontiguousarray(box, dtype=np.float32)
+    over = box32.astype(np.float64) > box
+    box32[over] = np.nextafter(box32[over], np.float32(-1))
+    return box32
 
 
 def _ring_layout(half_angle: float):
@@ -159,10 +163,6 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     already :func:`lower_float32`) when the caller has them (several bins share one computation;
     ``bake_seconds`` then leaves its time out), else computed here.
     """
-    from raster.threads import resolve_threads
-
-    from ._box_distance import cone_march_volume
-
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
     if heightfield.depth <= 0:

@@ -22,6 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from raster.threads import resolve_threads
+
+from ._box_distance import quantise_sqrt_u8
+
 __all__ = ["DistanceMap", "quantise", "FORMAT_VERSION", "STORAGES"]
 
 #: Bumped whenever a bake's construction or the file layout changes: old cache entries go stale.
@@ -46,10 +50,6 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
     if storage == "uint8":
         if not value_range > 0:
             raise ValueError(f"uint8 storage needs a positive value range, got {value_range!r}")
-        from raster.threads import resolve_threads
-
-        from ._box_distance import quantise_sqrt_u8
-
         flat = np.ascontiguousarray(dist).reshape(-1)
         values = np.empty(flat.shape, dtype=np.uint8)
         scale = quantise_sqrt_u8(flat, float(value_range), values, resolve_threads(None))
@@ -61,7 +61,8 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
 class DistanceMap:
     """A baked distance map.
 
-    ``values`` (D, H, W) float32 or uint8; ``kind`` ``"euclidean"``, ``"refined"`` (the paper's) or ``"cone"`` (a direction bin); ``params`` the
+    ``values`` (D, H, W) float32 or uint8; ``kind`` ``"euclidean"``, ``"refined"`` (the paper's) or
+    ``"cone"`` (a direction bin); ``params`` the
     bake parameters (JSON-able dict, part of the cache key); ``scale`` texture units per stored unit;
     ``bake_seconds`` wall time of the bake; ``heightfield_digest`` the :meth:`HeightField.digest`
     it was baked from; ``extra`` derived numbers the tracer needs (JSON-able, e.g. the refined map's

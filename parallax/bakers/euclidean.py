@@ -61,6 +61,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from raster.threads import resolve_threads
+
+from ._box_distance import box_distance_volume
 from .distance_map import STORAGES, DistanceMap, quantise
 
 __all__ = [
@@ -215,10 +218,6 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True) -
 def box_distances(heightfield, grid: MapGrid, num_threads: int | None = None) -> np.ndarray:
     """``(D, H, W)`` float64: for every voxel box, the exact distance (texture units) to the prisms
     of the height map's patches, a lower bound of its distance to the solid (module docstring)."""
-    from raster.threads import resolve_threads
-
-    from ._box_distance import box_distance_volume
-
     Hh, Wh = heightfield.shape
     depth = float(heightfield.depth)
     # patches within the relief depth of the tile, at most one tile each side

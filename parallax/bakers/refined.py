@@ -1,7 +1,7 @@
 """The refined distance map ``R`` of Romanyuk, Dudnyk & Romanyuk (2017).
 
-Definition (``docs/conventions.md``, "Distance maps"): ``R(P) = min over d in Omega that reach P unblocked of t_d(P)``, with
-``t_d(P)`` the distance along ``d`` from ``P`` to the first hit and ``Omega`` the view directions
+Definition (``docs/conventions.md``, "Distance maps"):
+``R(P) = min over d in Omega that reach P unblocked of t_d(P)``, with ``t_d(P)`` the distance along ``d`` from ``P`` to the first hit and ``Omega`` the view directions
 within ``max_angle`` of ``-N``.  Grid, units and voxel centres are those of the Euclidean map
 (:mod:`parallax.bakers.euclidean`).
 

@@ -90,8 +90,12 @@ class DistanceMapMethod(ParallaxMethod):
         p = self.params
         size = resolve_map_size(heightfield, p.map_size)
         key = euclidean_params(size, p.storage, p.safe)
-        return cached_bake(heightfield, "euclidean", key,
-                           lambda: bake_euclidean(heightfield, size, p.storage, p.safe, num_threads))
+        return cached_bake(heightfield, "euclidean", key, lambda: self.bake_euclidean_map(heightfield, size, num_threads))
+
+    def bake_euclidean_map(self, heightfield: HeightField, size, num_threads=None):
+        """The bake behind :meth:`euclidean_map` (on a cache miss); a subclass may keep by-products."""
+        p = self.params
+        return bake_euclidean(heightfield, size, p.storage, p.safe, num_threads)
 
     def record_capacity(self, heightfield: HeightField) -> int:
         """Every sampled point, the crossing and the answer."""

@@ -67,7 +67,7 @@ import numpy as np
 
 from ..bakers.cache import cached_bake
 from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float32
-from ..bakers.euclidean import bake_euclidean, box_distances, euclidean_params, map_grid, resolve_map_size
+from ..bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
 from ..method import RayBuffers
@@ -122,22 +122,18 @@ class RefinedParallax(DistanceMapMethod):
         return cached_bake(heightfield, "refined", key, lambda: bake_refined(
             heightfield, size, p.storage, p.safe, p.directions, p.max_angle, num_threads))
 
-    def euclidean_map(self, heightfield: HeightField, num_threads=None):
-        """As ``donnelly``'s, but with ``omega = "auto"`` a bake keeps its box distances for the bins
-        baked right after it (one computation for both; :meth:`bin_maps` lets them go)."""
+    def bake_euclidean_map(self, heightfield: HeightField, size, num_threads=None):
+        """As ``donnelly``'s, but with ``omega = "auto"`` the bake keeps its box distances for the
+        bins baked right after it (one computation for both; :meth:`bin_maps` lets them go)."""
         p = self.params
-        size = resolve_map_size(heightfield, p.map_size)
-
-        def bake():
-            start = time.perf_counter()
-            box = box_distances(heightfield, map_grid(heightfield, size), num_threads) if p.safe else None
-            dm = bake_euclidean(heightfield, size, p.storage, p.safe, num_threads, box=box)
-            dm.bake_seconds = time.perf_counter() - start
-            if box is not None and p.omega == "auto":  # the bins come next
-                self._kept_box = (heightfield.digest(), size, lower_float32(box))
-            return dm
-
-        return cached_bake(heightfield, "euclidean", euclidean_params(size, p.storage, p.safe), bake)
+        if not (p.safe and p.omega == "auto"):
+            return super().bake_euclidean_map(heightfield, size, num_threads)
+        start = time.perf_counter()
+        box = box_distances(heightfield, map_grid(heightfield, size), num_threads)
+        dm = bake_euclidean(heightfield, size, p.storage, p.safe, num_threads, box=box)
+        dm.bake_seconds = time.perf_counter() - start  # the box distances included
+        self._kept_box = (heightfield.digest(), size, lower_float32(box))
+        return dm
 
     def bin_map(self, heightfield: HeightField, axis, half_angle: float, num_threads=None, box=None):
         """The map of the cone ``half_angle`` degrees around ``axis``; ``box``: a callable giving the

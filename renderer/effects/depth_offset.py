@@ -16,10 +16,10 @@ parameter   type  default  meaning
 
 Example: ``[effects]`` ``depth_offset = true``.
 
-Units: a method's hit distance ``t`` is in texture units (``method.md``: the relief volume moves
-``V.xy`` in uv per unit of ``t``).  A triangle maps ``k = sqrt(uv area / world area)`` texture units
-(times the material's ``uv_scale``) to one scene unit, so the hit lies ``t / k`` scene units beyond
-the polygon along the view ray, and its eye-space depth is ``e (1 + t / (k |P - eye|))``.  ``t``
+Units: a method's hit distance ``t`` is in texture units (``docs/conventions.md``, "Rays": the
+relief volume moves ``V.xy`` in uv per unit of ``t``).  A triangle maps
+``k = sqrt(uv area / world area)`` texture units (times the material's ``uv_scale``) to one scene
+unit, so the hit lies ``t / k`` scene units beyond the polygon along the view ray, and its eye-space depth is ``e (1 + t / (k |P - eye|))``.  ``t``
 is recovered from the hit height: ``t = (1 - w) depth / (-V.z)`` (exact for every method whose hit
 lies on its ray).
 """
