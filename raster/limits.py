@@ -1,0 +1,74 @@
+"""Resource limits: every size an input can ask for, checked before anything is allocated.
+
+The budget is that no input the validators accept makes a command use more than
+:data:`MEMORY_BUDGET_BYTES` (4 GiB) or run for more than a few minutes on a 2-core machine.  Each
+limit below is enforced where the value is read, and the error names the limit (its constant and its
+value), so a user who hits one knows it is a documented cap and not a bug.  The per-item costs that
+set each cap are stated next to it; ``docs/conventions.md`` ("Resource limits") lists them for users.
+
+Everything here is plain data: the module imports nothing, so every layer (``raster``, ``parallax``,
+``renderer``) may use it.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "MEMORY_BUDGET_BYTES", "MAX_FRAME_SAMPLES", "MAX_IMAGE_PIXELS", "MAX_SCENE_BYTES", "MAX_SCENE_NESTING",
+    "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
+    "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "limit_error",
+]
+
+#: The memory no accepted input may exceed (peak resident set of one command).
+MEMORY_BUDGET_BYTES = 4 << 30
+
+#: Samples of one frame: ``width * height * supersampling**2``.  A frame costs about 70 bytes per
+#: sample through the whole pipeline (fragment buffers, counters, visibility buffer, image), with
+#: effects up to about 2x that; 2^24 samples (4096 x 4096, or 2048 x 2048 at 2x2 supersampling)
+#: stays near 2.5 GiB in the worst case.
+MAX_FRAME_SAMPLES = 1 << 24
+
+#: Pixels an input image (texture, height map, normal map) may declare, checked from its header
+#: before it is decoded: 4096 x 4096.  A height map costs about 40 bytes per texel (float64 heights
+#: plus the exact method's max-mip pyramid), an albedo about 24 (float32 RGBA plus mip levels).
+MAX_IMAGE_PIXELS = 1 << 24
+
+#: Bytes of one scene file (a scene is a few kilobytes of TOML).
+MAX_SCENE_BYTES = 1 << 20
+
+#: Nesting depth of tables and arrays in a scene file (a scene needs 4).
+MAX_SCENE_NESTING = 32
+
+#: Quads per edge of a subdivided plane; 1024 gives 2 M triangles.
+MAX_SUBDIVISIONS = 1024
+
+#: Triangles of one mesh (about 200 bytes each through transform, clipping and setup).
+MAX_MESH_TRIANGLES = 1 << 22
+
+#: Layers (march samples) a layered method may take per ray; 1024 layers over a full frame of rays
+#: take seconds, not minutes.
+MAX_LAYERS = 1024
+
+#: Direction samples of the paper's hemisphere refined bake (its time grows linearly with them).
+MAX_DIRECTIONS = 1024
+
+#: Voxels of one baked distance map (2^25: 1024 x 1024 x 32).  A bake holds about 12 bytes per voxel
+#: of float32 working arrays, 400 MiB at the cap; a refined map keeps up to 32 uint8 bins beside it.
+MAX_BAKE_VOXELS = 1 << 25
+
+#: Size of a distance-map cache or ``.npz`` file on disk, and the uncompressed size of any one
+#: array inside it (read from the zip directory before decompressing, so a zip bomb is refused).
+MAX_MAP_FILE_BYTES = 2 << 30
+MAX_MAP_ARRAY_BYTES = 2 << 30
+
+#: Relief depth times uv scale (the height of the relief in texels per texture repeat is this times
+#: the texture's width).  Beyond it the ray offsets overflow the samplers' index range.
+MAX_DEPTH_UV_SCALE = 1e4
+
+#: Texture repeats across one object (``tiles``); beyond it a float32 texture coordinate has no
+#: sub-texel precision left.
+MAX_TILES = 1e4
+
+
+def limit_error(what: str, value, name: str, limit) -> str:
+    """The message for a value over a limit: ``"what is VALUE, over the limit NAME = LIMIT"``."""
+    return f"{what} is {value}, over the limit {name} = {limit} (raster/limits.py)"
