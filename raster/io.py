@@ -4,35 +4,123 @@ a failed or interrupted write never leaves a truncated file, never replaces a go
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_image", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap"]
+from . import limits
+
+__all__ = ["read_image", "open_regular_file", "read_regular_file", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap"]
 
 
 def read_image(path, what: str):
     """``(pixels, full_scale)`` of an 8- or 16-bit image file: the array as stored (uint8 or uint16,
-    (H, W) or (H, W, C)) and 255 or 65535.  ``what`` ("texture", "height") names the image in the
-    errors, each of which names the file.
+    (H, W) or (H, W, C) with C of 2, 3 or 4) and 255 or 65535.  ``what`` ("texture", "height") names
+    the image in the errors, each of which names the file.
+
+    The file must be a regular file holding one frame (an animated PNG or GIF, or a multi-page TIFF,
+    is refused rather than read as extra channels).  Its declared pixel count is read from the header
+    and checked against :data:`raster.limits.MAX_IMAGE_PIXELS` before anything is decoded, so a tiny
+    file that declares a huge image costs nothing.  Palette images (GIF) decode to RGB(A).
     """
     import imageio.v3 as iio
+    from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: {what} image not found")
     try:
-        img = np.asarray(iio.imread(path))
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: {what} image not found") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read {what} image ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise ValueError(f"{path}: {what} image is {_file_kind(mode)}, not a regular file")
+    try:
+        with warnings.catch_warnings():
+            # Pillow warns above 89 M pixels; the check below, against a lower limit, replaces it.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as header:  # reads the header only
+                width, height = header.size
+                frames = int(getattr(header, "n_frames", 1))
+                file_format = header.format
+    except Image.DecompressionBombError:  # Pillow refuses headers above 179 M pixels itself
+        raise ValueError(f"{path}: " + limits.limit_error(f"the {what} image's pixel count", "over 178956970",
+                                                          "MAX_IMAGE_PIXELS", limits.MAX_IMAGE_PIXELS)) from None
+    except UnidentifiedImageError:
+        empty = path.stat().st_size == 0
+        raise ValueError(f"{path}: {what} image: " + ("the file is empty" if empty else
+                         "not an image file (PNG, JPEG, TIFF, GIF, BMP or another format Pillow reads)")) from None
+    except Exception as exc:  # Pillow raises many types for a damaged header
+        raise ValueError(f"{path}: cannot read {what} image ({' '.join(str(exc).split())})") from None
+    if frames != 1:
+        raise ValueError(f"{path}: {what} image has {frames} frames (an animation or a multi-page file); "
+                         "use a single-frame image")
+    if width * height > limits.MAX_IMAGE_PIXELS:
+        raise ValueError(f"{path}: " + limits.limit_error(f"the {what} image's pixel count ({width}x{height})",
+                                                          width * height, "MAX_IMAGE_PIXELS", limits.MAX_IMAGE_PIXELS))
+    if width * height == 0:
+        raise ValueError(f"{path}: {what} image is empty ({width}x{height})")
+    try:
+        img = np.asarray(iio.imread(path, index=0))
     except Exception as exc:  # imageio raises many types; all mean "not a readable image"
-        raise ValueError(f"{path}: cannot read {what} image ({exc})") from None
-    if img.size == 0:
-        raise ValueError(f"{path}: {what} image is empty")
+        raise ValueError(f"{path}: cannot read {what} image ({file_format}: {' '.join(str(exc).split())})") from None
+    if img.ndim == 4 and img.shape[0] == 1:
+        img = img[0]
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (2, 3, 4)) or img.shape[:2] != (height, width):
+        raise ValueError(f"{path}: {what} image decodes to shape {img.shape}; expected {height}x{width} "
+                         "pixels of 1 to 4 channels")
     if img.dtype == np.uint8:
         return img, 255.0
     if img.dtype == np.uint16:
         return img, 65535.0
     raise ValueError(f"{path}: {what} image must be 8- or 16-bit, got dtype {img.dtype}")
+
+
+def open_regular_file(path, what: str, mode: str = "rb"):
+    """Open ``path`` for reading if it is a regular file; a directory, FIFO, device or socket is
+    refused with a ValueError naming the file and ``what`` it should be (opening with O_NONBLOCK,
+    so a FIFO without a writer cannot block the check)."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: {what} not found") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: {what} is a directory, not a regular file") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    try:
+        st_mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(st_mode):
+            raise ValueError(f"{path}: {what} is {_file_kind(st_mode)}, not a regular file")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "errors": "replace"}))
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_regular_file(path, what: str, max_bytes: int, limit_name: str) -> bytes:
+    """The bytes of the regular file ``path`` (see :func:`open_regular_file`), refusing a file larger
+    than ``max_bytes`` (the limit ``limit_name`` of :mod:`raster.limits`) without reading all of it."""
+    with open_regular_file(path, what) as f:
+        data = f.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise ValueError(f"{path}: " + limits.limit_error(f"the {what}'s size", f"over {max_bytes} bytes",
+                                                          limit_name, max_bytes))
+    return data
+
+
+def _file_kind(mode: int) -> str:
+    """What a non-regular file is, for messages ("a directory", "a FIFO", ...)."""
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
 
 
 def atomic_write_bytes(path, data: bytes) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 __all__ = [
     "MEMORY_BUDGET_BYTES", "MAX_FRAME_SAMPLES", "MAX_IMAGE_PIXELS", "MAX_SCENE_BYTES", "MAX_SCENE_NESTING",
-    "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
+    "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
     "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "limit_error",
 ]
 
@@ -43,6 +43,10 @@ MAX_SUBDIVISIONS = 1024
 
 #: Triangles of one mesh (about 200 bytes each through transform, clipping and setup).
 MAX_MESH_TRIANGLES = 1 << 22
+
+#: Bytes of one OBJ file (read whole, then parsed line by line: about 25x its size in Python objects
+#: at worst, so 64 MiB stays near 1.6 GiB).
+MAX_OBJ_BYTES = 64 << 20
 
 #: Layers (march samples) a layered method may take per ray; 1024 layers over a full frame of rays
 #: take seconds, not minutes.

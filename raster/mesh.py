@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _raster
+from . import _raster, limits
+from .io import open_regular_file
 
 __all__ = ["Mesh", "MeshError"]
 
@@ -119,7 +120,7 @@ class Mesh:
         size = _positive(size, "size", name)
         tu, tv = (tiles, tiles) if np.isscalar(tiles) else tuple(tiles)
         tu, tv = _positive(tu, "tiles", name), _positive(tv, "tiles", name)
-        n = _count(subdivisions, "subdivisions", name)
+        n = _count(subdivisions, "subdivisions", name, 1, limits.MAX_SUBDIVISIONS)
         s = np.linspace(0.0, 1.0, n + 1)
         U, Vv = np.meshgrid(s, s)  # rows: v
         pos = np.column_stack([(U.ravel() - 0.5) * size, (0.5 - Vv.ravel()) * size, np.zeros(U.size)])
@@ -162,7 +163,7 @@ class Mesh:
         """A uv sphere centred at the origin: ``u`` around +z (longitude), ``v`` from the north pole (+z)
         at 0 to the south pole at 1.  ``segments`` around, ``rings`` pole to pole."""
         radius = _positive(radius, "radius", name)
-        seg, rin = _count(segments, "segments", name, 3), _count(rings, "rings", name, 2)
+        seg, rin = _count(segments, "segments", name, 3, 2048), _count(rings, "rings", name, 2, 1024)
         u = np.linspace(0.0, 1.0, seg + 1)
         v = np.linspace(0.0, 1.0, rin + 1)
         U, Vv = np.meshgrid(u, v)
@@ -179,7 +180,7 @@ class Mesh:
         """An open cylinder around +z, centred at the origin: ``u`` around, ``v`` from top (0) to bottom (1)."""
         radius = _positive(radius, "radius", name)
         height = _positive(height, "height", name)
-        seg = _count(segments, "segments", name, 3)
+        seg = _count(segments, "segments", name, 3, 2048)
         u = np.linspace(0.0, 1.0, seg + 1)
         v = np.array([0.0, 1.0])
         U, Vv = np.meshgrid(u, v)
@@ -233,9 +234,9 @@ def _positive(value, what, name):
     return v
 
 
-def _count(value, what, name, minimum=1):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum or value > 4096:
-        raise MeshError(f"mesh {name!r}: {what} must be an integer in [{minimum}, 4096], got {value!r}")
+def _count(value, what, name, minimum=1, maximum=4096):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum or value > maximum:
+        raise MeshError(f"mesh {name!r}: {what} must be an integer in [{minimum}, {maximum}], got {value!r}")
     return int(value)
 
 
@@ -306,9 +307,17 @@ def load_obj(path, name=None) -> Mesh:
     path = Path(path)
     label = name or path.name
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        size = path.stat().st_size
     except OSError as exc:
         raise MeshError(f"{path}: cannot read OBJ file ({exc.strerror})") from None
+    if size > limits.MAX_OBJ_BYTES:
+        raise MeshError(f"{path}: " + limits.limit_error("the OBJ file's size", f"{size} bytes", "MAX_OBJ_BYTES",
+                                                         limits.MAX_OBJ_BYTES))
+    try:
+        with open_regular_file(path, "OBJ file", mode="r") as f:
+            text = f.read(limits.MAX_OBJ_BYTES + 1)
+    except (OSError, ValueError) as exc:
+        raise MeshError(str(exc)) from None
     verts, texs, norms = [], [], []
     corner_keys: dict = {}
     out_pos, out_uv, out_n, have_n, tris = [], [], [], [], []
@@ -356,6 +365,10 @@ def load_obj(path, name=None) -> Mesh:
                     corners.append(corner_keys[key])
                 for k in range(1, len(corners) - 1):
                     tris.append([corners[0], corners[k], corners[k + 1]])
+                if len(tris) > limits.MAX_MESH_TRIANGLES:
+                    raise MeshError(f"{path}:{lineno}: " + limits.limit_error(
+                        "the mesh's triangle count", f"over {limits.MAX_MESH_TRIANGLES}", "MAX_MESH_TRIANGLES",
+                        limits.MAX_MESH_TRIANGLES))
         except MeshError:
             raise
         except (ValueError, IndexError) as exc:

@@ -25,7 +25,12 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    """An argparse parser whose errors are one line on stderr and a :class:`UsageError`."""
+    """An argparse parser whose errors are one line on stderr and a :class:`UsageError`.  Options must
+    be spelt out: an abbreviation (``--meth``) would silently change meaning when an option is added."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         raise UsageError(f"{self.prog}: {message}")
@@ -352,6 +357,13 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"raster {args.command}: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, TypeError, KeyError, OSError, MemoryError) as exc:
+    except (ValueError, OSError) as exc:
+        # Input the validators refused (ValueError and its subclasses: bad values, files, images,
+        # maps) and the environment (OSError: permissions, a full disk).  Any other exception is a bug
+        # in the renderer, and keeps its traceback so that it can be reported.
         print(f"raster {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"raster {args.command}: error: out of memory (every documented input stays within "
+              "raster/limits.py's MEMORY_BUDGET_BYTES; please report the command)", file=sys.stderr)
         return 2

@@ -194,6 +194,9 @@ class Pipeline:
                 if lighting and spec.normal_map is not None:
                     key = "normal_map"
                     res.normal_map = Texture.from_image(spec.normal_map, addressing=spec.addressing, colorspace="linear")
+                    if res.normal_map.channels < 3:
+                        raise ValueError(f"{spec.normal_map}: a normal map needs RGB (x, y, z) channels, this image "
+                                         f"has {res.normal_map.channels} ({'grey' if res.normal_map.channels == 1 else 'grey+alpha'})")
                 elif lighting and res.heightfield is not None:
                     res.height_texture = Texture(res.heightfield.heights, addressing=spec.addressing)
                 if spec.has_parallax:
@@ -317,7 +320,9 @@ class Pipeline:
         lighting = fx.get("lighting")
         shadow = fx.get("self_shadow")
         groups = self._groups(mat)
-        colour = None if groups == [(0, None)] else np.empty((n, 3), dtype=np.float32)
+        # One group covering every fragment (selection None) shades in place; otherwise scatter per group.
+        every = len(groups) == 1 and groups[0][1] is None
+        colour = None if every else np.empty((n, 3), dtype=np.float32)
         for m, sel in groups:
             res = self.materials[m]
             # A basic slice when one material covers everything: views, not fancy-index copies.

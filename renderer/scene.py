@@ -13,10 +13,15 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from raster import limits
+from raster.io import read_regular_file
 
 __all__ = [
     "SceneError", "Scene", "Output", "CameraSpec", "Material", "MethodSpec", "SceneObject", "Light",
@@ -33,10 +38,31 @@ SHAPES = {
     "cylinder": {"radius": ("number", 0.5), "height": ("number", 1.0), "segments": ("count", 32)},
 }
 _COUNT_MIN = {"segments": 3, "rings": 2, "subdivisions": 1}
+#: Caps on the built-in shapes' counts: with them no shape exceeds MAX_MESH_TRIANGLES (a sphere of
+#: 2048 segments x 1024 rings has 2^22 triangles, a plane of 1024 subdivisions 2^21).
+_COUNT_MAX = {"segments": 2048, "rings": 1024, "subdivisions": limits.MAX_SUBDIVISIONS}
+#: Caps on colours and intensities, so that no product of them overflows float32 (3.4e38) on the way
+#: to a pixel: colour <= 1e3, intensity <= 1e6, and a point light's 1/d^2 at d >= 1e-6 (the near plane's
+#: order) stays below 1e12, which leaves nine orders of magnitude to spare.
+MAX_COLOUR = 1e3
+#: Caps on positions, offsets and scales in world units (|x| <= 1e6), and on the near plane
+#: (>= 1e-6), so that camera and transform products stay finite and depth keeps some precision.
+MAX_COORDINATE = 1e6
+MIN_NEAR = 1e-6
+MAX_INTENSITY = 1e6
+MAX_SHININESS = 1e4
 
 
 class SceneError(ValueError):
     """A bad scene: the message is one line, ``FILE: key.path: problem``."""
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "a special file"
 
 
 def _did_you_mean(word, choices) -> str:
@@ -57,6 +83,8 @@ def _describe(value) -> str:
 
 
 _REQUIRED = object()
+#: The largest integer a float holds (about 1.8e308); a larger TOML integer would overflow float().
+_FLOAT_MAX_INT = int(1.7976931348623157e308)
 
 
 class Table:
@@ -83,6 +111,8 @@ class Table:
         valid = sorted(self.read | set(extra_valid))
         for key in self.data:
             if key not in self.read:
+                if not valid:
+                    raise self.error(key, f"unknown key; {self.where()} takes no keys")
                 raise self.error(key, f"unknown key{_did_you_mean(key, valid)}; valid keys here: {', '.join(valid)}")
 
     # -- getters --------------------------------------------------------------------------------
@@ -107,6 +137,9 @@ class Table:
         label = label or key
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(label, f"must be a number, got {_describe(value)}")
+        if isinstance(value, int) and not -_FLOAT_MAX_INT <= value <= _FLOAT_MAX_INT:
+            raise self.error(label, f"must be a finite number, got an integer of {len(str(abs(value)))} digits "
+                                    "(beyond the float range)")
         value = float(value)
         if not math.isfinite(value):
             raise self.error(label, f"must be a finite number, got {value!r}")
@@ -148,26 +181,27 @@ class Table:
             raise self.error(key, f"is {value!r}{_did_you_mean(value, choices)}; choose one of {', '.join(choices)}")
         return value
 
-    def vector(self, key, default=_REQUIRED, *, n=3, min=None, gt=None, nonzero=False) -> tuple:
+    def vector(self, key, default=_REQUIRED, *, n=3, min=None, gt=None, max=None, nonzero=False) -> tuple:
         value, given = self._raw(key, default)
         if not given:
             return value
         if not isinstance(value, list) or len(value) != n:
             raise self.error(key, f"must be an array of {n} numbers, got {_describe(value)}")
-        out = tuple(self._check_number(key, v, min=min, gt=gt, label=f"{key}[{i}]") for i, v in enumerate(value))
+        out = tuple(self._check_number(key, v, min=min, gt=gt, max=max, label=f"{key}[{i}]")
+                    for i, v in enumerate(value))
         if nonzero and not any(out):
             raise self.error(key, "must not be the zero vector")
         return out
 
-    def number_or_vector(self, key, default=_REQUIRED, *, n=2, gt=None, min=None) -> tuple:
+    def number_or_vector(self, key, default=_REQUIRED, *, n=2, gt=None, min=None, max=None) -> tuple:
         """A number (used for every component) or an array of ``n`` numbers."""
         value, given = self._raw(key, default)
         if not given:
             return value
         if isinstance(value, list):
             self.read.discard(key)
-            return self.vector(key, n=n, gt=gt, min=min)
-        return (self._check_number(key, value, gt=gt, min=min),) * n
+            return self.vector(key, n=n, gt=gt, min=min, max=max)
+        return (self._check_number(key, value, gt=gt, min=min, max=max),) * n
 
     def path(self, key, default=_REQUIRED, *, what="file") -> Path | None:
         value, given = self._raw(key, default)
@@ -177,8 +211,14 @@ class Table:
             raise self.error(key, f"must be a file path (a string), got {_describe(value)}")
         p = Path(value)
         p = p if p.is_absolute() else (self.base / p)
-        if not p.is_file():
-            raise self.error(key, f"{what} not found: {p}")
+        try:
+            mode = p.stat().st_mode
+        except (FileNotFoundError, NotADirectoryError):
+            raise self.error(key, f"{what} not found: {p}") from None
+        except OSError as exc:
+            raise self.error(key, f"cannot read {what} {p} ({exc.strerror})") from None
+        if not stat.S_ISREG(mode):
+            raise self.error(key, f"{what} {p} is {_file_kind(mode)}, not a regular file")
         return p
 
     def table(self, key, required=False) -> "Table | None":
@@ -304,28 +344,25 @@ def load_scene(path, overrides=(), method: str | None = None) -> Scene:
     path = Path(path)
     file = str(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        data = read_regular_file(path, "scene file", limits.MAX_SCENE_BYTES, "MAX_SCENE_BYTES")
     except FileNotFoundError:
         raise SceneError(f"{file}: (file): scene file not found") from None
-    except IsADirectoryError:
-        raise SceneError(f"{file}: (file): is a directory, not a scene file") from None
+    except ValueError as exc:  # not a regular file, unreadable, or too large: the message names the file
+        raise SceneError(f"{file}: (file): {str(exc).removeprefix(file + ': ')}") from None
+    try:
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SceneError(f"{file}: (file): not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise SceneError(f"{file}: (file): cannot read ({exc.strerror})") from None
     return parse_scene(text, file=file, base=path.resolve().parent, overrides=overrides, method=method)
 
 
 def parse_scene(text: str, file: str = "<scene>", base=None, overrides=(), method: str | None = None) -> Scene:
     """Validate scene ``text``; ``file`` names it in errors, ``base`` resolves relative paths."""
     base = Path(base) if base is not None else Path.cwd()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        m = re.search(r"at line (\d+)", msg)
-        line = f"line {m.group(1)}" if m else "(syntax)"
-        raise SceneError(f"{file}: {line}: TOML syntax error: {msg}") from None
+    if text.startswith("\ufeff"):
+        text = text[1:]  # a UTF-8 byte-order mark (some Windows editors write one) is not TOML; drop it
+    data = _parse_toml(text, file)
+    _drop_params_of_replaced_methods(data, overrides)
     for key, value_text in overrides:
         apply_override(data, key, value_text, file)
     if method is not None:
@@ -336,11 +373,64 @@ def parse_scene(text: str, file: str = "<scene>", base=None, overrides=(), metho
     return _read_scene(Table(data, "", file, base), Path(file))
 
 
+def _parse_toml(text: str, file: str) -> dict:
+    """``tomllib.loads`` with every failure as a one-line :class:`SceneError`, and a nesting cap."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        m = re.search(r"at line (\d+)", msg)
+        line = f"line {m.group(1)}" if m else "(syntax)"
+        raise SceneError(f"{file}: {line}: TOML syntax error: {msg}") from None
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        raise SceneError(f"{file}: (syntax): " + limits.limit_error(
+            "the nesting of arrays and tables", "in the hundreds", "MAX_SCENE_NESTING", limits.MAX_SCENE_NESTING)) from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits (Python's int-to-string cap)
+        raise SceneError(f"{file}: (syntax): TOML value error: {' '.join(str(exc).split())}") from None
+    depth = _nesting(data)
+    if depth > limits.MAX_SCENE_NESTING:
+        raise SceneError(f"{file}: (syntax): " + limits.limit_error(
+            "the nesting of arrays and tables", depth, "MAX_SCENE_NESTING", limits.MAX_SCENE_NESTING))
+    return data
+
+
+def _nesting(data) -> int:
+    """How deeply tables and arrays nest in parsed TOML (a flat table is 1); iterative, no recursion."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        node, depth = stack.pop()
+        deepest = max(deepest, depth)
+        children = node.values() if isinstance(node, dict) else node
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    return deepest
+
+
+def _drop_params_of_replaced_methods(data: dict, overrides) -> None:
+    """``--set materials.M.method=OTHER`` replaces the method, so the file's ``params`` of the old
+    method are dropped (as ``--method`` does); ``--set materials.M.params.KEY=...`` then adds new ones."""
+    materials = data.get("materials")
+    if not isinstance(materials, dict):
+        return
+    for key, value_text in overrides:
+        try:
+            parts = _split_key(key)
+            value = parse_value(value_text)
+        except ValueError:
+            continue  # apply_override reports it
+        if len(parts) == 3 and parts[0] == "materials" and parts[2] == "method":
+            mat = materials.get(parts[1])
+            if isinstance(mat, dict) and mat.get("method", "layered") != value:
+                mat.pop("params", None)
+
+
 def parse_value(text: str):
     """A ``--set`` value: a TOML literal (``0.05``, ``true``, ``[1, 2, 3]``, ``"exact"``); a bare word
     that is not a TOML literal (``exact``) is taken as a string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
+    except RecursionError:
+        raise ValueError(f"the value nests arrays or tables too deeply (limit MAX_SCENE_NESTING = "
+                         f"{limits.MAX_SCENE_NESTING})") from None
     except tomllib.TOMLDecodeError:
         if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-./]*", text):
             return text
@@ -376,6 +466,10 @@ def apply_override(data: dict, key: str, value_text: str, file: str = "<scene>")
                 raise SceneError(f"{file}: {key}: --set: {here} is not an existing array element")
         elif not isinstance(node, dict):
             raise SceneError(f"{file}: {key}: --set: {'.'.join(str(p) for p in parts[:i]) or 'top level'} is not a table")
+        if i == 1 and parts[0] == "materials" and isinstance(node, dict) and part not in node:
+            raise SceneError(f"{file}: {key}: --set: no material {part!r}{_did_you_mean(part, node)} in the scene "
+                             f"(materials: {', '.join(map(str, node)) or 'none'}); --set changes materials, the "
+                             "scene file defines them")
         if last:
             node[part] = value
         else:
@@ -416,21 +510,24 @@ def _read_output(t: Table | None, top: Table) -> Output:
     width = t.integer("width", 640, min=1, max=16384)
     height = t.integer("height", 360, min=1, max=16384)
     ss = t.integer("supersampling", 1, min=1, max=8)
-    background = t.vector("background", (0.0, 0.0, 0.0), min=0.0)
+    background = t.vector("background", (0.0, 0.0, 0.0), min=0.0, max=MAX_COLOUR)
     cull = t.boolean("cull_backfaces", True)
-    if width * height * ss * ss > (1 << 27):
-        raise t.error("supersampling", f"{width}x{height} at {ss}x{ss} samples is too large (over 2^27 pixels)")
+    samples = width * height * ss * ss
+    if samples > limits.MAX_FRAME_SAMPLES:
+        raise t.error("supersampling" if ss > 1 else "width", limits.limit_error(
+            f"{width}x{height} at {ss}x{ss} samples per pixel: the frame's sample count", samples,
+            "MAX_FRAME_SAMPLES", limits.MAX_FRAME_SAMPLES))
     t.finish()
     return Output(width, height, ss, background, cull)
 
 
 def _read_camera(t: Table) -> CameraSpec:
-    eye = t.vector("eye")
-    target = t.vector("target", (0.0, 0.0, 0.0))
-    up = t.vector("up", (0.0, 0.0, 1.0), nonzero=True)
+    eye = t.vector("eye", min=-MAX_COORDINATE, max=MAX_COORDINATE)
+    target = t.vector("target", (0.0, 0.0, 0.0), min=-MAX_COORDINATE, max=MAX_COORDINATE)
+    up = t.vector("up", (0.0, 0.0, 1.0), min=-MAX_COORDINATE, max=MAX_COORDINATE, nonzero=True)
     fov = t.number("fov_y", 45.0, gt=0.0, lt=180.0)
-    near = t.number("near", 0.01, gt=0.0)
-    far = t.number("far", 100.0, gt=0.0)
+    near = t.number("near", 0.01, min=MIN_NEAR, max=MAX_COORDINATE)
+    far = t.number("far", 100.0, gt=0.0, max=MAX_COORDINATE)
     t.finish()
     if near >= far:
         raise t.error("near", f"must be smaller than far ({near:g} >= {far:g})")
@@ -450,17 +547,20 @@ def _read_material(mats: Table, name: str) -> Material:
     t = Table(value, mats.where(name), mats.file, mats.base)
     albedo, colour = None, (0.8, 0.8, 0.8)
     if isinstance(t.data.get("albedo"), list):
-        colour = t.vector("albedo", min=0.0)
+        colour = t.vector("albedo", min=0.0, max=MAX_COLOUR)
     else:
         albedo = t.path("albedo", None, what="albedo image")
     height = t.path("height", None, what="height image")
     depth = t.number("depth", 0.05, min=0.0)
     addressing = t.string("addressing", "repeat", choices=("repeat", "clamp"))
-    uv_scale = t.number_or_vector("uv_scale", (1.0, 1.0), n=2, gt=0.0)
+    uv_scale = t.number_or_vector("uv_scale", (1.0, 1.0), n=2, gt=0.0, max=limits.MAX_TILES)
+    if depth * max(uv_scale) > limits.MAX_DEPTH_UV_SCALE:
+        raise t.error("depth", limits.limit_error(f"depth * uv_scale ({depth:g} x {max(uv_scale):g})", f"{depth * max(uv_scale):g}",
+                                                  "MAX_DEPTH_UV_SCALE", f"{limits.MAX_DEPTH_UV_SCALE:g}"))
     invert = t.boolean("invert", False)
     normal_map = t.path("normal_map", None, what="normal map image")
-    specular = t.number("specular", 0.0, min=0.0)
-    shininess = t.number("shininess", 32.0, gt=0.0)
+    specular = t.number("specular", 0.0, min=0.0, max=MAX_COLOUR)
+    shininess = t.number("shininess", 32.0, gt=0.0, max=MAX_SHININESS)
     method = None
     method_name = t.string("method", "layered")
     params_t = t.table("params")
@@ -500,19 +600,19 @@ def _read_object(t: Table, index: int, materials: dict) -> SceneObject:
     if shape is not None:
         for key, (kind, default) in SHAPES[shape].items():
             if kind == "number":
-                params[key] = t.number(key, default, gt=0.0)
-            elif kind == "number2":
-                params[key] = t.number_or_vector(key, default, n=2, gt=0.0)
+                params[key] = t.number(key, default, gt=0.0, max=MAX_COORDINATE)
+            elif kind == "number2":  # tiles: texture repeats across the plane
+                params[key] = t.number_or_vector(key, default, n=2, gt=0.0, max=limits.MAX_TILES)
             else:
-                params[key] = t.integer(key, default, min=_COUNT_MIN[key], max=4096)
+                params[key] = t.integer(key, default, min=_COUNT_MIN[key], max=_COUNT_MAX[key])
     name = t.string("name", f"{shape or Path(obj).stem}{index}")
     material = t.string("material")
     if material not in materials:
         known = ", ".join(materials) or "none defined"
         raise t.error("material", f"unknown material {material!r}{_did_you_mean(material, materials)}; materials: {known}")
-    translate = t.vector("translate", (0.0, 0.0, 0.0))
-    rotate = t.vector("rotate", (0.0, 0.0, 0.0))
-    scale = t.number_or_vector("scale", (1.0, 1.0, 1.0), n=3, gt=0.0)
+    translate = t.vector("translate", (0.0, 0.0, 0.0), min=-MAX_COORDINATE, max=MAX_COORDINATE)
+    rotate = t.vector("rotate", (0.0, 0.0, 0.0), min=-360.0, max=360.0)
+    scale = t.number_or_vector("scale", (1.0, 1.0, 1.0), n=3, gt=0.0, max=MAX_COORDINATE)
     t.finish()
     return SceneObject(name, shape, params, obj, material, translate, rotate, scale)
 
@@ -521,11 +621,11 @@ def _read_light(t: Table) -> Light:
     kind = t.string("type", choices=("directional", "point"))
     direction = position = None
     if kind == "directional":
-        direction = t.vector("direction", nonzero=True)
+        direction = t.vector("direction", min=-MAX_COORDINATE, max=MAX_COORDINATE, nonzero=True)
     else:
-        position = t.vector("position")
-    colour = t.vector("colour", (1.0, 1.0, 1.0), min=0.0)
-    intensity = t.number("intensity", 1.0, min=0.0)
+        position = t.vector("position", min=-MAX_COORDINATE, max=MAX_COORDINATE)
+    colour = t.vector("colour", (1.0, 1.0, 1.0), min=0.0, max=MAX_COLOUR)
+    intensity = t.number("intensity", 1.0, min=0.0, max=MAX_INTENSITY)
     t.finish()
     return Light(kind, direction, position, colour, intensity)
 

@@ -52,7 +52,9 @@ class Params:
 
 
 def read_params(table) -> Params:
-    return Params(ambient=table.number("ambient", 0.1, min=0.0))
+    from ..scene import MAX_COLOUR
+
+    return Params(ambient=table.number("ambient", 0.1, min=0.0, max=MAX_COLOUR))
 
 
 def normals_from_height(height_texture, depth: float, uv, pixel=None, counters=None, num_threads=None) -> np.ndarray:

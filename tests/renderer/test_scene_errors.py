@@ -77,7 +77,7 @@ def test04_unreadable_image(tmp_path, capsys):
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"not a png at all")
     line = _run(tmp_path, capsys, GOOD.replace(str(TEX / "Bricks076C_height.png"), str(bad)))
-    assert ": materials.m.height: " in line and "cannot read" in line
+    assert ": materials.m.height: " in line and "broken.png: height image: not an image file" in line
 
 
 def test05_paths_resolve_relative_to_the_scene_file(tmp_path):
