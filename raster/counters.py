@@ -149,20 +149,30 @@ class Counters:
             },
         }
 
+    def json_text(self) -> str:
+        """:meth:`report` as indented JSON (what :meth:`to_json` writes)."""
+        return json.dumps(self.report(), indent=2) + "\n"
+
     def to_json(self, path) -> None:
-        """Write :meth:`report` as JSON, atomically."""
-        from .io import atomic_write_text
+        """Write :meth:`report` as JSON, atomically (:mod:`raster.outputs`; the name must end in ``.json``)."""
+        from .outputs import write_file
 
-        atomic_write_text(path, json.dumps(self.report(), indent=2) + "\n")
+        write_file(path, self.json_text(), "json", "counters JSON")
 
-    def heatmap(self, name: str, path, cmap: str = "magma") -> None:
-        """Write a heat map of one counter (colour bar, counter name in the title) as PNG, atomically."""
-        from .io import save_heatmap
+    def heatmap_png(self, name: str, cmap: str = "magma") -> bytes:
+        """A heat map of one counter (colour bar, counter name in the title), as PNG bytes."""
+        from .io import heatmap_png
 
         data = self[name].astype(float)
         if self.covered is not None:
             data = np.where(self.covered, data, np.nan)
-        save_heatmap(path, data, title=f"{name} — {_DECLARED[name].description}", cmap=cmap)
+        return heatmap_png(data, title=f"{name} — {_DECLARED[name].description}", cmap=cmap)
+
+    def heatmap(self, name: str, path, cmap: str = "magma") -> None:
+        """Write :meth:`heatmap_png` to ``path``, atomically (the name must end in ``.png``)."""
+        from .outputs import write_file
+
+        write_file(path, self.heatmap_png(name, cmap), "png", "heat map")
 
     def __repr__(self) -> str:
         return f"Counters({self.width}x{self.height}, {self.names()})"

@@ -1,11 +1,13 @@
-"""Image input (one reader with one set of errors for textures and height maps), and atomic output:
-a failed or interrupted write never leaves a truncated file, never replaces a good one."""
+"""Image input (one reader with one set of errors for textures and height maps), and output through
+the package's one writer, :mod:`raster.outputs`: a failed or interrupted write never leaves a
+truncated file, never replaces a good one, and never replaces anything but a regular file (the rules
+are in :mod:`raster.outputs`; these helpers write one file each, a command's several outputs go
+through one :class:`~raster.outputs.OutputSet`)."""
 
 from __future__ import annotations
 
 import os
 import stat
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -13,7 +15,8 @@ import numpy as np
 
 from . import limits
 
-__all__ = ["read_image", "open_regular_file", "read_regular_file", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap"]
+__all__ = ["read_image", "open_regular_file", "read_regular_file", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap",
+           "png_bytes", "heatmap_png"]
 
 
 def read_image(path, what: str):
@@ -123,47 +126,39 @@ def _file_kind(mode: int) -> str:
     return "not a regular file"
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise FileNotFoundError(f"{path}: directory {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        # mkstemp makes the file private (0600); give it the mode an ordinary open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+def atomic_write_bytes(path, data: bytes, what: str = "output") -> None:
+    """Write ``data`` to ``path`` under :mod:`raster.outputs`' rules (any extension; a temporary file
+    beside the target, fsync-ed, renamed over it).  Raises :class:`raster.outputs.OutputError` (an
+    ``OSError``) naming ``path``."""
+    from .outputs import write_file
+
+    write_file(path, data, None, what)
 
 
-def atomic_write_text(path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path, text: str, what: str = "output") -> None:
+    atomic_write_bytes(path, text.encode("utf-8"), what)
 
 
-def write_png(path, image: np.ndarray) -> None:
-    """Write an ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` uint8/uint16 image as PNG, atomically."""
+def png_bytes(image: np.ndarray) -> bytes:
+    """An ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` uint8/uint16 image encoded as PNG."""
     import imageio.v3 as iio
 
     image = np.asarray(image)
     if image.dtype not in (np.uint8, np.uint16):
         raise TypeError(f"write_png: image dtype must be uint8 or uint16, got {image.dtype}")
-    atomic_write_bytes(path, iio.imwrite("<bytes>", image, extension=".png"))
+    return iio.imwrite("<bytes>", image, extension=".png")
 
 
-def save_heatmap(path, data: np.ndarray, title: str, cmap: str = "magma") -> None:
-    """Draw ``data`` (NaN = no fragment) with a colour bar and ``title``; write a PNG atomically."""
+def write_png(path, image: np.ndarray, what: str = "image") -> None:
+    """Write an ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` uint8/uint16 image as PNG, atomically; the
+    name must end in ``.png`` (:data:`raster.outputs.KINDS`)."""
+    from .outputs import write_file
+
+    write_file(path, png_bytes(image), "png", what)
+
+
+def heatmap_png(data: np.ndarray, title: str, cmap: str = "magma") -> bytes:
+    """``data`` (NaN = no fragment) drawn with a colour bar and ``title``, as PNG bytes."""
     import io
 
     import matplotlib
@@ -180,4 +175,12 @@ def save_heatmap(path, data: np.ndarray, title: str, cmap: str = "magma") -> Non
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def save_heatmap(path, data: np.ndarray, title: str, cmap: str = "magma") -> None:
+    """Draw ``data`` (NaN = no fragment) with a colour bar and ``title``; write a PNG atomically (the
+    name must end in ``.png``)."""
+    from .outputs import write_file
+
+    write_file(path, heatmap_png(data, title, cmap), "png", "heat map")
