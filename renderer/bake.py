@@ -1,7 +1,8 @@
 """``raster bake`` and ``raster inspect``: distance maps from the command line.
 
 ``raster bake HEIGHTMAP --method M -o MAP`` bakes one distance map with the bakers of
-:mod:`parallax.bakers` and writes it atomically:
+:mod:`parallax.bakers` and writes it atomically (:mod:`raster.outputs`; the name must end in
+``.npz``):
 
 * ``--method donnelly``: the Euclidean map (:func:`parallax.bakers.euclidean.bake_euclidean`), the
   map ``donnelly`` traces and every ``refined`` ray's fallback;
@@ -103,6 +104,7 @@ def _bake(args) -> int:
     import time
 
     import parallax
+    from raster.outputs import OutputSet
 
     from .cli import UsageError, _check_output
 
@@ -112,30 +114,31 @@ def _bake(args) -> int:
             raise UsageError(f"--{name.replace('_', '-')} applies to --method {method} only")
     if args.textbook and args.method == "cone":
         raise UsageError("--textbook applies to --method donnelly and refined only (a bin map is always safe)")
-    _check_output(args.output, "distance map")
-    if not (args.depth > 0 and math.isfinite(args.depth)):
-        raise UsageError(f"--depth must be a positive finite number, got {args.depth!r}")
-    hf = parallax.HeightField.from_image(args.heightmap, args.depth, args.addressing, invert=args.invert)
-    safe = not args.textbook
-    d = _refined_defaults()
-    t0 = time.perf_counter()
-    if args.method == "donnelly":
-        from parallax.bakers.euclidean import bake_euclidean
+    with OutputSet() as outputs:  # checked now, before the bake; written whole at the end
+        map_out = _check_output(outputs, args.output, "npz", "distance map")
+        if not (args.depth > 0 and math.isfinite(args.depth)):
+            raise UsageError(f"--depth must be a positive finite number, got {args.depth!r}")
+        hf = parallax.HeightField.from_image(args.heightmap, args.depth, args.addressing, invert=args.invert)
+        safe = not args.textbook
+        d = _refined_defaults()
+        t0 = time.perf_counter()
+        if args.method == "donnelly":
+            from parallax.bakers.euclidean import bake_euclidean
 
-        dm = bake_euclidean(hf, args.size, args.storage, safe, args.threads)
-    elif args.method == "refined":
-        from parallax.bakers.refined import bake_refined
+            dm = bake_euclidean(hf, args.size, args.storage, safe, args.threads)
+        elif args.method == "refined":
+            from parallax.bakers.refined import bake_refined
 
-        dm = bake_refined(hf, args.size, args.storage, safe,
-                          d.directions if args.directions is None else args.directions,
-                          d.max_angle if args.max_angle is None else args.max_angle, args.threads, progress=None)
-    else:
-        from parallax.bakers.cone import bake_cone
+            dm = bake_refined(hf, args.size, args.storage, safe,
+                              d.directions if args.directions is None else args.directions,
+                              d.max_angle if args.max_angle is None else args.max_angle, args.threads, progress=None)
+        else:
+            from parallax.bakers.cone import bake_cone
 
-        dm = bake_cone(hf, d.axis if args.axis is None else args.axis,
-                       d.bin_angle if args.bin_angle is None else args.bin_angle, args.size, args.storage,
-                       args.threads)
-    dm.save(args.output)
+            dm = bake_cone(hf, d.axis if args.axis is None else args.axis,
+                           d.bin_angle if args.bin_angle is None else args.bin_angle, args.size, args.storage,
+                           args.threads)
+        map_out.write(dm.to_bytes())
     D, H, W = dm.shape
     print(f"wrote {args.output}: {dm.kind} map, {W} x {H} x {D} voxels, {dm.values.dtype}, "
           f"{dm.nbytes / 2**20:.2f} MiB, baked in {dm.bake_seconds:.2f} s ({time.perf_counter() - t0:.2f} s in all)")

@@ -4,8 +4,23 @@ Commands: ``render`` a scene file, ``compare`` the methods on one, ``tradeoff`` 
 method's quality knob against ``exact``: :mod:`renderer.tradeoff`), list the bundled ``scenes``,
 ``bake`` and ``inspect`` distance maps, and the built-in ``example``.  Bad input (a bad scene, a
 bad option, a missing file) gives one line on stderr and exit code 2, never a traceback; success
-is exit code 0.  Every output is written atomically (a temporary file renamed over the target),
-so a failed or interrupted command never leaves a truncated file or replaces a good one.
+is exit code 0.
+
+Output files (``-o``, ``--counters``, ``--heatmap``, the trade-off folder's files, ``bake``'s map)
+all go through one writer, :mod:`raster.outputs`, with these rules.  Every output path is checked
+before any rendering or baking starts, so a bad ``--counters`` path fails in a second.  Only
+regular files are written: a directory, device, FIFO or socket at the path is refused and left
+alone, as are a file with several hard links (a rename would break them) and a read-only file.  A
+symbolic link to a regular file is written through (the file it points to is replaced, the link
+stays); a dangling link is refused.  A replaced file keeps its permission bits and, where allowed,
+its owner.  The extension must match what is written: images and heat maps ``.png`` (lossless; no
+JPEG), counters ``.json``, ``bake`` ``.npz``; ``tradeoff`` writes ``tradeoff.csv``, ``.png`` and
+``.md`` into its folder (made if missing).  Two outputs naming one file (``s.png``, ``./s.png``, a
+link to it) are refused.  A command writes all its outputs to hidden temporary files
+(``.NAME.raster-HOST-PID-RANDOM.tmp``) and renames them over their targets only when all are
+complete, so a failed, interrupted (Ctrl-C, SIGTERM, SIGHUP) or refused command changes none of
+them and leaves no temporary file.  SIGKILL cannot be caught: its temporaries stay until the next
+write of the same file, which removes them.  Errors name your path, never a temporary's.
 """
 
 from __future__ import annotations
@@ -65,66 +80,74 @@ def _heatmap_arg(text: str):
     return counter, Path(path)
 
 
-def _check_output(path: Path, what: str) -> None:
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise UsageError(f"{path}: {what}: directory {directory} does not exist")
-    if path.is_dir():
-        raise UsageError(f"{path}: {what}: is a directory")
+def _check_output(outputs, path: Path, kind: str, what: str, create_parents: bool = False):
+    """Reserve ``path`` as an output of ``kind`` in ``outputs`` (an open
+    :class:`raster.outputs.OutputSet`), checked now, before any work; a refused path is a
+    :class:`UsageError` (one line naming it).  Returns the :class:`raster.outputs.Output`."""
+    from raster.outputs import OutputError
+
+    try:
+        return outputs.add(path, kind, what, create_parents=create_parents)
+    except OutputError as exc:
+        raise UsageError(str(exc)) from None
 
 
 # -- commands -------------------------------------------------------------------------------------
 def _example(args) -> int:
     import numpy as np
 
-    from raster import Camera, DirectionalLight, Mesh, Texture, rasterize, shade, to_srgb8, write_png
+    from raster import Camera, DirectionalLight, Mesh, Texture, rasterize, shade, to_srgb8
+    from raster.io import png_bytes
+    from raster.outputs import OutputSet
 
     albedo_path = bundled_scenes_dir() / "textures" / "bricks_ambientcg" / "Bricks076C_diffuse.png"
     width, height = args.width, args.height
-    _check_output(args.output, "output image")
-    cam = Camera(eye=(0.0, -0.9, 0.52), target=(0.0, 0.0, 0.0), up=(0, 0, 1), fov_y=30.0, aspect=width / height)
-    t0 = time.perf_counter()
-    tex = Texture.from_image(albedo_path)
-    fr = rasterize(Mesh.plane(size=1.0), cam, width, height, attributes=("uv", "normal"), num_threads=args.threads)
-    colour = shade(fr, tex, light=DirectionalLight(direction=(0.3, 0.5, -1.0)), ambient=0.15, num_threads=args.threads)
-    image = to_srgb8(fr, colour, background=(0.02, 0.02, 0.03), num_threads=args.threads)
-    write_png(args.output, image)
+    with OutputSet() as outputs:
+        image_out = _check_output(outputs, args.output, "png", "output image")
+        cam = Camera(eye=(0.0, -0.9, 0.52), target=(0.0, 0.0, 0.0), up=(0, 0, 1), fov_y=30.0, aspect=width / height)
+        t0 = time.perf_counter()
+        tex = Texture.from_image(albedo_path)
+        fr = rasterize(Mesh.plane(size=1.0), cam, width, height, attributes=("uv", "normal"), num_threads=args.threads)
+        colour = shade(fr, tex, light=DirectionalLight(direction=(0.3, 0.5, -1.0)), ambient=0.15,
+                       num_threads=args.threads)
+        image_out.write(png_bytes(to_srgb8(fr, colour, background=(0.02, 0.02, 0.03), num_threads=args.threads)))
     print(f"wrote {args.output} ({width}x{height}, {fr.count} fragments, {1e3 * (time.perf_counter() - t0):.0f} ms)")
     return 0 if np.isfinite(colour).all() else 1
 
 
 def _render(args) -> int:
-    from raster import write_png
+    from raster.io import png_bytes
+    from raster.outputs import OutputSet
 
     from .pipeline import Pipeline
     from .scene import load_scene
 
-    _check_output(args.output, "output image")
-    if args.counters is not None:
-        _check_output(args.counters, "counters JSON")
-    for _, png in args.heatmap:
-        _check_output(png, "heat map")
-    scene = load_scene(args.scene, overrides=args.set, method=args.method)
-    pipeline = Pipeline(scene, num_threads=args.threads)
-    runs = []
-    from tqdm import tqdm
+    with OutputSet() as outputs:  # every output checked now; all written, or none, at the end
+        image_out = _check_output(outputs, args.output, "png", "output image")
+        counters_out = None if args.counters is None else _check_output(outputs, args.counters, "json",
+                                                                         "counters JSON")
+        heat_outs = [(counter, _check_output(outputs, png, "png", "heat map")) for counter, png in args.heatmap]
+        scene = load_scene(args.scene, overrides=args.set, method=args.method)
+        pipeline = Pipeline(scene, num_threads=args.threads)
+        runs = []
+        from tqdm import tqdm
 
-    for _ in tqdm(range(args.repeat), desc="renders", unit="render", disable=None if args.repeat > 1 else True,
-                  leave=False):
-        runs.append(pipeline.render(progress=args.repeat == 1))
-    result = runs[-1]
-    for counter, _ in args.heatmap:
-        if counter not in result.counters:
-            names = result.counters.names()
-            close = difflib.get_close_matches(counter, names, n=1, cutoff=0.6)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise UsageError(f"--heatmap: counter {counter!r} was not counted in this render{hint}; "
-                             f"counted: {', '.join(names) or 'none'}")
-    write_png(args.output, result.srgb8(num_threads=args.threads))
-    if args.counters is not None:
-        result.counters.to_json(args.counters)
-    for counter, png in args.heatmap:
-        result.counters.heatmap(counter, png)
+        for _ in tqdm(range(args.repeat), desc="renders", unit="render", disable=None if args.repeat > 1 else True,
+                      leave=False):
+            runs.append(pipeline.render(progress=args.repeat == 1))
+        result = runs[-1]
+        for counter, _ in args.heatmap:
+            if counter not in result.counters:
+                names = result.counters.names()
+                close = difflib.get_close_matches(counter, names, n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise UsageError(f"--heatmap: counter {counter!r} was not counted in this render{hint}; "
+                                 f"counted: {', '.join(names) or 'none'}")
+        image_out.write(png_bytes(result.srgb8(num_threads=args.threads)))
+        if counters_out is not None:
+            counters_out.write(result.counters.json_text())
+        for counter, heat_out in heat_outs:
+            heat_out.write(result.counters.heatmap_png(counter))
     out = scene.output
     print(f"wrote {args.output} ({out.width}x{out.height}, {result.fragments.count} fragments, "
           f"{result.timings['total']:.0f} ms)")
@@ -164,62 +187,63 @@ def _compare(args) -> int:
     import numpy as np
 
     import parallax
-    from raster.io import atomic_write_bytes
+    from raster.outputs import OutputSet
 
     from .pipeline import Pipeline
     from .scene import load_scene
 
-    _check_output(args.output, "output image")
-    names = parallax.methods()
-    if "exact" not in names:
-        raise UsageError("compare: the 'exact' reference method is not registered")
-    if args.methods:
-        chosen = [m.strip() for m in args.methods.split(",") if m.strip()]
-        for m in chosen:
-            parallax.method_class(m)  # an unknown name fails with the known ones
-        names = chosen
-    order = [n for n in dict.fromkeys(names) if n != "exact"] + ["exact"]
-    load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
-    from tqdm import tqdm
+    with OutputSet() as outputs:
+        figure_out = _check_output(outputs, args.output, "png", "output image")
+        names = parallax.methods()
+        if "exact" not in names:
+            raise UsageError("compare: the 'exact' reference method is not registered")
+        if args.methods:
+            chosen = [m.strip() for m in args.methods.split(",") if m.strip()]
+            for m in chosen:
+                parallax.method_class(m)  # an unknown name fails with the known ones
+            names = chosen
+        order = [n for n in dict.fromkeys(names) if n != "exact"] + ["exact"]
+        load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
+        from tqdm import tqdm
 
-    results = {}
-    for name in tqdm(order, desc="methods", unit="method", disable=None, leave=False):
-        scene = load_scene(args.scene, overrides=args.set, method=name)
-        if not any(m.has_parallax for m in scene.materials.values()):
-            raise UsageError(f"{args.scene}: materials: no material has a height map, so there is nothing to compare")
-        results[name] = Pipeline(scene, num_threads=args.threads).render()
-    ref = results["exact"].srgb8().astype(np.float64) / 255.0
-    import io
+        results = {}
+        for name in tqdm(order, desc="methods", unit="method", disable=None, leave=False):
+            scene = load_scene(args.scene, overrides=args.set, method=name)
+            if not any(m.has_parallax for m in scene.materials.values()):
+                raise UsageError(f"{args.scene}: materials: no material has a height map, so there is nothing to compare")
+            results[name] = Pipeline(scene, num_threads=args.threads).render()
+        ref = results["exact"].srgb8().astype(np.float64) / 255.0
+        import io
 
-    import matplotlib
+        import matplotlib
 
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
+        matplotlib.use("Agg", force=False)
+        from matplotlib.figure import Figure
 
-    H, W = ref.shape[:2]
-    cols = len(order)
-    panel_w = 4.0
-    fig = Figure(figsize=(panel_w * cols, 2 * panel_w * H / W + 1.2), dpi=max(100, int(W / panel_w)))
-    for j, name in enumerate(order):
-        r = results[name]
-        img = r.srgb8().astype(np.float64) / 255.0
-        err = np.abs(img - ref).mean(axis=2)
-        mse = float(np.mean((img - ref) ** 2))
-        psnr = "inf" if mse == 0 else f"{10 * np.log10(1.0 / mse):.1f}"
-        it = r.counters.stats("parallax/iterations")["mean"] if "parallax/iterations" in r.counters else 0.0
-        ms = r.timings.get("parallax", 0.0)
-        ax = fig.add_subplot(2, cols, j + 1)
-        ax.imshow(img, interpolation="nearest")
-        ax.set_title(f"{name}: {it:.1f} iterations/px, {ms:.0f} ms", fontsize=9)
-        ax.set_axis_off()
-        ax = fig.add_subplot(2, cols, cols + j + 1)
-        ax.imshow(err, cmap="magma", vmin=0.0, vmax=0.25, interpolation="nearest")
-        ax.set_title(f"|{name} - exact| (PSNR {psnr} dB)", fontsize=9)
-        ax.set_axis_off()
-    fig.suptitle(f"{Path(args.scene).name}: parallax stage time and mean iterations per covered pixel", fontsize=10)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
-    atomic_write_bytes(args.output, buf.getvalue())
+        H, W = ref.shape[:2]
+        cols = len(order)
+        panel_w = 4.0
+        fig = Figure(figsize=(panel_w * cols, 2 * panel_w * H / W + 1.2), dpi=max(100, int(W / panel_w)))
+        for j, name in enumerate(order):
+            r = results[name]
+            img = r.srgb8().astype(np.float64) / 255.0
+            err = np.abs(img - ref).mean(axis=2)
+            mse = float(np.mean((img - ref) ** 2))
+            psnr = "inf" if mse == 0 else f"{10 * np.log10(1.0 / mse):.1f}"
+            it = r.counters.stats("parallax/iterations")["mean"] if "parallax/iterations" in r.counters else 0.0
+            ms = r.timings.get("parallax", 0.0)
+            ax = fig.add_subplot(2, cols, j + 1)
+            ax.imshow(img, interpolation="nearest")
+            ax.set_title(f"{name}: {it:.1f} iterations/px, {ms:.0f} ms", fontsize=9)
+            ax.set_axis_off()
+            ax = fig.add_subplot(2, cols, cols + j + 1)
+            ax.imshow(err, cmap="magma", vmin=0.0, vmax=0.25, interpolation="nearest")
+            ax.set_title(f"|{name} - exact| (PSNR {psnr} dB)", fontsize=9)
+            ax.set_axis_off()
+        fig.suptitle(f"{Path(args.scene).name}: parallax stage time and mean iterations per covered pixel", fontsize=10)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", bbox_inches="tight")
+        figure_out.write(buf.getvalue())
     for name in order:
         r = results[name]
         it = r.counters.stats("parallax/iterations")["mean"] if "parallax/iterations" in r.counters else 0.0
@@ -256,12 +280,18 @@ def _tradeoff(args) -> int:
     out = args.output
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: output folder: exists and is not a directory")
-    load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
-    result = tradeoff.run_sweep(args.scene, overrides=args.set, methods=methods, repeat=args.repeat,
-                                threads=args.threads, quick=args.quick, map_xy=args.map_size, progress=True,
-                                log=print)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = tradeoff.write_outputs(result, out)
+    from raster.outputs import OutputError, OutputSet
+
+    with OutputSet() as outputs:  # the three files checked now; all three replaced, or none, at the end
+        try:
+            tradeoff.reserve_outputs(outputs, out)
+        except OutputError as exc:
+            raise UsageError(str(exc)) from None
+        load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
+        result = tradeoff.run_sweep(args.scene, overrides=args.set, methods=methods, repeat=args.repeat,
+                                    threads=args.threads, quick=args.quick, map_xy=args.map_size, progress=True,
+                                    log=print)
+        paths = tradeoff.write_outputs(result, out, outputs=outputs)  # the folder is made if missing
     print(f"wrote {paths['csv']}, {paths['png']}, {paths['md']} ({len(result.rows)} points, "
           f"{result.seconds:.0f} s)")
     return 0

@@ -51,7 +51,7 @@ finish) and ``hemisphere-adaptive`` (tolerance 0.25, at most 256 steps).
 ``offset`` its two forms; ``exact`` one point.  A user-registered method is measured at its
 defaults.
 
-Outputs (:func:`write_outputs`, every file atomic): ``tradeoff.csv`` (one row per point,
+Outputs (:func:`write_outputs`, all three or none): ``tradeoff.csv`` (one row per point,
 :data:`COLUMNS`), ``tradeoff.png`` (error against time and against fetches, log axes, one curve
 per method/mode, the Pareto front of error against time marked) and ``tradeoff.md`` (a Markdown
 table).  Command line: ``raster tradeoff SCENE -o DIR``.
@@ -71,8 +71,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SweepPoint", "sweep_points", "run_sweep", "write_outputs", "psnr", "ssim", "luminance",
-           "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult"]
+__all__ = ["SweepPoint", "sweep_points", "run_sweep", "write_outputs", "reserve_outputs", "psnr", "ssim",
+           "luminance", "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult"]
 
 #: CSV columns, in order.
 COLUMNS = (
@@ -636,19 +636,39 @@ def plot_png(rows, title: str = "") -> bytes:
     return buf.getvalue()
 
 
-def write_outputs(result: SweepResult, directory, stem: str = "tradeoff") -> dict:
-    """Write ``STEM.csv``, ``STEM.png`` and ``STEM.md`` into ``directory`` (atomically); their paths."""
-    from raster.io import atomic_write_bytes, atomic_write_text
+#: The files of :func:`write_outputs`: extension (and :data:`raster.outputs.KINDS` kind), what it is.
+OUTPUT_FILES = (("csv", "trade-off CSV"), ("png", "trade-off plot"), ("md", "trade-off table"))
 
+
+def reserve_outputs(outputs, directory, stem: str = "tradeoff") -> dict:
+    """Add ``STEM.csv``, ``STEM.png`` and ``STEM.md`` in ``directory`` (made when written if missing)
+    to ``outputs``, an open :class:`raster.outputs.OutputSet`, which checks them now (before a
+    sweep); ``{extension: Output}``."""
     d = Path(directory)
-    paths = {"csv": d / f"{stem}.csv", "png": d / f"{stem}.png", "md": d / f"{stem}.md"}
+    return {ext: outputs.add(d / f"{stem}.{ext}", ext, what, create_parents=True) for ext, what in OUTPUT_FILES}
+
+
+def write_outputs(result: SweepResult, directory, stem: str = "tradeoff", outputs=None) -> dict:
+    """Write ``STEM.csv``, ``STEM.png`` and ``STEM.md`` into ``directory`` (made if missing): all three
+    or, on any failure, none (:mod:`raster.outputs`); their paths.  With ``outputs`` (an open
+    :class:`raster.outputs.OutputSet`, in which :func:`reserve_outputs` may have reserved them), the
+    files are written into it and replaced when the caller's set commits."""
+    from raster.outputs import OutputSet
+
+    if outputs is None:
+        with OutputSet() as own:
+            return write_outputs(result, directory, stem, own)
+    d = Path(directory)
+    paths = {ext: d / f"{stem}.{ext}" for ext, _ in OUTPUT_FILES}
+    files = {ext: outputs.get(paths[ext]) if paths[ext] in outputs else
+             outputs.add(paths[ext], ext, what, create_parents=True) for ext, what in OUTPUT_FILES}
     W, H = result.frame
     title = (f"{result.scene}: {W}x{H}, {result.rays} rays, median of {result.repeat} renders, "
              f"{result.threads} threads")
-    atomic_write_text(paths["csv"], csv_text(result.rows))
-    atomic_write_bytes(paths["png"], plot_png(result.rows, title))
+    files["csv"].write(csv_text(result.rows))
+    files["png"].write(plot_png(result.rows, title))
     md = table_markdown(result.rows, result.scene) + (
         f"\n{title}; hit error at ray level (float64) on the frame's rays, PSNR/SSIM of the sRGB8 image against "
         f"the `exact` render. ![plot]({paths['png'].name})\n")
-    atomic_write_text(paths["md"], md)
+    files["md"].write(md)
     return paths
