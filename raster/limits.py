@@ -21,11 +21,12 @@ __all__ = [
 #: The memory no accepted input may exceed (peak resident set of one command).
 MEMORY_BUDGET_BYTES = 4 << 30
 
-#: Samples of one frame: ``width * height * supersampling**2``.  A frame costs about 70 bytes per
-#: sample through the whole pipeline (fragment buffers, counters, visibility buffer, image), with
-#: effects up to about 2x that; 2^24 samples (4096 x 4096, or 2048 x 2048 at 2x2 supersampling)
-#: stays near 2.5 GiB in the worst case.
-MAX_FRAME_SAMPLES = 1 << 24
+#: Samples of one frame: ``width * height * supersampling**2``.  A frame costs about 110 bytes per
+#: sample with no effects (fragment buffers, visibility buffer, counters, image) and about 500 with
+#: every effect on (measured on sunken.toml: lighting, self-shadow, silhouette, depth offset, mipmaps,
+#: with counters and a heat map written: 2.1 GB at 2^22 samples).  2^22 samples (2048 x 2048, or
+#: 1024 x 1024 at 2 x 2 supersampling) keeps that worst case near half the budget.
+MAX_FRAME_SAMPLES = 1 << 22
 
 #: Pixels an input image (texture, height map, normal map) may declare, checked from its header
 #: before it is decoded: 4096 x 4096.  A height map costs about 40 bytes per texel (float64 heights

@@ -108,14 +108,14 @@ def test_options_cannot_be_abbreviated(tmp_path, capsys, good_scene):
 
 
 @pytest.mark.parametrize("key, value, words", [
-    ("output.width", "16384", "MAX_FRAME_SAMPLES"),
+    ("output.width", "4096", "MAX_FRAME_SAMPLES"),
     ("lights", '[{type = "point", position = [0, 0, 1], intensity = 1e300}]', "lights[0].intensity: must be <= 1e+06"),
     ("camera.eye", "[0, -1e300, 1]", "camera.eye[1]: must be >= -1e+06"),
     ("objects[0].subdivisions", "4096", f"must be <= {limits.MAX_SUBDIVISIONS}"),
     ("materials.m.uv_scale", "1e300", "materials.m.uv_scale: must be <= 10000"),
 ])
 def test_values_that_would_overflow_are_refused_by_key(tmp_path, capsys, good_scene, key, value, words):
-    extra = ["--set", "output.height=16384"] if key == "output.width" else []
+    extra = ["--set", "output.height=4096"] if key == "output.width" else []
     line = _refused(tmp_path, capsys, good_scene, "--set", f"{key}={value}", *extra)
     assert words in line, line
 
@@ -125,7 +125,7 @@ def test_hidden_objects_and_one_pixel_frames_render(tmp_path, capsys):
     for extra in (["--set", "objects[1].translate=[0,0,50]", "--set", "objects[2].translate=[0,0,50]",
                    "--set", "output.width=64", "--set", "output.height=36"],
                   ["--set", "output.width=1", "--set", "output.height=1"],
-                  ["--set", "output.width=4096", "--set", "output.height=1"]):
+                  ["--set", "output.width=16384", "--set", "output.height=1"]):
         rc, lines, written = _render(tmp_path, capsys, sunken, *extra)
         assert rc == 0 and written, (extra, lines)
 
