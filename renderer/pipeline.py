@@ -17,23 +17,17 @@ resources are not loaded, and its counters are never bumped.
 
 from __future__ import annotations
 
-import math
 import time
-from contextlib import contextmanager
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 import parallax
-from raster import Camera, Counters, Fragments, Mesh, MeshError, Texture, compose, encode_srgb8, rasterize, to_srgb8
+from raster import Camera, Counters, Fragments, Mesh, MeshError, Texture, compose
 from raster import transform as tf
 
+from . import stages
 from .effects import depth_offset as fx_depth
-from .effects import lighting as fx_light
-from .effects import mipmap as fx_mip
-from .effects import self_shadow as fx_shadow
-from .effects import silhouette as fx_sil
-from .effects import supersample as fx_ss
 from .scene import Scene, SceneError
 
 __all__ = ["Plan", "plan", "Pipeline", "RenderResult", "render_scene", "STAGES"]
@@ -226,224 +220,34 @@ class Pipeline:
             self.camera = Camera(eye=c.eye, target=c.target, up=c.up, fov_y=c.fov_y, aspect=W / H, near=c.near, far=c.far)
         except ValueError as exc:
             raise SceneError(f"{file}: camera: {_one_line(exc)}") from None
+        self.resources = stages.Resources(scene, self.materials, self.items, self.object_material, self.texture_scale,
+                                          self.camera)
 
     # -- rendering ------------------------------------------------------------------------------
     def render(self, progress: bool = False) -> RenderResult:
+        """Run the plan's stages once (:mod:`renderer.stages`); ``progress`` shows a bar per stage."""
         from tqdm import tqdm
 
-        scene, pl, threads = self.scene, self.plan, self.num_threads
-        fx = scene.effects
-        W, H = pl.frame
-        counters = Counters(W, H)
-        timings = {s: 0.0 for s in pl.stages}
-        bar = tqdm(total=len(pl.stages), desc=scene.path.name, unit="stage", leave=False,
+        plan, res = self.plan, self.resources
+        frame = stages.Frame(plan, Counters(*plan.frame), self.num_threads, {s: 0.0 for s in plan.stages})
+        bar = tqdm(total=len(plan.stages), desc=self.scene.path.name, unit="stage", leave=False,
                    disable=None if progress else True)
-
-        @contextmanager
-        def stage(name):
-            t0 = time.perf_counter()
-            yield
-            timings[name] += 1e3 * (time.perf_counter() - t0)
-
         t_start = time.perf_counter()
-        cull = scene.output.cull_backfaces
-        parts = []
-        with stage("raster"):
-            if pl.per_object_raster:
-                for i, item in enumerate(self.items):
-                    fr = rasterize(item, self.camera, W, H, attributes=pl.attributes, cull_backfaces=cull,
-                                   counters=counters, num_threads=threads)
-                    fr.object_id = np.full(fr.count, i, dtype=np.int32)  # rasterized alone: object i
-                    parts.append(fr)
-            else:
-                parts.append(rasterize(self.items, self.camera, W, H, attributes=pl.attributes, cull_backfaces=cull,
-                                       counters=counters, num_threads=threads))
+        parts = stages.rasterize(frame, res)
         bar.update(1)
-
-        # Surface stages, per rasterized buffer: uv scale, parallax, silhouette, depth offset.
-        kept = []
-        for fr in parts:
-            n = fr.count
-            if fr.object_id is not None:
-                mat = self.object_material[fr.object_id]
-            else:
-                mat = np.zeros(n, dtype=np.int32)
-            w = np.ones(n, dtype=np.float32)
-            hit = np.ones(n, dtype=bool)
-            groups = self._groups(mat)
-            for m, sel in groups:
-                res = self.materials[m]
-                su, sv = res.spec.uv_scale
-                if fr.uv is not None and (su, sv) != (1.0, 1.0):
-                    scale = np.array([su, sv], dtype=np.float32)
-                    for arr in (fr.uv, fr.duv_dx, fr.duv_dy):
-                        if arr is not None:
-                            if sel is None:
-                                arr *= scale
-                            else:
-                                arr[sel] *= scale
-                if res.method is not None:
-                    with stage("parallax"):
-                        wm, hm = res.method.resolve(fr, res.heightfield, counters=counters, num_threads=threads,
-                                                    select=sel)
-                        if sel is None:
-                            w[...], hit[...] = wm, hm
-                        else:
-                            w[sel], hit[sel] = wm, hm
-            keep = None
-            if "silhouette" in pl.stages:
-                with stage("silhouette"):
-                    keep = np.ones(n, dtype=bool)
-                    for m, sel in groups:
-                        res = self.materials[m]
-                        if res.method is None:
-                            continue
-                        idx = np.arange(n) if sel is None else sel
-                        keep[idx] = fx_sil.keep_mask(fr.uv[idx], hit[idx], res.spec.addressing, fr.pixel[idx], counters)
-            eye_depth = None
-            if "depth_offset" in pl.stages:
-                with stage("depth_offset"):
-                    i = int(fr.object_id[0]) if n else 0
-                    res = self.materials[self.object_material[i]] if n else None
-                    dist = np.zeros(n)
-                    if res is not None and res.method is not None:
-                        k = self.texture_scale[i][fr.triangle_id]
-                        dist = fx_depth.hit_distance(w, fr.view, res.heightfield.depth) / k
-                    eye_depth = fx_depth.offset_eye_depth(fr.position, self.camera.eye, self._forward(), dist)
-            kept.append((fr, mat, w, hit, eye_depth, keep))
-        bar.update(sum(s in pl.stages for s in ("parallax", "silhouette", "depth_offset")))
-
-        fr, mat, w, hit = self._merge(kept, counters, stage)
-        n = fr.count
-
-        # Shading.
-        lighting = fx.get("lighting")
-        shadow = fx.get("self_shadow")
-        groups = self._groups(mat)
-        # One group covering every fragment (selection None) shades in place; otherwise scatter per group.
-        every = len(groups) == 1 and groups[0][1] is None
-        colour = None if every else np.empty((n, 3), dtype=np.float32)
-        for m, sel in groups:
-            res = self.materials[m]
-            # A basic slice when one material covers everything: views, not fancy-index copies.
-            idx = slice(None) if sel is None else sel
-            pixel = fr.pixel[idx]
-            with stage("albedo"):
-                albedo = self._albedo(res, fr, idx, pixel, counters)
-            if lighting is None:
-                if colour is None:  # one material: its albedo is the colour buffer, no copy
-                    colour = np.ascontiguousarray(albedo, dtype=np.float32)
-                else:
-                    colour[idx] = albedo
-                continue
-            with stage("lighting"):
-                uv = fr.uv[idx] if fr.uv is not None else None
-                if res.normal_map is not None:
-                    nt = fx_light.normals_from_map(res.normal_map, uv, pixel, counters, threads)
-                elif res.height_texture is not None:
-                    nt = fx_light.normals_from_height(res.height_texture, res.heightfield.depth, uv, pixel, counters,
-                                                      threads)
-                else:
-                    nt = None
-                T, B, N = fr.tangent[idx], fr.bitangent[idx], fr.normal[idx]
-                normal = N if nt is None else fx_light.to_world(nt, T, B, N)
-                position = fr.position[idx]
-            shadows = None
-            if shadow is not None and res.method is not None:
-                with stage("self_shadow"):
-                    shadows = []
-                    for light in scene.lights:
-                        L, _ = fx_light.light_vectors(light, position)
-                        Lt = np.column_stack([np.sum(L * T, 1), np.sum(L * B, 1), np.sum(L * N, 1)])
-                        Lt /= np.linalg.norm(Lt, axis=1, keepdims=True).clip(1e-12)
-                        shadows.append(fx_shadow.visibility(res.method, res.heightfield, uv, w[idx], Lt, shadow, pixel,
-                                                            counters, threads))
-            with stage("lighting"):
-                shaded = fx_light.shade(albedo, normal, position, self.camera.eye, scene.lights, res.spec.specular,
-                                        res.spec.shininess, lighting.ambient, shadows)
-                if colour is None:
-                    colour = np.ascontiguousarray(shaded, dtype=np.float32)
-                else:
-                    colour[idx] = shaded
-        if colour is None:  # no fragments at all
-            colour = np.zeros((n, 3), dtype=np.float32)
-        bar.update(sum(s in pl.stages for s in ("albedo", "lighting", "self_shadow")))
-        background = scene.output.background
-        k = pl.supersampling
-        with stage("compose"):
-            counters.covered = fr.covered()
-            if k > 1:  # supersampled: filter the linear frame down, then encode
-                linear = compose(fr, colour, background=background, num_threads=threads)
-            else:  # straight to the encoded frame, in one pass; the linear one only on demand
-                frame8 = to_srgb8(fr, colour, background=background, num_threads=threads)
-        bar.update(1)
-        if k > 1:
-            with stage("supersample"):
-                linear = fx_ss.downsample(linear, k)
-                counters = fx_ss.downsample_counters(counters, k)
-                frame8 = encode_srgb8(linear, num_threads=threads)
-            bar.update(1)
+        buffers = [stages.resolve_surface(frame, res, fr) for fr in parts]
+        bar.update(sum(s in plan.stages for s in ("parallax", "silhouette", "depth_offset")))
+        surface = stages.merge_surfaces(frame, res, buffers)
+        colour = stages.shade(frame, res, surface)
+        bar.update(sum(s in plan.stages for s in ("albedo", "lighting", "self_shadow")))
+        background = self.scene.output.background
+        composed = stages.compose_frame(frame, surface, colour, background)
+        bar.update(1 + (plan.supersampling > 1))
         bar.close()
-        timings["total"] = 1e3 * (time.perf_counter() - t_start)
-        return RenderResult(counters, timings, pl, fr, mat, self.material_names, frame8,
-                            colour=colour if k == 1 else None, background=tuple(background),
-                            linear=linear if k > 1 else None)
-
-    # -- helpers --------------------------------------------------------------------------------
-    def _forward(self):
-        f = self.camera.target - self.camera.eye
-        return f / np.linalg.norm(f)
-
-    def _groups(self, mat):
-        """``(material index, selection)`` per material present; selection None = every fragment."""
-        if len(self.materials) == 1:
-            return [(0, None)]
-        out = []
-        for m in range(len(self.materials)):
-            sel = np.flatnonzero(mat == m)
-            if sel.size:
-                out.append((m, sel.astype(np.intp)))
-        return out
-
-    def _merge(self, kept, counters, stage):
-        """One fragment buffer: the kept fragments, nearest per pixel when rasterized per object."""
-        if len(kept) == 1 and kept[0][4] is None:
-            fr, mat, w, hit, _, keep = kept[0]
-            if keep is not None and not keep.all():
-                fr, mat, w, hit = fr.subset(keep), mat[keep], w[keep], hit[keep]
-            return fr, mat, w, hit
-        with stage("depth_offset"):
-            sel = [np.flatnonzero(k) if k is not None else np.arange(f.count) for f, _, _, _, _, k in kept]
-            pixel = np.concatenate([f.pixel[s] for (f, *_), s in zip(kept, sel)])
-            depth = np.concatenate([e[s] for (_, _, _, _, e, _), s in zip(kept, sel)])
-            order = fx_depth.nearest(pixel, depth, counters)
-            base = kept[0][0]
-            kwargs = {}
-            for f in fields(Fragments):
-                v = getattr(base, f.name)
-                if isinstance(v, np.ndarray):
-                    v = np.ascontiguousarray(np.concatenate([getattr(p, f.name)[s] for (p, *_), s in zip(kept, sel)])[order])
-                kwargs[f.name] = v
-            fr = Fragments(**kwargs)
-            # The merged buffer's depth is the offset depth, as window depth in [0, 1].
-            n_, f_ = self.camera.near, self.camera.far
-            e = depth[order]
-            fr.depth = np.clip(f_ * (e - n_) / ((f_ - n_) * np.maximum(e, 1e-30)), 0.0, 1.0).astype(np.float32)
-            cat = lambda j: np.concatenate([x[j][s] for x, s in zip(kept, sel)])[order]  # noqa: E731
-            return fr, cat(1), cat(2), cat(3)
-
-    def _albedo(self, res, fr, idx, pixel, counters):  # idx: a slice or an index array
-        tex = res.albedo
-        if tex is None:
-            return np.broadcast_to(np.asarray(res.spec.colour, dtype=np.float32), (len(pixel), 3))
-        uv = fr.uv[idx]
-        if self.plan.albedo_filter == "trilinear":
-            c = fx_mip.sample_albedo(tex, uv, fr.duv_dx[idx], fr.duv_dy[idx], pixel, counters, self.num_threads)
-        else:
-            c = tex.sample(uv, filter="bilinear", num_threads=self.num_threads)
-        if c.shape[1] < 3:
-            c = np.repeat(c[:, :1], 3, axis=1)
-        return np.ascontiguousarray(c[:, :3])
+        frame.timings["total"] = 1e3 * (time.perf_counter() - t_start)
+        return RenderResult(composed.counters, frame.timings, plan, surface.fragments, surface.material,
+                            self.material_names, composed.frame8, colour=colour if composed.linear is None else None,
+                            background=tuple(background), linear=composed.linear)
 
 
 def _one_line(exc) -> str:
