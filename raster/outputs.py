@@ -25,7 +25,8 @@ The rules:
 * **Symbolic links are followed.**  A link to a regular file is written through: the file it
   points to (its final target) is replaced and the link itself stays; the temporary file is made
   in the target's directory.  A dangling link, a link loop and a link to anything but a regular
-  file are refused (``as root, -o /dev/null`` is refused, never deleted).
+  file are refused (as root, ``-o /dev/null`` is refused, never deleted), and so is a link that
+  names no file (``/proc/self/fd/N`` of a deleted file).
 * **Hard links are refused.**  A target with more than one link (``st_nlink > 1``) is not
   replaced: a rename would break the link, and writing the file in place would not be atomic (an
   interrupted write would leave every name with a truncated file).  Remove the other names, or
@@ -34,7 +35,8 @@ The rules:
   sticky bits are dropped) and, when the process may set them (root, or a group it is in), its
   owner and group; otherwise the new file belongs to the writer.  A new file gets
   ``0o666 & ~umask``, as ``open()`` would give it.  ACLs and extended attributes are not copied.
-* **Extensions say the format.**  Each output has a kind whose extensions it accepts
+* **Extensions say the format** (checked after the kind of file, so that ``-o /dev/null`` is told
+  it is a device).  Each output has a kind whose extensions it accepts
   (:data:`KINDS`: ``png`` images and heat maps ``.png`` only -- the images are research data,
   compared pixel for pixel, so no lossy JPEG; ``json`` ``.json``; ``npz`` ``.npz``; ``csv``,
   ``md``); any other name (``out.jpg``, ``out``) is refused before anything is computed.  Kind
@@ -51,11 +53,13 @@ The rules:
   says which files were replaced).  Error messages name the user's path, never a temporary's.
 * **Temporaries are recognisable and cleaned.**  They are named
   ``.NAME.raster-HOST-PID-RANDOM.tmp`` (backups ``...old``).  While a set is open in the main
-  thread, SIGINT, SIGTERM and SIGHUP remove its temporaries, then do what they did before (SIGINT
-  raises :class:`KeyboardInterrupt`; SIGTERM and SIGHUP, by default, kill the process with the same
-  signal); the previous handlers are restored when the set closes.  Signals ignored before (SIG_IGN)
-  stay ignored.  In another thread no handler is installed (Python allows none), so only
-  exceptions clean up.  SIGKILL (and a power cut) cannot be caught: its temporaries stay until a
+  thread, it handles SIGINT, SIGTERM and SIGHUP: the handler that was there before runs, and if it
+  raises (SIGINT's default raises :class:`KeyboardInterrupt`) the set's temporaries are removed
+  and nothing is replaced; if it returns, the command and its set go on.  With the default action
+  (SIGTERM's, SIGHUP's) the temporaries are removed and the process then dies of the same signal,
+  as it would have.  The previous handlers are restored when the set closes; signals ignored
+  before (SIG_IGN) stay ignored.  In another thread no handler is installed (Python allows none),
+  so only exceptions clean up.  SIGKILL (and a power cut) cannot be caught: its temporaries stay until a
   later write of the same target, which removes the temporaries and backups of that target left by
   processes of this host that no longer exist (their PID is not running) and that belong to the
   same user.  A PID reused by a live process keeps its stale temporary until that process is gone.
@@ -266,15 +270,14 @@ class OutputSet:
         probe = Output(self, path, path, kind, what, create_parents)
         if path.name in ("", ".", ".."):
             raise probe.error("is not a file name")
+        if kind is not None and kind not in KINDS:
+            raise ValueError(f"OutputSet.add: unknown kind {kind!r} (known: {', '.join(KINDS)})")
+        target = self._check_target(probe)  # first: "-o /dev/null" is refused as a device
         if kind is not None:
-            if kind not in KINDS:
-                raise ValueError(f"OutputSet.add: unknown kind {kind!r} (known: {', '.join(KINDS)})")
             exts, words = KINDS[kind]
-            suffix = path.suffix.lower()
-            if suffix not in exts:
+            if path.suffix.lower() not in exts:
                 got = f"cannot write '{path.suffix}' files" if path.suffix else "the name has no extension"
                 raise probe.error(f"{got}: this output is written as {words} only; name it *{exts[0]}")
-        target = self._check_target(probe)
         out = Output(self, path, target, kind, what, create_parents)
         keys = self._keys_of(out)
         for key in keys:
@@ -365,6 +368,13 @@ class OutputSet:
                 if exc.errno == errno.ELOOP:
                     raise o.error("is a symbolic link loop") from None
                 raise o.error(f"is a symbolic link that cannot be followed ({_reason(exc)})") from None
+            try:
+                same = os.stat(real)
+            except OSError:
+                same = None
+            if same is None or (same.st_dev, same.st_ino) != (st.st_dev, st.st_ino):
+                # a "magic" link (/proc/self/fd/N): the file it opens has no path to replace
+                raise o.error(f"is a symbolic link to a file that has no name of its own ({real}); not followed")
             target, linked = real, True
         if st is None:
             directory = path.parent
@@ -576,16 +586,21 @@ class OutputSet:
             self._pending = signum
             return
         previous = self._previous.get(signum, signal.SIG_DFL)
-        if self._state == "open":
-            self._state = "aborted"
-        self.abort()
-        self._restore_handlers()
+        self._restore_handlers()  # the handlers before this set's are back while one of them runs
         if callable(previous):
-            previous(signum, frame)  # SIGINT's default: KeyboardInterrupt
-        elif previous == signal.SIG_DFL:
+            try:
+                previous(signum, frame)  # SIGINT's default raises KeyboardInterrupt
+            except BaseException:
+                self.abort()
+                raise
+            if self._state == "open":  # it returned: the program goes on, and so does this set
+                self._install_handlers()
+            return
+        self.abort()
+        if previous == signal.SIG_DFL:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)  # die of the signal, as without this handler
-            raise SystemExit(128 + signum)  # (if it was blocked)
+        raise SystemExit(128 + signum)  # (if it was blocked)
 
 
 def write_file(path, data, kind: str | None = None, what: str = "output") -> None:
