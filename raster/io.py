@@ -30,9 +30,30 @@ def read_image(path, what: str):
     file that declares a huge image costs nothing.  Palette images (GIF) decode to RGB(A).
     """
     import imageio.v3 as iio
-    from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
+    width, height, file_format = _image_header(path, what)
+    try:
+        img = np.asarray(iio.imread(path, index=0))
+    except Exception as exc:  # imageio raises many types; all mean "not a readable image"
+        raise ValueError(f"{path}: cannot read {what} image ({file_format}: {' '.join(str(exc).split())})") from None
+    if img.ndim == 4 and img.shape[0] == 1:
+        img = img[0]
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (2, 3, 4)) or img.shape[:2] != (height, width):
+        raise ValueError(f"{path}: {what} image decodes to shape {img.shape}; expected {height}x{width} "
+                         "pixels of 1 to 4 channels")
+    if img.dtype == np.uint8:
+        return img, 255.0
+    if img.dtype == np.uint16:
+        return img, 65535.0
+    raise ValueError(f"{path}: {what} image must be 8- or 16-bit, got dtype {img.dtype}")
+
+
+def _image_header(path: Path, what: str) -> tuple[int, int, str]:
+    """``(width, height, format)`` from the header of the image file ``path``, after the checks of
+    :func:`read_image` that need no decoding (regular file, one frame, pixel count)."""
+    from PIL import Image, UnidentifiedImageError
+
     try:
         mode = path.stat().st_mode
     except FileNotFoundError:
@@ -66,20 +87,7 @@ def read_image(path, what: str):
                                                           width * height, "MAX_IMAGE_PIXELS", limits.MAX_IMAGE_PIXELS))
     if width * height == 0:
         raise ValueError(f"{path}: {what} image is empty ({width}x{height})")
-    try:
-        img = np.asarray(iio.imread(path, index=0))
-    except Exception as exc:  # imageio raises many types; all mean "not a readable image"
-        raise ValueError(f"{path}: cannot read {what} image ({file_format}: {' '.join(str(exc).split())})") from None
-    if img.ndim == 4 and img.shape[0] == 1:
-        img = img[0]
-    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (2, 3, 4)) or img.shape[:2] != (height, width):
-        raise ValueError(f"{path}: {what} image decodes to shape {img.shape}; expected {height}x{width} "
-                         "pixels of 1 to 4 channels")
-    if img.dtype == np.uint8:
-        return img, 255.0
-    if img.dtype == np.uint16:
-        return img, 65535.0
-    raise ValueError(f"{path}: {what} image must be 8- or 16-bit, got dtype {img.dtype}")
+    return width, height, file_format
 
 
 def open_regular_file(path, what: str, mode: str = "rb"):

@@ -329,9 +329,6 @@ class Scene:
     lights: tuple
     effects: dict  # effect name -> that effect's Params dataclass (only the enabled ones)
 
-    def material_of(self, obj: SceneObject) -> Material:
-        return self.materials[obj.material]
-
 
 # -- reading --------------------------------------------------------------------------------------
 def load_scene(path, overrides=(), method: str | None = None) -> Scene:
