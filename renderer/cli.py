@@ -210,7 +210,8 @@ def _compare(args) -> int:
         for name in tqdm(order, desc="methods", unit="method", disable=None, leave=False):
             scene = load_scene(args.scene, overrides=args.set, method=name)
             if not any(m.has_parallax for m in scene.materials.values()):
-                raise UsageError(f"{args.scene}: materials: no material has a height map, so there is nothing to compare")
+                raise UsageError(f"{args.scene}: materials: no material has a height map, so there is nothing to "
+                                 "compare")
             results[name] = Pipeline(scene, num_threads=args.threads).render()
         ref = results["exact"].srgb8().astype(np.float64) / 255.0
         import io

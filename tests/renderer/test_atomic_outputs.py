@@ -113,12 +113,10 @@ def test_interrupted_render_writes_nothing(minimal_scene, tmp_path, monkeypatch,
     png, js, png_bytes, js_bytes = _good_outputs(minimal_scene, tmp_path)
     import renderer.pipeline
 
-    def interrupted(*a, **k):
+    def interrupted(*a, **k):  # Ctrl-C while rendering, after the outputs were checked
         raise KeyboardInterrupt
 
-    # The frame's last stage (compose encodes straight to sRGB8 without supersampling).
-    monkeypatch.setattr(renderer.pipeline, "to_srgb8", interrupted)
-    monkeypatch.setattr(renderer.pipeline, "compose", interrupted)
+    monkeypatch.setattr(renderer.pipeline.Pipeline, "render", interrupted)
     rc = main(["render", str(minimal_scene), "-o", str(png), "--counters", str(js)])
     assert rc == 130
     assert png.read_bytes() == png_bytes and js.read_bytes() == js_bytes
@@ -188,7 +186,8 @@ def test_bake_checks_its_output_before_baking(tmp_path, capsys, monkeypatch):
     fifo = tmp_path / "map.npz"
     os.mkfifo(fifo)
     assert main(["bake", str(HEIGHT), "--method", "donnelly", "-o", str(fifo)]) == 2
-    assert _one_line(capsys) == f"raster bake: {fifo}: distance map: is a named pipe (FIFO), not a regular file; not replaced"
+    assert _one_line(capsys) == (f"raster bake: {fifo}: distance map: is a named pipe (FIFO), not a regular file; "
+                                 "not replaced")
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
 
 
@@ -206,7 +205,8 @@ def test_character_device_is_refused_and_left_alone(minimal_scene, tmp_path, cap
     dev = tmp_path / name
     _char_device(dev)
     assert main(["render", str(minimal_scene), "-o", str(dev)]) == 2
-    assert _one_line(capsys) == f"raster render: {dev}: output image: is a character device, not a regular file; not replaced"
+    assert _one_line(capsys) == (f"raster render: {dev}: output image: is a character device, not a regular file; "
+                                 "not replaced")
     st = os.lstat(dev)
     assert stat.S_ISCHR(st.st_mode) and st.st_rdev == os.makedev(1, 3)
     assert _leftovers(tmp_path) == []
