@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _raster, limits
-from .io import open_regular_file
+from .io import read_regular_file
 
 __all__ = ["Mesh", "MeshError"]
 
@@ -303,30 +303,24 @@ def generate_tangents(positions, normals, uvs, indices):
     return np.column_stack([tang, sign])
 
 
+def _obj_index(path, token, lineno, count, kind) -> int:
+    """The 0-based index of an OBJ reference (1-based, or negative: counted back from the last)."""
+    i = int(token)
+    if i == 0 or abs(i) > count:
+        raise MeshError(f"{path}:{lineno}: {kind} index {i} out of range (1..{count})")
+    return i - 1 if i > 0 else count + i
+
+
 def load_obj(path, name=None) -> Mesh:
     path = Path(path)
     label = name or path.name
     try:
-        size = path.stat().st_size
-    except OSError as exc:
-        raise MeshError(f"{path}: cannot read OBJ file ({exc.strerror})") from None
-    if size > limits.MAX_OBJ_BYTES:
-        raise MeshError(f"{path}: " + limits.limit_error("the OBJ file's size", f"{size} bytes", "MAX_OBJ_BYTES",
-                                                         limits.MAX_OBJ_BYTES))
-    try:
-        with open_regular_file(path, "OBJ file", mode="r") as f:
-            text = f.read(limits.MAX_OBJ_BYTES + 1)
+        text = read_regular_file(path, "OBJ file", limits.MAX_OBJ_BYTES, "MAX_OBJ_BYTES").decode("utf-8", "replace")
     except (OSError, ValueError) as exc:
-        raise MeshError(str(exc)) from None
+        raise MeshError(" ".join(str(exc).split())) from None
     verts, texs, norms = [], [], []
     corner_keys: dict = {}
     out_pos, out_uv, out_n, have_n, tris = [], [], [], [], []
-
-    def ref(tok, lineno, count, kind):
-        i = int(tok)
-        if i == 0 or abs(i) > count:
-            raise MeshError(f"{path}:{lineno}: {kind} index {i} out of range (1..{count})")
-        return i - 1 if i > 0 else count + i
 
     for lineno, line in enumerate(text.splitlines(), 1):
         parts = line.split("#", 1)[0].split()
@@ -351,9 +345,9 @@ def load_obj(path, name=None) -> Mesh:
                 corners = []
                 for a in args:
                     fields = a.split("/")
-                    vi = ref(fields[0], lineno, len(verts), "vertex")
-                    ti = ref(fields[1], lineno, len(texs), "texture") if len(fields) > 1 and fields[1] else -1
-                    ni = ref(fields[2], lineno, len(norms), "normal") if len(fields) > 2 and fields[2] else -1
+                    vi = _obj_index(path, fields[0], lineno, len(verts), "vertex")
+                    ti = _obj_index(path, fields[1], lineno, len(texs), "texture") if len(fields) > 1 and fields[1] else -1
+                    ni = _obj_index(path, fields[2], lineno, len(norms), "normal") if len(fields) > 2 and fields[2] else -1
                     key = (vi, ti, ni)
                     if key not in corner_keys:
                         corner_keys[key] = len(out_pos)
@@ -375,13 +369,18 @@ def load_obj(path, name=None) -> Mesh:
             raise MeshError(f"{path}:{lineno}: bad '{tag}' statement ({exc})") from None
     if not tris:
         raise MeshError(f"{path}: OBJ file has no faces")
-    pos = np.array(out_pos, dtype=np.float64)
-    idx = np.array(tris, dtype=np.int32)
+    return _obj_mesh(path, out_pos, tris, out_uv, out_n, have_n, label)
+
+
+def _obj_mesh(path, positions, triangles, uvs, normals, have_normal, name) -> Mesh:
+    """The mesh of a parsed OBJ file; vertices without a ``vn`` get area-weighted normals."""
+    pos = np.array(positions, dtype=np.float64)
+    idx = np.array(triangles, dtype=np.int32)
     if not np.isfinite(pos).all():
         raise MeshError(f"{path}: OBJ file has non-finite vertex coordinates")
-    normals = np.array(out_n, dtype=np.float64)
-    missing = ~np.array(have_n)
+    normals = np.array(normals, dtype=np.float64)
+    missing = ~np.array(have_normal)
     if missing.any():
         computed = vertex_normals(pos, idx)
         normals[missing] = computed[missing]
-    return Mesh.from_arrays(pos, idx, uvs=np.array(out_uv), normals=normals, name=label)
+    return Mesh.from_arrays(pos, idx, uvs=np.array(uvs), normals=normals, name=name)

@@ -114,6 +114,36 @@ def _vertex_stage(items, camera, need):
     }
 
 
+def _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads):
+    """``(pixel, depth, attribute buffers)`` of the visible fragments, in screen order: one
+    allocation per requested attribute, filled by one parallel pass over the visibility buffer."""
+    n = int(row_start[-1])
+    pixel = np.empty(n, dtype=np.int32)
+
+    out = {
+        "uv": np.empty((n, 2), np.float32) if "uv" in want else None,
+        "duv_dx": np.empty((n, 2), np.float32) if "uv_derivatives" in want else None,
+        "duv_dy": np.empty((n, 2), np.float32) if "uv_derivatives" in want else None,
+        "view": np.empty((n, 3), np.float32) if "view" in want else None,
+        "normal": np.empty((n, 3), np.float32) if ("normal" in want or "frame" in want) else None,
+        "tangent": np.empty((n, 3), np.float32) if "frame" in want else None,
+        "bitangent": np.empty((n, 3), np.float32) if "frame" in want else None,
+        "position": np.empty((n, 3), np.float32) if "position" in want else None,
+        "object_id": np.empty(n, np.int32) if "object_id" in want else None,
+        "triangle_id": np.empty(n, np.int32) if "triangle_id" in want else None,
+    }
+    depth = np.empty(n, np.float32) if "depth" in want else None
+    flat = lambda a, dtype: np.zeros(0, dtype) if a is None else a.reshape(-1)  # noqa: E731
+    _raster.interpolate(
+        pixel, row_start, tid, zbuf, width, height, vs["edge"].reshape(-1), vs["tris"].reshape(-1),
+        vs["tri_object"], vs["tri_local"],
+        *(vs[k].reshape(-1) if (k in need) else np.zeros(0) for k in ("uv", "view", "normal", "tangent", "bitangent", "position")),
+        flat(depth, np.float32), *(flat(out[k], np.float32) for k in ("uv", "duv_dx", "duv_dy", "view", "normal", "tangent", "bitangent", "position")),
+        flat(out["object_id"], np.int32), flat(out["triangle_id"], np.int32), threads,
+    )
+    return pixel, depth, out
+
+
 def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",), cull_backfaces: bool = False,
               counters: Counters | None = None, num_threads: int | None = None) -> Fragments:
     """Rasterize ``meshes`` seen by ``camera`` into a ``width`` x ``height`` frame.
@@ -165,30 +195,7 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
     row_start = np.zeros(height + 1, dtype=np.int64)  # where each row's fragments start
     _raster.visibility(vs["clip"], vs["tris"], bool(cull_backfaces), width, height, zbuf, tid, overdraw,
                        row_start, threads)
-    n = int(row_start[-1])
-    pixel = np.empty(n, dtype=np.int32)
-
-    out = {
-        "uv": np.empty((n, 2), np.float32) if "uv" in want else None,
-        "duv_dx": np.empty((n, 2), np.float32) if "uv_derivatives" in want else None,
-        "duv_dy": np.empty((n, 2), np.float32) if "uv_derivatives" in want else None,
-        "view": np.empty((n, 3), np.float32) if "view" in want else None,
-        "normal": np.empty((n, 3), np.float32) if ("normal" in want or "frame" in want) else None,
-        "tangent": np.empty((n, 3), np.float32) if "frame" in want else None,
-        "bitangent": np.empty((n, 3), np.float32) if "frame" in want else None,
-        "position": np.empty((n, 3), np.float32) if "position" in want else None,
-        "object_id": np.empty(n, np.int32) if "object_id" in want else None,
-        "triangle_id": np.empty(n, np.int32) if "triangle_id" in want else None,
-    }
-    depth = np.empty(n, np.float32) if "depth" in want else None
-    flat = lambda a, dtype: np.zeros(0, dtype) if a is None else a.reshape(-1)  # noqa: E731
-    _raster.interpolate(
-        pixel, row_start, tid, zbuf, width, height, vs["edge"].reshape(-1), vs["tris"].reshape(-1),
-        vs["tri_object"], vs["tri_local"],
-        *(vs[k].reshape(-1) if (k in need) else np.zeros(0) for k in ("uv", "view", "normal", "tangent", "bitangent", "position")),
-        flat(depth, np.float32), *(flat(out[k], np.float32) for k in ("uv", "duv_dx", "duv_dy", "view", "normal", "tangent", "bitangent", "position")),
-        flat(out["object_id"], np.int32), flat(out["triangle_id"], np.int32), threads,
-    )
+    pixel, depth, out = _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads)
     if counters is not None:
         # Accumulate, so that a frame rasterized in several passes (one per object) covers them all.
         if counters.covered is None:
