@@ -15,7 +15,8 @@ from __future__ import annotations
 __all__ = [
     "MEMORY_BUDGET_BYTES", "MAX_FRAME_SAMPLES", "MAX_IMAGE_PIXELS", "MAX_SCENE_BYTES", "MAX_SCENE_NESTING",
     "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
-    "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "limit_error",
+    "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "MAX_COLOUR", "MAX_INTENSITY",
+    "MAX_SHININESS", "MAX_COORDINATE", "MIN_NEAR", "limit_error",
 ]
 
 #: The memory no accepted input may exceed (peak resident set of one command).
@@ -72,6 +73,19 @@ MAX_DEPTH_UV_SCALE = 1e4
 #: Texture repeats across one object (``tiles``); beyond it a float32 texture coordinate has no
 #: sub-texel precision left.
 MAX_TILES = 1e4
+
+#: Caps on scene colours (albedo, light colour, background, ambient, specular), light intensities
+#: and the specular exponent, so that no product of them overflows float32 (3.4e38) on the way to
+#: a pixel: colour <= 1e3, intensity <= 1e6, and a point light's 1/d^2 clipped at d^2 >= 1e-12 gives
+#: at most 1e21, which leaves seventeen orders of magnitude to spare.
+MAX_COLOUR = 1e3
+MAX_INTENSITY = 1e6
+MAX_SHININESS = 1e4
+
+#: Caps on positions, offsets and scales in world units (|x| <= 1e6), and on the near plane
+#: (>= 1e-6), so that camera and transform products stay finite and depth keeps some precision.
+MAX_COORDINATE = 1e6
+MIN_NEAR = 1e-6
 
 
 def limit_error(what: str, value, name: str, limit) -> str:

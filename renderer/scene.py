@@ -41,16 +41,6 @@ _COUNT_MIN = {"segments": 3, "rings": 2, "subdivisions": 1}
 #: Caps on the built-in shapes' counts: with them no shape exceeds MAX_MESH_TRIANGLES (a sphere of
 #: 2048 segments x 1024 rings has 2^22 triangles, a plane of 1024 subdivisions 2^21).
 _COUNT_MAX = {"segments": 2048, "rings": 1024, "subdivisions": limits.MAX_SUBDIVISIONS}
-#: Caps on colours and intensities, so that no product of them overflows float32 (3.4e38) on the way
-#: to a pixel: colour <= 1e3, intensity <= 1e6, and a point light's 1/d^2 at d >= 1e-6 (the near plane's
-#: order) stays below 1e12, which leaves nine orders of magnitude to spare.
-MAX_COLOUR = 1e3
-#: Caps on positions, offsets and scales in world units (|x| <= 1e6), and on the near plane
-#: (>= 1e-6), so that camera and transform products stay finite and depth keeps some precision.
-MAX_COORDINATE = 1e6
-MIN_NEAR = 1e-6
-MAX_INTENSITY = 1e6
-MAX_SHININESS = 1e4
 
 
 class SceneError(ValueError):
@@ -507,7 +497,7 @@ def _read_output(t: Table | None, top: Table) -> Output:
     width = t.integer("width", 640, min=1, max=16384)
     height = t.integer("height", 360, min=1, max=16384)
     ss = t.integer("supersampling", 1, min=1, max=8)
-    background = t.vector("background", (0.0, 0.0, 0.0), min=0.0, max=MAX_COLOUR)
+    background = t.vector("background", (0.0, 0.0, 0.0), min=0.0, max=limits.MAX_COLOUR)
     cull = t.boolean("cull_backfaces", True)
     samples = width * height * ss * ss
     if samples > limits.MAX_FRAME_SAMPLES:
@@ -519,12 +509,12 @@ def _read_output(t: Table | None, top: Table) -> Output:
 
 
 def _read_camera(t: Table) -> CameraSpec:
-    eye = t.vector("eye", min=-MAX_COORDINATE, max=MAX_COORDINATE)
-    target = t.vector("target", (0.0, 0.0, 0.0), min=-MAX_COORDINATE, max=MAX_COORDINATE)
-    up = t.vector("up", (0.0, 0.0, 1.0), min=-MAX_COORDINATE, max=MAX_COORDINATE, nonzero=True)
+    eye = t.vector("eye", min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
+    target = t.vector("target", (0.0, 0.0, 0.0), min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
+    up = t.vector("up", (0.0, 0.0, 1.0), min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE, nonzero=True)
     fov = t.number("fov_y", 45.0, gt=0.0, lt=180.0)
-    near = t.number("near", 0.01, min=MIN_NEAR, max=MAX_COORDINATE)
-    far = t.number("far", 100.0, gt=0.0, max=MAX_COORDINATE)
+    near = t.number("near", 0.01, min=limits.MIN_NEAR, max=limits.MAX_COORDINATE)
+    far = t.number("far", 100.0, gt=0.0, max=limits.MAX_COORDINATE)
     t.finish()
     if near >= far:
         raise t.error("near", f"must be smaller than far ({near:g} >= {far:g})")
@@ -544,7 +534,7 @@ def _read_material(mats: Table, name: str) -> Material:
     t = Table(value, mats.where(name), mats.file, mats.base)
     albedo, colour = None, (0.8, 0.8, 0.8)
     if isinstance(t.data.get("albedo"), list):
-        colour = t.vector("albedo", min=0.0, max=MAX_COLOUR)
+        colour = t.vector("albedo", min=0.0, max=limits.MAX_COLOUR)
     else:
         albedo = t.path("albedo", None, what="albedo image")
     height = t.path("height", None, what="height image")
@@ -556,8 +546,8 @@ def _read_material(mats: Table, name: str) -> Material:
                                                   "MAX_DEPTH_UV_SCALE", f"{limits.MAX_DEPTH_UV_SCALE:g}"))
     invert = t.boolean("invert", False)
     normal_map = t.path("normal_map", None, what="normal map image")
-    specular = t.number("specular", 0.0, min=0.0, max=MAX_COLOUR)
-    shininess = t.number("shininess", 32.0, gt=0.0, max=MAX_SHININESS)
+    specular = t.number("specular", 0.0, min=0.0, max=limits.MAX_COLOUR)
+    shininess = t.number("shininess", 32.0, gt=0.0, max=limits.MAX_SHININESS)
     method = None
     method_name = t.string("method", "layered")
     params_t = t.table("params")
@@ -597,7 +587,7 @@ def _read_object(t: Table, index: int, materials: dict) -> SceneObject:
     if shape is not None:
         for key, (kind, default) in SHAPES[shape].items():
             if kind == "number":
-                params[key] = t.number(key, default, gt=0.0, max=MAX_COORDINATE)
+                params[key] = t.number(key, default, gt=0.0, max=limits.MAX_COORDINATE)
             elif kind == "number2":  # tiles: texture repeats across the plane
                 params[key] = t.number_or_vector(key, default, n=2, gt=0.0, max=limits.MAX_TILES)
             else:
@@ -607,9 +597,9 @@ def _read_object(t: Table, index: int, materials: dict) -> SceneObject:
     if material not in materials:
         known = ", ".join(materials) or "none defined"
         raise t.error("material", f"unknown material {material!r}{_did_you_mean(material, materials)}; materials: {known}")
-    translate = t.vector("translate", (0.0, 0.0, 0.0), min=-MAX_COORDINATE, max=MAX_COORDINATE)
+    translate = t.vector("translate", (0.0, 0.0, 0.0), min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
     rotate = t.vector("rotate", (0.0, 0.0, 0.0), min=-360.0, max=360.0)
-    scale = t.number_or_vector("scale", (1.0, 1.0, 1.0), n=3, gt=0.0, max=MAX_COORDINATE)
+    scale = t.number_or_vector("scale", (1.0, 1.0, 1.0), n=3, gt=0.0, max=limits.MAX_COORDINATE)
     t.finish()
     return SceneObject(name, shape, params, obj, material, translate, rotate, scale)
 
@@ -618,11 +608,11 @@ def _read_light(t: Table) -> Light:
     kind = t.string("type", choices=("directional", "point"))
     direction = position = None
     if kind == "directional":
-        direction = t.vector("direction", min=-MAX_COORDINATE, max=MAX_COORDINATE, nonzero=True)
+        direction = t.vector("direction", min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE, nonzero=True)
     else:
-        position = t.vector("position", min=-MAX_COORDINATE, max=MAX_COORDINATE)
-    colour = t.vector("colour", (1.0, 1.0, 1.0), min=0.0, max=MAX_COLOUR)
-    intensity = t.number("intensity", 1.0, min=0.0, max=MAX_INTENSITY)
+        position = t.vector("position", min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
+    colour = t.vector("colour", (1.0, 1.0, 1.0), min=0.0, max=limits.MAX_COLOUR)
+    intensity = t.number("intensity", 1.0, min=0.0, max=limits.MAX_INTENSITY)
     t.finish()
     return Light(kind, direction, position, colour, intensity)
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raster import limits
 from raster.counters import declare_counter
 
 __all__ = ["Params", "read_params", "normals_from_height", "normals_from_map", "to_world", "light_vectors",
@@ -52,9 +53,7 @@ class Params:
 
 
 def read_params(table) -> Params:
-    from ..scene import MAX_COLOUR
-
-    return Params(ambient=table.number("ambient", 0.1, min=0.0, max=MAX_COLOUR))
+    return Params(ambient=table.number("ambient", 0.1, min=0.0, max=limits.MAX_COLOUR))
 
 
 def normals_from_height(height_texture, depth: float, uv, pixel=None, counters=None, num_threads=None) -> np.ndarray:
