@@ -57,22 +57,30 @@ cdef inline double bilinear_height(const HeightMap* m, double u, double v) noexc
     """h(u, v): bilinear height at texture coordinates (u, v), in [0, 1].
 
     The neighbour indices are found with compares (cmov), not integer division: after the wrap
-    below, the left/top texel index lies in [-1, n - 1] (repeat) or [-n - 2, 2n] (clamp).
+    below, the left/top texel index lies in [-1, n - 1] (repeat) or [-n - 2, 2n] (clamp), for
+    any input (NaN and infinities included).
     Identical, bit for bit, to ``texel()`` on the four corners.
     """
     cdef double x, y, fx, fy, x0, y0
     cdef int W = m.width, H = m.height
     cdef int i0, i1, j0, j1
+    # Bring (u, v) into a range where the integer conversion cannot overflow.  The clamps are
+    # written ``not (x >= lo)`` so that NaN (and inf - floor(inf), which is NaN) lands on the
+    # bound too: no input, finite or not, indexes outside the texels.  For finite uv they change
+    # nothing (a wrapped coordinate is already in [0, 1]).
     if m.repeat:
-        # Wrap first so that uv far outside [0, 1] never overflows the integer conversion.
         u = u - floor(u)
         v = v - floor(v)
+        if not (u >= 0.0):
+            u = 0.0
+        if not (v >= 0.0):
+            v = 0.0
     else:
-        if u < -1.0:
+        if not (u >= -1.0):
             u = -1.0
         elif u > 2.0:
             u = 2.0
-        if v < -1.0:
+        if not (v >= -1.0):
             v = -1.0
         elif v > 2.0:
             v = 2.0

@@ -34,10 +34,15 @@ cdef struct Level:
 
 
 cdef inline double wrap_coordinate(double u, bint repeat) noexcept nogil:
-    """Bring u into a range where the integer conversion cannot overflow (periodic or clamped)."""
+    """Bring u into a range where the integer conversion cannot overflow (periodic or clamped).
+
+    Any input lands in range: NaN (and ``inf - floor(inf)``, which is NaN) fails the ``>=``
+    compare and goes to the lower bound.  For finite u the clamps change nothing.
+    """
     if repeat:
-        return u - floor(u)
-    if u < -1.0:
+        u = u - floor(u)
+        return u if u >= 0.0 else 0.0
+    if not (u >= -1.0):
         return -1.0
     if u > 2.0:
         return 2.0
@@ -248,6 +253,8 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
             v = uv[2 * k + 1]
             u = u - floor(u)
             v = v - floor(v)
+            u = u if u >= 0.0 else 0.0  # NaN (a non-finite uv) to 0: no index leaves the level
+            v = v if v >= 0.0 else 0.0
             x = u * W - 0.5
             y = v * H - 0.5
             x0 = floor(x)
@@ -270,7 +277,7 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
         for k in range(count):
             u = uv[2 * k]
             v = uv[2 * k + 1]
-            u = u if u > -1.0 else -1.0
+            u = u if u > -1.0 else -1.0  # NaN fails the compare: -1
             u = u if u < 2.0 else 2.0
             v = v if v > -1.0 else -1.0
             v = v if v < 2.0 else 2.0

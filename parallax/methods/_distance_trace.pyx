@@ -42,7 +42,7 @@ from libc.math cimport floor
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
+from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
 
 ctypedef fused mapval:
     unsigned char
@@ -98,22 +98,28 @@ cdef inline double trilinear(const mapval* m, long long off, const VolumeMap* g,
     cdef double x, y, z, fx, fy, fz, x0, y0, z0
     cdef long long i0, j0, k0, i1, j1, k1
     cdef int W = g.W, H = g.H, D = g.D
+    # Every clamp is written ``not (x >= lo)`` so that NaN lands on the bound too: no point, finite
+    # or not, indexes outside the map (for finite points they change nothing).
     if g.repeat:
         u = u - floor(u)
         v = v - floor(v)
+        if not (u >= 0.0):
+            u = 0.0
+        if not (v >= 0.0):
+            v = 0.0
     x = u * W - 0.5
     y = v * H - 0.5
     z = w * D - 0.5
     if not g.repeat:
-        if x < 0.0:
+        if not (x >= 0.0):
             x = 0.0
         elif x > W - 1:
             x = W - 1
-        if y < 0.0:
+        if not (y >= 0.0):
             y = 0.0
         elif y > H - 1:
             y = H - 1
-    if z < 0.0:
+    if not (z >= 0.0):
         z = 0.0
     elif z > D - 1:
         z = D - 1
@@ -252,10 +258,16 @@ cdef inline void steps_repeat_trilinear(
             w = 1.0 + t * dw[r]
             u = u - floor(u)
             v = v - floor(v)
+            # clamp with compares, not fmin/fmax (their NaN rules block vectorising); ``not (x >= 0)``
+            # also sends NaN (a non-finite point) to 0, so no index leaves the map
+            if not (u >= 0.0):
+                u = 0.0
+            if not (v >= 0.0):
+                v = 0.0
             x = u * Wd - 0.5
             y = v * Hd - 0.5
-            z = w * Dd - 0.5  # clamp with compares, not fmin/fmax (their NaN rules block vectorising)
-            if z < 0.0:
+            z = w * Dd - 0.5
+            if not (z >= 0.0):
                 z = 0.0
             if z > Dm1:
                 z = Dm1
@@ -655,6 +667,18 @@ def distance_trace(
     ``adaptive``: at most ``iterations`` finish steps (``finish`` is ignored).
     """
     cdef Py_ssize_t n = uv0.shape[0]
+    check_rays("distance_trace", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
+               w_out.shape[0], t_out.shape[0], hit_out.shape[0], iterations_out.shape[0],
+               height_fetches_out.shape[0], heights.shape[0], heights.shape[1], depth,
+               path.shape[0] if path is not None else -1, path.shape[2] if path is not None else -1,
+               path_len.shape[0] if path_len is not None else -1)
+    if map_fetches_out.shape[0] != n:
+        raise ValueError("distance_trace: the ray arrays must all hold the same rays")
+    if maps.shape[1] < 1 or maps.shape[2] < 1 or maps.shape[3] < 1:
+        raise ValueError("distance_trace: the maps are empty")
+    if not (texel_scale >= 1.0 and texel_scale < 1e300 and tolerance > 0.0):
+        raise ValueError(f"distance_trace: texel_scale must be finite and >= 1, tolerance > 0, got "
+                         f"{texel_scale!r}, {tolerance!r}")
     cdef HeightMap hm = height_map(heights, repeat)
     cdef int M = maps.shape[0]
     if M < 1 or scales.shape[0] != M or axes.shape[0] != M or axes.shape[1] != 3 or cos_half.shape[0] != M:

@@ -12,10 +12,14 @@ from libc.math cimport floor, fabs, sqrt, copysign, INFINITY
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height, texel, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
+from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
 
 cdef enum:
     MAX_LEVELS = 32
+
+#: Largest |texel-centre coordinate| a walk may start at: 2^52, below which a double holds every
+#: integer (so ``floor`` and the conversions to ``long long`` below are exact and in range).
+cdef double MAX_WALK_COORD = 4503599627370496.0
 
 
 cdef struct Pyramid:
@@ -189,6 +193,14 @@ cdef inline RayResult trace_one(
     ys = (v0 + d.y * t_start) * H - 0.5
     tau_a = 0.0
     tau_hit = -1.0
+    if not (fabs(xs) < MAX_WALK_COORD and fabs(ys) < MAX_WALK_COORD and tau_end < INFINITY and ws > -INFINITY):
+        # The walk cannot start: a ray so near horizontal that its start overflows (-V.z below
+        # about depth / 1e300), or a start so far out that a double has no texel precision left
+        # (no integer conversion below may see such a value).  It gives up at once: a miss.
+        r.iterations = 0
+        r.fetches = 0
+        r.recorded = recorded
+        return r
 
     if m.repeat:
         # Wrap the start into the first tile: the walk is local, far-away uv stays precise.
@@ -352,6 +364,12 @@ def exact_kernel(
     cdef Py_ssize_t n = uv0.shape[0]
     cdef Py_ssize_t i
     cdef int k
+    check_rays("exact_kernel", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
+               w_out.shape[0], t_out.shape[0], hit.shape[0], iterations.shape[0], height_fetches.shape[0],
+               heights.shape[0], heights.shape[1], depth, path.shape[0] if path is not None else -1,
+               path.shape[2] if path is not None else -1, path_len.shape[0] if path_len is not None else -1)
+    if not (0.0 <= hmin <= hmax <= 1.0) or max_cells < 0:
+        raise ValueError(f"exact_kernel: need 0 <= hmin <= hmax <= 1 and max_cells >= 0, got {hmin}, {hmax}, {max_cells}")
     cdef HeightMap m = height_map(heights, repeat)
     cdef Pyramid pyr
     pyr.levels = 0
@@ -362,6 +380,9 @@ def exact_kernel(
         pyr.data = &pyramid[0]
         pyr.levels = <int>level_offset.shape[0]
         for k in range(pyr.levels):
+            if (level_nx.shape[0] <= k or level_ny.shape[0] <= k or level_offset[k] < 0 or level_nx[k] < 1
+                    or level_ny[k] < 1 or level_offset[k] + level_nx[k] * level_ny[k] > pyramid.shape[0]):
+                raise ValueError("exact_kernel: a pyramid level lies outside the pyramid array")
             pyr.offset[k] = level_offset[k]
             pyr.nx[k] = level_nx[k]
             pyr.ny[k] = level_ny[k]

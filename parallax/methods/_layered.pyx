@@ -8,7 +8,7 @@ from libc.math cimport floor, fabs
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
+from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
 from parallax.methods._tile_sampling cimport sample_tile
 
 # Refinement modes (the order of ``layered.REFINE_MODES``).
@@ -36,6 +36,15 @@ cdef inline double height_at(const float* texels, int W, int H, bint repeat, dou
 
 
 DEF TILE = 256
+
+#: Least -V.z the march divides by: ``depth / 1e-290`` is finite for every accepted depth (at most
+#: ``raster.limits.MAX_DEPTH_UV_SCALE``), where ``depth / 5e-324`` would be infinite (and the
+#: sample at ``w = 1``, ``0 * inf``, NaN).  No real view comes near it.
+cdef double MIN_DESCENT = 1e-290
+
+#: Most layers the kernel accepts (``layered.py`` caps them lower, at ``raster.limits.MAX_LAYERS``):
+#: the march's step counter and ``step + 1`` must stay far from the int range.
+cdef int MAX_KERNEL_LAYERS = 1 << 20
 
 cdef extern from *:
     # The tile arrays as pointers that alias nothing else: without it gcc (Python builds with
@@ -169,7 +178,8 @@ cdef void layered_tile(
         fh[r] = 0.0
         if d.z < 0.0:
             layers[r] = layer_count(fabs(d.z), min_layers, max_layers)
-            sc[r] = depth / (-d.z)
+            # -V.z at least MIN_DESCENT: t per unit of descent stays a finite double (depth <= 1e4)
+            sc[r] = depth / (-d.z if -d.z > MIN_DESCENT else MIN_DESCENT)
             active[r] = 1.0
             its[r] = 0
             if layers[r] > longest:
@@ -280,6 +290,14 @@ def layered_kernel(
 ):
     cdef Py_ssize_t n = uv0.shape[0]
     cdef Py_ssize_t tile, tiles = (n + TILE - 1) // TILE
+    check_rays("layered_kernel", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
+               w_out.shape[0], t_out.shape[0], hit.shape[0], iterations.shape[0], height_fetches.shape[0],
+               heights.shape[0], heights.shape[1], depth, path.shape[0] if path is not None else -1,
+               path.shape[2] if path is not None else -1, path_len.shape[0] if path_len is not None else -1)
+    if not (1 <= min_layers <= max_layers <= MAX_KERNEL_LAYERS) or not (0 <= binary_steps <= 64) or not (0 <= refine <= 2):
+        raise ValueError(f"layered_kernel: need 1 <= min_layers <= max_layers <= {MAX_KERNEL_LAYERS}, "
+                         f"0 <= binary_steps <= 64 and refine in 0..2, got {min_layers}, {max_layers}, "
+                         f"{binary_steps}, {refine}")
     cdef HeightMap m = height_map(heights, repeat)
     cdef int capacity = 0
     cdef double* path_base = NULL

@@ -7,7 +7,7 @@ See ``parallax/methods/offset.py`` for the formulas; this file only evaluates th
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point
+from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
 from parallax.methods._tile_sampling cimport sample_tile
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
@@ -99,6 +99,10 @@ def offset_kernel(
     of the vectorised block sampler)."""
     cdef Py_ssize_t n = uv0.shape[0]
     cdef Py_ssize_t b, blocks = (n + BLOCK - 1) // BLOCK
+    check_rays("offset_kernel", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
+               w_out.shape[0], t_out.shape[0], hit.shape[0], iterations.shape[0], height_fetches.shape[0],
+               heights.shape[0], heights.shape[1], depth, path.shape[0] if path is not None else -1,
+               path.shape[2] if path is not None else -1, path_len.shape[0] if path_len is not None else -1)
     cdef HeightMap m = height_map(heights, repeat)
     cdef int capacity = 0
     cdef double* path_base = NULL

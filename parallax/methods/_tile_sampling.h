@@ -36,6 +36,8 @@ static inline double parallax_corners(const float *texels, int W, double x, doub
 static inline double parallax_height_repeat(const float *texels, int W, int H, double u, double v) {
     u = u - floor(u); /* wrap first: uv far outside [0, 1] never overflows the conversion */
     v = v - floor(v);
+    u = u >= 0.0 ? u : 0.0; /* NaN (also inf - floor(inf)) lands on 0; a no-op for finite uv */
+    v = v >= 0.0 ? v : 0.0;
     double x = u * W - 0.5, y = v * H - 0.5;
     int i0 = (int)floor(x), j0 = (int)floor(y);
     int i1 = i0 + 1, j1 = j0 + 1;
@@ -47,7 +49,7 @@ static inline double parallax_height_repeat(const float *texels, int W, int H, d
 }
 
 static inline double parallax_height_clamp(const float *texels, int W, int H, double u, double v) {
-    u = u >= -1.0 ? u : -1.0;
+    u = u >= -1.0 ? u : -1.0; /* NaN fails the compare: -1 */
     u = u <= 2.0 ? u : 2.0;
     v = v >= -1.0 ? v : -1.0;
     v = v <= 2.0 ? v : 2.0;

@@ -1,7 +1,0 @@
-"""``python -m raster``: the command line (see ``raster --help``)."""
-
-import sys
-
-from .cli import main
-
-sys.exit(main())
