@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import difflib
+from raster.text import did_you_mean
 
 __all__ = ["ParallaxError", "UnknownMethodError", "ParameterError", "did_you_mean"]
 
@@ -20,9 +20,3 @@ class UnknownMethodError(ParallaxError, KeyError):
 
 class ParameterError(ParallaxError):
     """An unknown parameter name, or a parameter value of the wrong type or out of range."""
-
-
-def did_you_mean(word: str, choices) -> str:
-    """`` (did you mean 'x'?)`` for the closest of ``choices``, or an empty string."""
-    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._scatter import scatter_add
+from .io import heatmap_png
+from .outputs import write_file
 from .threads import resolve_threads
 
 __all__ = ["CounterSpec", "Counters", "declare_counter", "declared_counters"]
@@ -155,14 +157,10 @@ class Counters:
 
     def to_json(self, path) -> None:
         """Write :meth:`report` as JSON, atomically (:mod:`raster.outputs`; the name must end in ``.json``)."""
-        from .outputs import write_file
-
         write_file(path, self.json_text(), "json", "counters JSON")
 
     def heatmap_png(self, name: str, cmap: str = "magma") -> bytes:
         """A heat map of one counter (colour bar, counter name in the title), as PNG bytes."""
-        from .io import heatmap_png
-
         data = self[name].astype(float)
         if self.covered is not None:
             data = np.where(self.covered, data, np.nan)
@@ -170,8 +168,6 @@ class Counters:
 
     def heatmap(self, name: str, path, cmap: str = "magma") -> None:
         """Write :meth:`heatmap_png` to ``path``, atomically (the name must end in ``.png``)."""
-        from .outputs import write_file
-
         write_file(path, self.heatmap_png(name, cmap), "png", "heat map")
 
     def __repr__(self) -> str:

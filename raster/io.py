@@ -6,6 +6,7 @@ through one :class:`~raster.outputs.OutputSet`)."""
 
 from __future__ import annotations
 
+import io
 import os
 import stat
 import warnings
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import limits
+from .outputs import write_file
 
 __all__ = ["read_image", "open_regular_file", "read_regular_file", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap",
            "png_bytes", "heatmap_png"]
@@ -138,8 +140,6 @@ def atomic_write_bytes(path, data: bytes, what: str = "output") -> None:
     """Write ``data`` to ``path`` under :mod:`raster.outputs`' rules (any extension; a temporary file
     beside the target, fsync-ed, renamed over it).  Raises :class:`raster.outputs.OutputError` (an
     ``OSError``) naming ``path``."""
-    from .outputs import write_file
-
     write_file(path, data, None, what)
 
 
@@ -160,16 +160,12 @@ def png_bytes(image: np.ndarray) -> bytes:
 def write_png(path, image: np.ndarray, what: str = "image") -> None:
     """Write an ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` uint8/uint16 image as PNG, atomically; the
     name must end in ``.png`` (:data:`raster.outputs.KINDS`)."""
-    from .outputs import write_file
-
     write_file(path, png_bytes(image), "png", what)
 
 
 def heatmap_png(data: np.ndarray, title: str, cmap: str = "magma") -> bytes:
     """``data`` (NaN = no fragment) drawn with a colour bar and ``title``, as PNG bytes."""
-    import io
-
-    import matplotlib
+    import matplotlib  # imported where a figure is drawn: it costs 0.3 s that other work need not pay
 
     matplotlib.use("Agg", force=False)
     from matplotlib.figure import Figure
@@ -189,6 +185,4 @@ def heatmap_png(data: np.ndarray, title: str, cmap: str = "magma") -> bytes:
 def save_heatmap(path, data: np.ndarray, title: str, cmap: str = "magma") -> None:
     """Draw ``data`` (NaN = no fragment) with a colour bar and ``title``; write a PNG atomically (the
     name must end in ``.png``)."""
-    from .outputs import write_file
-
     write_file(path, heatmap_png(data, title, cmap), "png", "heat map")

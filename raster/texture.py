@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _texture
+from .io import read_image
 from .threads import resolve_threads
 
 __all__ = ["Texture", "FILTERS", "ADDRESSING", "srgb_to_linear", "linear_to_srgb", "SRGB8_LUT"]
@@ -80,8 +81,6 @@ class Texture:
         ``colorspace``: ``"srgb"`` (decode colour channels to linear) or ``"linear"``; default
         ``"srgb"`` for 8-bit images, ``"linear"`` for 16-bit ones.
         """
-        from .io import read_image
-
         path = Path(path)
         img, scale = read_image(path, "texture")
         if colorspace is None:

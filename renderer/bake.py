@@ -24,8 +24,24 @@ half-angle, its mean gain over the Euclidean map, ...).
 
 from __future__ import annotations
 
+import argparse
 import math
+import time
 from pathlib import Path
+
+import numpy as np
+
+import parallax
+from parallax.bakers.cone import bake_cone
+from parallax.bakers.distance_map import STORAGES, DistanceMap
+from parallax.bakers.euclidean import bake_euclidean
+from parallax.bakers.refined import bake_refined
+from parallax.methods._distance_common import normalise_map_size
+from parallax.methods.refined import RefinedParallax, normalise_axis
+from raster.outputs import OutputSet
+from raster.text import one_line
+
+from .cli_common import UsageError, check_output, positive_int
 
 __all__ = ["add_commands", "KINDS"]
 
@@ -41,17 +57,11 @@ KIND_NAMES = {
 
 def _refined_defaults():
     """``refined``'s parameter defaults: those of the options that only some methods take."""
-    from parallax.methods.refined import RefinedParallax
-
     return RefinedParallax.Params()
 
 
 def _size_arg(text: str):
     """``auto``, ``match`` or ``W,H,D`` (``WxHxD``), at most 2^28 voxels."""
-    import argparse
-
-    from parallax.methods._distance_common import normalise_map_size
-
     word = text.strip().lower()
     if word in ("auto", "match"):
         return word
@@ -70,10 +80,6 @@ def _size_arg(text: str):
 
 def _axis_arg(text: str):
     """Three numbers ``X,Y,Z``, a descending direction (``z < 0``)."""
-    import argparse
-
-    from parallax.methods.refined import normalise_axis
-
     try:
         values = [float(p) for p in text.split(",")]
     except ValueError:
@@ -85,8 +91,6 @@ def _axis_arg(text: str):
 
 
 def _float_in(lo: float, hi: float, lo_open: bool):
-    import argparse
-
     def parse(text: str) -> float:
         try:
             value = float(text)
@@ -101,13 +105,6 @@ def _float_in(lo: float, hi: float, lo_open: bool):
 
 
 def _bake(args) -> int:
-    import time
-
-    import parallax
-    from raster.outputs import OutputSet
-
-    from .cli import UsageError, _check_output
-
     only = {"directions": "refined", "max_angle": "refined", "axis": "cone", "bin_angle": "cone"}
     for name, method in only.items():
         if getattr(args, name) is not None and args.method != method:
@@ -115,7 +112,7 @@ def _bake(args) -> int:
     if args.textbook and args.method == "cone":
         raise UsageError("--textbook applies to --method donnelly and refined only (a bin map is always safe)")
     with OutputSet() as outputs:  # checked now, before the bake; written whole at the end
-        map_out = _check_output(outputs, args.output, "npz", "distance map")
+        map_out = check_output(outputs, args.output, "npz", "distance map")
         if not (args.depth > 0 and math.isfinite(args.depth)):
             raise UsageError(f"--depth must be a positive finite number, got {args.depth!r}")
         hf = parallax.HeightField.from_image(args.heightmap, args.depth, args.addressing, invert=args.invert)
@@ -123,18 +120,12 @@ def _bake(args) -> int:
         d = _refined_defaults()
         t0 = time.perf_counter()
         if args.method == "donnelly":
-            from parallax.bakers.euclidean import bake_euclidean
-
             dm = bake_euclidean(hf, args.size, args.storage, safe, args.threads)
         elif args.method == "refined":
-            from parallax.bakers.refined import bake_refined
-
             dm = bake_refined(hf, args.size, args.storage, safe,
                               d.directions if args.directions is None else args.directions,
                               d.max_angle if args.max_angle is None else args.max_angle, args.threads, progress=None)
         else:
-            from parallax.bakers.cone import bake_cone
-
             dm = bake_cone(hf, d.axis if args.axis is None else args.axis,
                            d.bin_angle if args.bin_angle is None else args.bin_angle, args.size, args.storage,
                            args.threads)
@@ -159,19 +150,13 @@ def _value(v) -> str:
 
 
 def _inspect(args) -> int:
-    import numpy as np
-
-    from parallax.bakers.distance_map import DistanceMap
-
-    from .cli import UsageError
-
     path = Path(args.map)
     if not path.is_file():
         raise UsageError(f"{path}: distance map not found")
     try:
         dm = DistanceMap.load(path)
     except (ValueError, KeyError, TypeError) as exc:
-        raise UsageError(f"{path}: {' '.join(str(exc).split())}") from None
+        raise UsageError(f"{path}: {one_line(exc)}") from None
     values = dm.values
     if values.ndim != 3 or values.size == 0:
         raise UsageError(f"{path}: not a distance map (values of shape {values.shape})")
@@ -197,9 +182,7 @@ def _inspect(args) -> int:
     return 0
 
 
-def add_commands(sub, positive_int) -> None:
-    from parallax.bakers.distance_map import STORAGES
-
+def add_commands(sub) -> None:
     defaults = _refined_defaults()
     bk = sub.add_parser("bake", help="bake a distance map (donnelly's Euclidean map, the paper's refined map or one "
                                      "refined direction bin) from a height map")

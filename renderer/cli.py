@@ -1,4 +1,4 @@
-"""The ``raster`` command line (``raster --help``; ``python -m raster``).
+"""The ``raster`` command line (``raster --help``; ``python -m renderer``).
 
 Commands: ``render`` a scene file, ``compare`` the methods on one, ``tradeoff`` (sweep every
 method's quality knob against ``exact``: :mod:`renderer.tradeoff`), list the bundled ``scenes``,
@@ -26,51 +26,27 @@ write of the same file, which removes them.  Errors name your path, never a temp
 from __future__ import annotations
 
 import argparse
-import difflib
+import io
 import sys
 import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
+from tqdm import tqdm
+
+import parallax
+from raster import Camera, DirectionalLight, Mesh, Texture, __version__, rasterize, shade, to_srgb8
+from raster.io import png_bytes
+from raster.outputs import OutputError, OutputSet
+from raster.text import did_you_mean, one_line
+
+from . import bake, tradeoff
+from .cli_common import Parser, UsageError, bundled_scenes_dir, check_output, key_value, positive_int
+from .pipeline import Pipeline
+from .scene import SceneError, load_scene
+
 __all__ = ["main", "build_parser", "bundled_scenes_dir", "UsageError"]
-
-
-class UsageError(Exception):
-    """Bad input detected by the command line itself (one line, printed on stderr)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argparse parser whose errors are one line on stderr and a :class:`UsageError`.  Options must
-    be spelt out: an abbreviation (``--meth``) would silently change meaning when an option is added."""
-
-    def __init__(self, *args, **kwargs):
-        kwargs.setdefault("allow_abbrev", False)
-        super().__init__(*args, **kwargs)
-
-    def error(self, message):
-        raise UsageError(f"{self.prog}: {message}")
-
-
-def bundled_scenes_dir() -> Path:
-    """The repository's ``scenes/`` folder (the package is used from a source checkout)."""
-    return Path(__file__).resolve().parent.parent / "scenes"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
-    return value
-
-
-def _key_value(text: str):
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (e.g. materials.bricks.depth=0.05)")
-    return key.strip(), value.strip()
 
 
 def _heatmap_arg(text: str):
@@ -80,30 +56,12 @@ def _heatmap_arg(text: str):
     return counter, Path(path)
 
 
-def _check_output(outputs, path: Path, kind: str, what: str, create_parents: bool = False):
-    """Reserve ``path`` as an output of ``kind`` in ``outputs`` (an open
-    :class:`raster.outputs.OutputSet`), checked now, before any work; a refused path is a
-    :class:`UsageError` (one line naming it).  Returns the :class:`raster.outputs.Output`."""
-    from raster.outputs import OutputError
-
-    try:
-        return outputs.add(path, kind, what, create_parents=create_parents)
-    except OutputError as exc:
-        raise UsageError(str(exc)) from None
-
-
 # -- commands -------------------------------------------------------------------------------------
 def _example(args) -> int:
-    import numpy as np
-
-    from raster import Camera, DirectionalLight, Mesh, Texture, rasterize, shade, to_srgb8
-    from raster.io import png_bytes
-    from raster.outputs import OutputSet
-
     albedo_path = bundled_scenes_dir() / "textures" / "bricks_ambientcg" / "Bricks076C_diffuse.png"
     width, height = args.width, args.height
     with OutputSet() as outputs:
-        image_out = _check_output(outputs, args.output, "png", "output image")
+        image_out = check_output(outputs, args.output, "png", "output image")
         cam = Camera(eye=(0.0, -0.9, 0.52), target=(0.0, 0.0, 0.0), up=(0, 0, 1), fov_y=30.0, aspect=width / height)
         t0 = time.perf_counter()
         tex = Texture.from_image(albedo_path)
@@ -116,22 +74,14 @@ def _example(args) -> int:
 
 
 def _render(args) -> int:
-    from raster.io import png_bytes
-    from raster.outputs import OutputSet
-
-    from .pipeline import Pipeline
-    from .scene import load_scene
-
     with OutputSet() as outputs:  # every output checked now; all written, or none, at the end
-        image_out = _check_output(outputs, args.output, "png", "output image")
-        counters_out = None if args.counters is None else _check_output(outputs, args.counters, "json",
+        image_out = check_output(outputs, args.output, "png", "output image")
+        counters_out = None if args.counters is None else check_output(outputs, args.counters, "json",
                                                                          "counters JSON")
-        heat_outs = [(counter, _check_output(outputs, png, "png", "heat map")) for counter, png in args.heatmap]
+        heat_outs = [(counter, check_output(outputs, png, "png", "heat map")) for counter, png in args.heatmap]
         scene = load_scene(args.scene, overrides=args.set, method=args.method)
         pipeline = Pipeline(scene, num_threads=args.threads)
         runs = []
-        from tqdm import tqdm
-
         for _ in tqdm(range(args.repeat), desc="renders", unit="render", disable=None if args.repeat > 1 else True,
                       leave=False):
             runs.append(pipeline.render(progress=args.repeat == 1))
@@ -139,9 +89,8 @@ def _render(args) -> int:
         for counter, _ in args.heatmap:
             if counter not in result.counters:
                 names = result.counters.names()
-                close = difflib.get_close_matches(counter, names, n=1, cutoff=0.6)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise UsageError(f"--heatmap: counter {counter!r} was not counted in this render{hint}; "
+                raise UsageError(f"--heatmap: counter {counter!r} was not counted in this render"
+                                 f"{did_you_mean(counter, names)}; "
                                  f"counted: {', '.join(names) or 'none'}")
         image_out.write(png_bytes(result.srgb8(num_threads=args.threads)))
         if counters_out is not None:
@@ -157,8 +106,6 @@ def _render(args) -> int:
 
 
 def _timings_table(runs) -> str:
-    import numpy as np
-
     names = list(runs[0].timings)
     lines = [f"{'stage':<14}{'min ms':>10}{'median ms':>12}{'max ms':>10}   ({len(runs)} renders)"]
     for name in names:
@@ -184,16 +131,8 @@ def _scenes(args) -> int:
 
 
 def _compare(args) -> int:
-    import numpy as np
-
-    import parallax
-    from raster.outputs import OutputSet
-
-    from .pipeline import Pipeline
-    from .scene import load_scene
-
     with OutputSet() as outputs:
-        figure_out = _check_output(outputs, args.output, "png", "output image")
+        figure_out = check_output(outputs, args.output, "png", "output image")
         names = parallax.methods()
         if "exact" not in names:
             raise UsageError("compare: the 'exact' reference method is not registered")
@@ -204,8 +143,6 @@ def _compare(args) -> int:
             names = chosen
         order = [n for n in dict.fromkeys(names) if n != "exact"] + ["exact"]
         load_scene(args.scene, overrides=args.set)  # report a bad scene before any rendering
-        from tqdm import tqdm
-
         results = {}
         for name in tqdm(order, desc="methods", unit="method", disable=None, leave=False):
             scene = load_scene(args.scene, overrides=args.set, method=name)
@@ -214,9 +151,7 @@ def _compare(args) -> int:
                                  "compare")
             results[name] = Pipeline(scene, num_threads=args.threads).render()
         ref = results["exact"].srgb8().astype(np.float64) / 255.0
-        import io
-
-        import matplotlib
+        import matplotlib  # here, not at the top: importing it costs 0.3 s that other commands need not pay
 
         matplotlib.use("Agg", force=False)
         from matplotlib.figure import Figure
@@ -266,11 +201,6 @@ def _map_xy(text: str):
 
 
 def _tradeoff(args) -> int:
-    import parallax
-
-    from . import tradeoff
-    from .scene import load_scene
-
     methods = None
     if args.methods is not None:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -281,8 +211,6 @@ def _tradeoff(args) -> int:
     out = args.output
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: output folder: exists and is not a directory")
-    from raster.outputs import OutputError, OutputSet
-
     with OutputSet() as outputs:  # the three files checked now; all three replaced, or none, at the end
         try:
             tradeoff.reserve_outputs(outputs, out)
@@ -300,23 +228,21 @@ def _tradeoff(args) -> int:
 
 # -- the parser -----------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    from raster import __version__
-
-    parser = _Parser(prog="raster", description="Reference software rasterizer for parallax mapping.")
+    parser = Parser(prog="raster", description="Reference software rasterizer for parallax mapping.")
     parser.add_argument("--version", action="version", version=f"raster {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
     ex = sub.add_parser("example", help="render the built-in example (a lit brick plane) to a PNG")
     ex.add_argument("-o", "--output", required=True, type=Path, help="PNG file to write")
-    ex.add_argument("--width", type=_positive_int, default=960)
-    ex.add_argument("--height", type=_positive_int, default=540)
-    ex.add_argument("--threads", type=_positive_int, default=None, help="kernel threads (default: all cores)")
+    ex.add_argument("--width", type=positive_int, default=960)
+    ex.add_argument("--height", type=positive_int, default=540)
+    ex.add_argument("--threads", type=positive_int, default=None, help="kernel threads (default: all cores)")
     ex.set_defaults(run=_example)
 
     def scene_options(p):
-        p.add_argument("--set", action="append", default=[], type=_key_value, metavar="KEY=VALUE",
+        p.add_argument("--set", action="append", default=[], type=key_value, metavar="KEY=VALUE",
                        help="override a scene key with a TOML value (materials.bricks.depth=0.05); repeatable")
-        p.add_argument("--threads", type=_positive_int, default=None, help="kernel threads (default: all cores)")
+        p.add_argument("--threads", type=positive_int, default=None, help="kernel threads (default: all cores)")
 
     rd = sub.add_parser("render", help="render a scene file to a PNG")
     rd.add_argument("scene", type=Path, help="scene file (TOML, see docs/scenes.md)")
@@ -325,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--heatmap", action="append", default=[], type=_heatmap_arg, metavar="COUNTER:PNG",
                     help="write a heat map of one counter (e.g. parallax/iterations:iters.png); repeatable")
     rd.add_argument("--method", default=None, metavar="NAME", help="use this parallax method for every material")
-    rd.add_argument("--repeat", type=_positive_int, default=1, metavar="N",
+    rd.add_argument("--repeat", type=positive_int, default=1, metavar="N",
                     help="render N times and print per-stage timings")
     scene_options(rd)
     rd.set_defaults(run=_render)
@@ -346,26 +272,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder for tradeoff.csv, tradeoff.png and tradeoff.md (created if missing)")
     tr.add_argument("--methods", default=None, metavar="A,B",
                     help="only these methods (default: every registered one; exact is always the reference)")
-    tr.add_argument("--repeat", type=_positive_int, default=3, metavar="N",
+    tr.add_argument("--repeat", type=positive_int, default=3, metavar="N",
                     help="timed renders per point (median; after one warm-up render), default 3")
-    tr.add_argument("--set", action="append", default=[], type=_key_value, metavar="KEY=VALUE",
+    tr.add_argument("--set", action="append", default=[], type=key_value, metavar="KEY=VALUE",
                     help="override a scene key with a TOML value (output.width=640); repeatable")
-    tr.add_argument("--threads", type=_positive_int, default=2, help="kernel threads (default: 2)")
+    tr.add_argument("--threads", type=positive_int, default=2, help="kernel threads (default: 2)")
     tr.add_argument("--quick", action="store_true", help="at most two points per curve (smoke tests)")
     tr.add_argument("--map-size", type=_map_xy, default=(256, 256), metavar="WxH",
                     help="texels per layer of donnelly's textbook maps (default 256x256, Donnelly's; the other "
                          "distance maps follow the resolution policy, map_size = \"auto\")")
     tr.set_defaults(run=_tradeoff)
 
-    from . import bake as _bake
-
-    _bake.add_commands(sub, _positive_int)
+    bake.add_commands(sub)
     return parser
 
 
 def main(argv=None) -> int:
-    from .scene import SceneError
-
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -392,7 +314,7 @@ def main(argv=None) -> int:
         # Input the validators refused (ValueError and its subclasses: bad values, files, images,
         # maps) and the environment (OSError: permissions, a full disk).  Any other exception is a bug
         # in the renderer, and keeps its traceback so that it can be reported.
-        print(f"raster {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"raster {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except MemoryError:
         print(f"raster {args.command}: error: out of memory (every documented input stays within "

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 import parallax
 from raster import Camera, Counters, Fragments, Mesh, MeshError, Texture, compose
@@ -28,7 +29,7 @@ from raster import transform as tf
 
 from . import stages
 from .effects import depth_offset as fx_depth
-from .scene import Scene, SceneError
+from .scene import Scene, SceneError, load_scene
 
 __all__ = ["Plan", "plan", "Pipeline", "RenderResult", "render_scene", "STAGES"]
 
@@ -226,8 +227,6 @@ class Pipeline:
     # -- rendering ------------------------------------------------------------------------------
     def render(self, progress: bool = False) -> RenderResult:
         """Run the plan's stages once (:mod:`renderer.stages`); ``progress`` shows a bar per stage."""
-        from tqdm import tqdm
-
         plan, res = self.plan, self.resources
         frame = stages.Frame(plan, Counters(*plan.frame), self.num_threads, {s: 0.0 for s in plan.stages})
         bar = tqdm(total=len(plan.stages), desc=self.scene.path.name, unit="stage", leave=False,
@@ -256,8 +255,6 @@ def _one_line(exc) -> str:
 
 def render_scene(path, overrides=(), method=None, num_threads=None, progress=False) -> RenderResult:
     """Load, plan and render the scene file ``path`` once."""
-    from .scene import load_scene
-
     return Pipeline(load_scene(path, overrides, method), num_threads=num_threads).render(progress=progress)
 
 

@@ -11,7 +11,6 @@ reports an unreadable one with the same ``FILE: key.path: problem`` form.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import re
@@ -20,8 +19,12 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import parallax
 from raster import limits
 from raster.io import read_regular_file
+from raster.text import did_you_mean
+
+from .effects import EFFECTS
 
 __all__ = [
     "SceneError", "Scene", "Output", "CameraSpec", "Material", "MethodSpec", "SceneObject", "Light",
@@ -53,11 +56,6 @@ def _file_kind(mode: int) -> str:
         if test(mode):
             return name
     return "a special file"
-
-
-def _did_you_mean(word, choices) -> str:
-    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _describe(value) -> str:
@@ -103,7 +101,7 @@ class Table:
             if key not in self.read:
                 if not valid:
                     raise self.error(key, f"unknown key; {self.where()} takes no keys")
-                raise self.error(key, f"unknown key{_did_you_mean(key, valid)}; valid keys here: {', '.join(valid)}")
+                raise self.error(key, f"unknown key{did_you_mean(key, valid)}; valid keys here: {', '.join(valid)}")
 
     # -- getters --------------------------------------------------------------------------------
     def _raw(self, key, default):
@@ -168,7 +166,7 @@ class Table:
         if not isinstance(value, str):
             raise self.error(key, f"must be a string, got {_describe(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"is {value!r}{_did_you_mean(value, choices)}; choose one of {', '.join(choices)}")
+            raise self.error(key, f"is {value!r}{did_you_mean(value, choices)}; choose one of {', '.join(choices)}")
         return value
 
     def vector(self, key, default=_REQUIRED, *, n=3, min=None, gt=None, max=None, nonzero=False) -> tuple:
@@ -454,7 +452,7 @@ def apply_override(data: dict, key: str, value_text: str, file: str = "<scene>")
         elif not isinstance(node, dict):
             raise SceneError(f"{file}: {key}: --set: {'.'.join(str(p) for p in parts[:i]) or 'top level'} is not a table")
         if i == 1 and parts[0] == "materials" and isinstance(node, dict) and part not in node:
-            raise SceneError(f"{file}: {key}: --set: no material {part!r}{_did_you_mean(part, node)} in the scene "
+            raise SceneError(f"{file}: {key}: --set: no material {part!r}{did_you_mean(part, node)} in the scene "
                              f"(materials: {', '.join(map(str, node)) or 'none'}); --set changes materials, the "
                              "scene file defines them")
         if last:
@@ -562,8 +560,6 @@ def _read_material(mats: Table, name: str) -> Material:
 
 
 def _check_method(t: Table, name: str, params: dict) -> MethodSpec:
-    import parallax
-
     try:
         parallax.method_class(name)
     except parallax.UnknownMethodError as exc:
@@ -596,7 +592,7 @@ def _read_object(t: Table, index: int, materials: dict) -> SceneObject:
     material = t.string("material")
     if material not in materials:
         known = ", ".join(materials) or "none defined"
-        raise t.error("material", f"unknown material {material!r}{_did_you_mean(material, materials)}; materials: {known}")
+        raise t.error("material", f"unknown material {material!r}{did_you_mean(material, materials)}; materials: {known}")
     translate = t.vector("translate", (0.0, 0.0, 0.0), min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
     rotate = t.vector("rotate", (0.0, 0.0, 0.0), min=-360.0, max=360.0)
     scale = t.number_or_vector("scale", (1.0, 1.0, 1.0), n=3, gt=0.0, max=limits.MAX_COORDINATE)
@@ -618,14 +614,12 @@ def _read_light(t: Table) -> Light:
 
 
 def _read_effects(t: Table | None, top: Table, lights) -> dict:
-    from .effects import EFFECTS
-
     if t is None:
         return {}
     enabled = {}
     for name in t.data:
         if name not in EFFECTS:
-            raise t.error(name, f"unknown effect{_did_you_mean(name, EFFECTS)}; effects: {', '.join(EFFECTS)}")
+            raise t.error(name, f"unknown effect{did_you_mean(name, EFFECTS)}; effects: {', '.join(EFFECTS)}")
     for name, module in EFFECTS.items():
         sub = t.switch(name)
         if sub is not None:

@@ -16,10 +16,10 @@ the frame's own rays exactly (the reference hits), then, for every point of ever
   frame size, ``uv_scale`` applied) are traced in float64 by the point's method and by ``exact``
   (:meth:`parallax.ParallaxMethod.trace`).  Hit error (texels) = distance between the two hit points
   ``(u, v, w)`` with ``u, v`` times ``texel_scale`` and ``w`` times ``depth * texel_scale``
-  (``docs/conventions.md``); mean and p95 over every ray (and the mean of the ``u, v`` part alone,
-  the measure of the llvmpipe figures in ``performance.md``).  Overshoot rate = the fraction of rays
-  whose exact ray hits and whose hit lies more than 0.5 texel beyond the exact first hit along the
-  ray (``(t - t_exact) * texel_scale > 0.5``);
+  (``docs/conventions.md``, "Error measures"); mean and p95 over every ray (and the mean of the
+  ``u, v`` part alone, the measure of the llvmpipe anchors, ``docs/anchors/llvmpipe.toml``).
+  Overshoot rate = the fraction of rays whose exact ray hits and whose hit lies more than 0.5 texel
+  beyond the exact first hit along the ray (``(t - t_exact) * texel_scale > 0.5``);
 * **accuracy of the image**: PSNR (dB, over RGB) and SSIM (:func:`ssim`, on luminance) of the
   sRGB8 image against the ``exact`` render's, over the whole frame;
 * **load**: the 1-minute load average when the point's measurement began (``load_avg``: the
@@ -70,6 +70,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
+
+import parallax
+from raster import rasterize
+from raster.outputs import OutputSet
+
+from .pipeline import Pipeline
+from .scene import MethodSpec, SceneError, load_scene
 
 __all__ = ["SweepPoint", "sweep_points", "run_sweep", "write_outputs", "reserve_outputs", "psnr", "ssim",
            "luminance", "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult"]
@@ -257,8 +265,6 @@ def frame_rays(pipeline) -> list[FrameRays]:
     ``depth_offset`` the pipeline rasterizes per object and keeps the nearest relief; here the
     nearest polygon's fragment stands for the pixel.
     """
-    from raster import rasterize
-
     W, H = pipeline.plan.frame
     attrs = ("uv", "view") + (("object_id",) if len(pipeline.items) > 1 else ())
     fr = rasterize(pipeline.items, pipeline.camera, W, H, attributes=attrs,
@@ -294,8 +300,6 @@ class SweepResult:
 
 
 def _scene_with(scene, name: str, params: dict):
-    from .scene import MethodSpec
-
     mats = {}
     for key, mat in scene.materials.items():
         if mat.has_parallax:
@@ -310,8 +314,6 @@ def _use_method(pipeline, name: str, params: dict):
     The pipeline's textures and height fields stay loaded (so a sweep decodes its images once);
     what the pipeline would have built from a scene naming that method is exactly this, since a
     plan does not depend on the method."""
-    import parallax
-
     for res in pipeline.materials:
         if res.method is not None:
             res.method = parallax.get(name, **params)
@@ -447,11 +449,9 @@ def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 3, threads: 
     ``exact`` is always measured (it is the reference).  Returns a :class:`SweepResult` whose rows
     follow :data:`COLUMNS`.
     """
-    import parallax
-    from tqdm import tqdm
 
-    from .pipeline import Pipeline
-    from .scene import SceneError, load_scene
+
+
 
     t_start = time.perf_counter()
     names = parallax.methods() if methods is None else list(dict.fromkeys(methods))
@@ -653,8 +653,6 @@ def write_outputs(result: SweepResult, directory, stem: str = "tradeoff", output
     or, on any failure, none (:mod:`raster.outputs`); their paths.  With ``outputs`` (an open
     :class:`raster.outputs.OutputSet`, in which :func:`reserve_outputs` may have reserved them), the
     files are written into it and replaced when the caller's set commits."""
-    from raster.outputs import OutputSet
-
     if outputs is None:
         with OutputSet() as own:
             return write_outputs(result, directory, stem, own)

@@ -6,7 +6,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from raster.cli import main as raster_main
+from renderer.cli import main as raster_main
 from renderer.cli import main
 
 from renderer_helpers import BUNDLED, SCENES
