@@ -26,6 +26,14 @@ ADDRESSING_MODES = ("repeat", "clamp")
 #: 2^31-texel map would be 8 GiB of float32 anyway).
 MAX_TEXELS = 2**31 - 1
 
+#: A relief shallower than this many texels (``depth * texel_scale``) is flat: every method returns
+#: the ``depth = 0`` answer (plain texture mapping, no kernel, no bake).  A billionth of a texel: a
+#: ray would have to come within 1e-9 radians of the surface to move a texel through it, and below
+#: it the ray's slope ``V.z / depth`` and the bakers' voxel heights ``depth / D`` run into the
+#: double range (``depth = 5e-324`` would make them infinite or zero).
+FLAT_RELIEF_TEXELS = 1e-9
+
+
 class HeightField:
     """A height map with its physical relief depth.
 
@@ -35,7 +43,10 @@ class HeightField:
         Heights in ``[0, 1]`` (1 = top).  Copied into a read-only float32 C-contiguous array.
     depth : float
         Physical depth of the relief in texture units (``depth = 0.05`` on a texture mapped to a
-        1 m square is 5 cm).  ``0`` gives plain texture mapping.
+        1 m square is 5 cm).  ``0`` gives plain texture mapping, and so does a relief shallower
+        than :data:`FLAT_RELIEF_TEXELS` (:attr:`flat`).  At most
+        :data:`raster.limits.MAX_DEPTH_UV_SCALE` (the relief's depth times its uv scale, and a
+        height field has uv scale 1 of its own).
     addressing : {"repeat", "clamp"}
         How uv outside ``[0, 1]`` reads the map.
     name : str, optional
@@ -108,6 +119,12 @@ class HeightField:
         """Texels per texture unit used for error measures: ``max(W, H)`` (see ``docs/conventions.md``)."""
         return float(max(self.shape))
 
+    @property
+    def flat(self) -> bool:
+        """True when the relief is flat: ``depth * texel_scale < FLAT_RELIEF_TEXELS`` (``depth = 0``
+        included).  Every method then gives the ``depth = 0`` answer."""
+        return self.depth * self.texel_scale < FLAT_RELIEF_TEXELS
+
     def digest(self) -> str:
         """SHA-256 of heights, shape, depth and addressing: the key of every bake cached for it."""
         if self._digest is None:
@@ -151,12 +168,18 @@ class HeightField:
 
 
 def _check_depth(depth, label: str) -> float:
+    from raster import limits
+
     try:
         value = float(depth)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise TypeError(f"{label}: depth must be a number, got {depth!r}") from None
     if not np.isfinite(value) or value < 0.0:
         raise ValueError(f"{label}: depth must be finite and >= 0, got {depth!r}")
+    if value > limits.MAX_DEPTH_UV_SCALE:
+        raise ValueError(f"{label}: " + limits.limit_error("depth", f"{value:g}", "MAX_DEPTH_UV_SCALE",
+                                                           limits.MAX_DEPTH_UV_SCALE)
+                         + " (depth * uv_scale: beyond it the ray offsets outgrow the samplers' range)")
     return value
 
 

@@ -15,11 +15,23 @@ normalises ``view``).  Solid is ``w <= h(u, v)``; the first hit is the smallest 
 solid.  A ray that never descends (``V.z >= 0``, a zero vector) hits at ``t = 0`` if ``h(uv0) = 1``
 and otherwise misses; a miss returns ``hit = False`` with ``uv = uv0``, ``w = 1``, ``t = 0`` (the
 fragment falls back to plain texture mapping, or is discarded by the ``silhouette`` effect).
-``depth = 0`` is the identity for every method and costs nothing (no kernel runs).
+``depth = 0`` is the identity for every method and costs nothing (no kernel runs); so is a relief
+too shallow to matter, :attr:`HeightField.flat` (``depth * texel_scale`` below
+:data:`~parallax.heightfield.FLAT_RELIEF_TEXELS`, a billionth of a texel: the flat answer, rather
+than ray slopes of ``V.z / depth`` that overflow).
+
+Hostile input: both entry points refuse ``uv`` or ``view`` values that are NaN or infinite with a
+``ValueError`` (one vectorised check per buffer), and every kernel clamps each coordinate before
+converting it to an index, so even an unchecked value cannot read outside a buffer.  A finite view
+of any magnitude (``[1e-200, 0, -1e-200]``, ``[1e200, 0, -1e200]``) is the direction of its unit
+vector: the kernels divide by its largest component before normalising when its squared norm would
+under- or overflow.
 
 Parameters dataclass fields may carry ``metadata`` checked generically by :meth:`from_params`:
 ``choices`` (allowed values), ``min`` / ``max`` (inclusive bounds), ``gt`` (exclusive lower bound),
-``validate`` (a function that returns the checked value or raises ``ValueError``).
+``limit`` (``(NAME, value)``: an inclusive upper bound that is a documented resource limit of
+:mod:`raster.limits`, named in the error), ``validate`` (a function that returns the checked value
+or raises ``ValueError``).
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from raster import limits
 from raster.counters import declare_counter
 
 from .errors import ParameterError, did_you_mean
@@ -204,9 +217,11 @@ class ParallaxMethod:
         view = _rays_array(view, 3, "view")
         if uv0.shape[0] != view.shape[0]:
             raise ValueError(f"trace: uv0 has {uv0.shape[0]} rays but view has {view.shape[0]}")
+        _check_finite(uv0, "uv0", "trace", "ray")
+        _check_finite(view, "view", "trace", "ray")
         capacity = self.record_capacity(heightfield) if record else 0
         rays = RayBuffers.allocate(uv0, view, capacity)
-        if heightfield.depth == 0.0:
+        if heightfield.flat:
             _identity(rays)
         else:
             self.run(self.prepared(heightfield), heightfield, rays, resolve_threads(num_threads))
@@ -234,15 +249,22 @@ class ParallaxMethod:
         """
         from raster.threads import resolve_threads
 
+        if not isinstance(heightfield, HeightField):
+            raise TypeError(f"resolve: expected a parallax.HeightField, got {type(heightfield).__name__}")
         if fragments.uv is None or fragments.view is None:
             raise ValueError("resolve: fragments need the 'uv' and 'view' attributes")
         if select is None:
             uv0, view, pixel = fragments.uv, fragments.view, fragments.pixel
         else:
             uv0, view, pixel = fragments.uv[select], fragments.view[select], fragments.pixel[select]
+        uv0, view = np.ascontiguousarray(uv0), np.ascontiguousarray(view)
+        if uv0.ndim != 2 or uv0.shape[1] != 2 or view.ndim != 2 or view.shape[1] != 3 or len(uv0) != len(view):
+            raise ValueError(f"resolve: fragments' uv must be (N, 2) and view (N, 3), got {uv0.shape} and {view.shape}")
+        _check_finite(uv0, "uv", "resolve", "fragment")
+        _check_finite(view, "view", "resolve", "fragment")
         threads = resolve_threads(num_threads)
-        rays = RayBuffers.allocate(np.ascontiguousarray(uv0), np.ascontiguousarray(view))
-        if heightfield.depth == 0.0:
+        rays = RayBuffers.allocate(uv0, view)
+        if heightfield.flat:
             _identity(rays)
         else:
             self.run(self.prepared(heightfield), heightfield, rays, threads)
@@ -282,9 +304,21 @@ def _rays_array(a, columns: int, label: str) -> np.ndarray:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != columns:
         raise ValueError(f"trace: {label} must have shape (N, {columns}), got {np.shape(a)}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"trace: {label} holds NaN or infinite values")
     return np.ascontiguousarray(arr)
+
+
+def _check_finite(arr: np.ndarray, label: str, where: str, item: str) -> None:
+    """``ValueError`` naming the first ray (fragment) whose ``label`` is NaN or infinite.
+
+    One vectorised test per buffer; the search for the culprit runs only when it fails.
+    """
+    if np.isfinite(arr).all():
+        return
+    i = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+    bad = int((~np.isfinite(arr).all(axis=1)).sum())
+    values = ", ".join(f"{float(x):g}" for x in arr[i])
+    raise ValueError(f"{where}: {label} holds NaN or infinite values ({bad} of {len(arr)} {item}s, the first "
+                     f"{item} {i}: ({values})); {label} must be finite")
 
 
 def _check_value(method: str, f: dataclasses.Field, value):
@@ -321,8 +355,11 @@ def _check_value(method: str, f: dataclasses.Field, value):
         )
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         lo, hi, gt = f.metadata.get("min"), f.metadata.get("max"), f.metadata.get("gt")
+        limit = f.metadata.get("limit")
         if lo is not None and value < lo:
             raise ParameterError(f"{where} must be >= {lo}, got {value!r}")
+        if limit is not None and value > limit[1]:
+            raise ParameterError(limits.limit_error(where, value, *limit))
         if hi is not None and value > hi:
             raise ParameterError(f"{where} must be <= {hi}, got {value!r}")
         if gt is not None and not value > gt:

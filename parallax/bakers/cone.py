@@ -53,6 +53,7 @@ import numpy as np
 
 from raster.threads import resolve_threads
 
+from ..vectors import unit_rows, unit_vector
 from ._box_distance import cone_march_volume
 from .distance_map import STORAGES, DistanceMap, quantise
 from .euclidean import box_distances, map_grid
@@ -135,10 +136,8 @@ def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int 
     strided), so the choice costs the same for any frame size."""
     if len(view) > sample:  # subsample before converting: the frame's rays may be float32
         view = view[:: int(math.ceil(len(view) / sample))]
-    view = np.asarray(view, dtype=np.float64)
-    norm = np.linalg.norm(view, axis=1)
-    ok = np.isfinite(norm) & (norm > 0)
-    d = view[ok] / norm[ok, None]
+    unit, ok = unit_rows(view)
+    d = unit[ok]
     d = d[d[:, 2] < 0]
     if len(d) == 0:
         return []
@@ -169,11 +168,9 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
         raise ValueError("a distance map needs depth > 0 (depth = 0 is plain texture mapping)")
     if not (0.0 < half_angle < 90.0):
         raise ValueError(f"half_angle must be in (0, 90) degrees, got {half_angle!r}")
-    a = np.asarray(axis, dtype=np.float64).reshape(3)
-    n = np.linalg.norm(a)
-    if not (np.isfinite(n) and n > 0):
+    a = unit_vector(axis)
+    if a is None:
         raise ValueError(f"axis must be a non-zero finite 3-vector, got {axis!r}")
-    a = a / n
     start = time.perf_counter()
     grid = map_grid(heightfield, map_size)
     if box is None:

@@ -10,6 +10,7 @@ import numpy as np
 from ..bakers.cache import cached_bake
 from ..bakers.euclidean import bake_euclidean, euclidean_params, resolve_map_size
 from ..heightfield import HeightField
+from ..vectors import unit_vector
 from ..method import ParallaxMethod, RayBuffers
 from ._distance_trace import distance_trace
 
@@ -75,8 +76,10 @@ def kernel_maps(euclidean, refined=()) -> KernelMaps:
     axes = np.zeros((len(maps), 3))
     cos_half = np.full(len(maps), 2.0)  # row 0: never chosen
     for k, (_, axis, half) in enumerate(refined, start=1):
-        a = np.asarray(axis, dtype=np.float64)
-        axes[k] = a / np.linalg.norm(a)
+        a = unit_vector(axis)
+        if a is None:
+            raise ValueError(f"refined map {k}: its axis {axis!r} has no direction (zero or not finite)")
+        axes[k] = a
         cos_half[k] = math.cos(math.radians(half))
     return KernelMaps(values, np.array([m.scale for m in maps], dtype=np.float64), axes, cos_half,
                       euclidean.extra.get("read") == "trilinear")

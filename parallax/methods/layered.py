@@ -26,7 +26,8 @@ Parameters
 name              type  default   meaning
 ================  ====  ========  ============================================================
 ``min_layers``    int   8         layers for a view along the normal (``|V.z| = 1``), >= 1
-``max_layers``    int   32        layers at grazing views (``V.z -> 0``), >= ``min_layers``
+``max_layers``    int   32        layers at grazing views (``V.z -> 0``), >= ``min_layers``,
+                                  at most ``raster.limits.MAX_LAYERS`` (1024)
 ``refine``        str   "linear"  ``"none"`` (steep), ``"linear"`` (POM) or ``"binary"`` (relief)
 ``binary_steps``  int   5         bisections with ``refine = "binary"``, >= 0
 ================  ====  ========  ============================================================
@@ -45,13 +46,16 @@ refined.  Results: ``uv``, ``w`` and ``t`` are those of the answer, a point of t
 
 Grazing views: nothing is clamped.  At ``V.z = -1e-9`` the samples lie ``~1e9 * depth`` texture
 units away; the height map's addressing (wrap or clamp) reads them, and ``uv`` and ``t`` are large
-but finite.  A ray that does not descend (``V.z >= 0`` or a zero view) follows the shared
+but finite.  (Only a descent below ``1e-290`` per unit length, ``-V.z < 1e-290``, is taken as
+``1e-290``, so that ``depth / (-V.z)`` stays a finite double; such a ray never gets anywhere.)  A ray that does not descend (``V.z >= 0`` or a zero view) follows the shared
 convention: one fetch at ``uv0``, hit at ``t = 0`` iff ``h(uv0) = 1``, else a miss.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+from raster import limits
 
 from ..heightfield import HeightField
 from ..method import ParallaxMethod, RayBuffers
@@ -72,8 +76,8 @@ class LayeredParallax(ParallaxMethod):
     class Params:
         """See the module docstring's parameter table."""
 
-        min_layers: int = field(default=8, metadata={"min": 1, "max": 1_000_000})
-        max_layers: int = field(default=32, metadata={"min": 1, "max": 1_000_000})
+        min_layers: int = field(default=8, metadata={"min": 1, "limit": ("MAX_LAYERS", limits.MAX_LAYERS)})
+        max_layers: int = field(default=32, metadata={"min": 1, "limit": ("MAX_LAYERS", limits.MAX_LAYERS)})
         refine: str = field(default="linear", metadata={"choices": REFINE_MODES})
         binary_steps: int = field(default=5, metadata={"min": 0, "max": 64})
 

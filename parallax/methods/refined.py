@@ -40,6 +40,7 @@ name            type             default        meaning
 ``max_bins``    int              32             ``"auto"``: the most bins one batch of rays may use
                                                 (the most populous are kept)
 ``directions``  int              64             ``"hemisphere"``: direction samples of ``Omega``
+                                                (at most ``raster.limits.MAX_DIRECTIONS``, 1024)
 ``max_angle``   float            70.0           ``"hemisphere"``: degrees from the normal that
                                                 ``Omega`` spans, in [0, 89]
 ==============  ===============  =============  ====================================================
@@ -65,6 +66,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from raster import limits
+
 from ..bakers.cache import cached_bake
 from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float32
 from ..bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
@@ -72,6 +75,7 @@ from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
 from ..method import RayBuffers
 from ..registry import register
+from ..vectors import unit_vector
 from ._distance_common import DistanceMapMethod, KernelMaps, kernel_maps
 from .donnelly import DonnellyParallax
 
@@ -88,7 +92,7 @@ def normalise_axis(value) -> tuple:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"axis must be three numbers, got {value!r}") from None
-    if a.shape != (3,) or not np.isfinite(a).all() or not np.linalg.norm(a) > 0 or not a[2] < 0:
+    if a.shape != (3,) or unit_vector(a) is None or not a[2] < 0:
         raise ValueError(f"axis must be three finite numbers with z < 0 (a view direction, eye to fragment), got {value!r}")
     return tuple(float(x) for x in a)
 
@@ -105,7 +109,7 @@ class RefinedParallax(DistanceMapMethod):
         bin_angle: float = field(default=10.0, metadata={"gt": 0.0, "max": 45.0})
         axis: tuple = field(default=(0.0, 0.0, -1.0), metadata={"validate": normalise_axis})
         max_bins: int = field(default=32, metadata={"min": 1, "max": 256})
-        directions: int = field(default=64, metadata={"min": 1, "max": 65_536})
+        directions: int = field(default=64, metadata={"min": 1, "limit": ("MAX_DIRECTIONS", limits.MAX_DIRECTIONS)})
         max_angle: float = field(default=70.0, metadata={"min": 0.0, "max": 89.0})
 
         def __post_init__(self):
@@ -140,7 +144,7 @@ class RefinedParallax(DistanceMapMethod):
         Euclidean box distances if a bake is needed (so several bins share one computation)."""
         p = self.params
         size = resolve_map_size(heightfield, p.map_size)
-        key = cone_params(size, p.storage, np.asarray(axis) / np.linalg.norm(axis), half_angle)
+        key = cone_params(size, p.storage, unit_vector(axis), half_angle)
         return cached_bake(heightfield, "cone", key, lambda: bake_cone(
             heightfield, axis, half_angle, size, p.storage, num_threads, box() if box else None))
 
