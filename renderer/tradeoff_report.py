@@ -11,9 +11,11 @@ comparisons of ``refined`` with ``donnelly`` at equal accuracy (the cheapest poi
 reaches a mean hit error) and at equal step count (the same fixed budget, with and without the
 finish; the same adaptive tolerance), each also for the paper's map (``refined``'s
 ``hemisphere-*`` points, against ``donnelly`` at the same setting), the bench view's figures beside
-the issue's targets and the llvmpipe figures, and the
-hand-written discussion kept in ``docs/tradeoff/discussion.md`` (spliced in verbatim: it is
-written against the data of the run it describes, so read it with the run's date in mind).
+the project's targets (read from the "Targets" section of ``docs/performance.md``, :func:`targets`)
+and the llvmpipe anchor figures (read from ``docs/anchors/llvmpipe.toml``, :func:`llvmpipe_anchors`,
+which says how they were measured), and the hand-written discussion kept in
+``docs/tradeoff/discussion.md`` (spliced in verbatim: it is written against the data of the run it
+describes, so read it with the run's date in mind).
 """
 
 from __future__ import annotations
@@ -22,9 +24,11 @@ import argparse
 import datetime
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 from . import tradeoff
@@ -44,19 +48,49 @@ REPORT_SCENES = (
 SAFE_MODES = ("fixed", "fixed-nofinish", "adaptive", "hemisphere-fixed", "hemisphere-adaptive")
 THRESHOLDS = (2.0, 1.0, 0.5, 0.25)
 
-#: Issue 5's targets (this project, bench view, 2 threads) and the llvmpipe run of ``performance.md``.
-TARGETS = [
-    # label, how to pick our row, target ms, llvmpipe ms, llvmpipe uv error, llvmpipe dB
-    ("offset (limited)", dict(method="offset", mode="limited"), 7, 8.7, 32.3, None),
-    ("layered 32 (POM, linear)", dict(method="layered", mode="linear", value=32), 40, 50.9, 0.98, 26.1),
-    ("Donnelly 16 + finish (safe map, auto size)", dict(method="donnelly", mode="fixed", value=16), 40, 49.6, 5.86,
-     18.7),
-    ("Donnelly 16, no finish (safe map, auto size)", dict(method="donnelly", mode="fixed-nofinish", value=16), 40,
-     49.6, 5.86, 18.7),
+#: Where the figures the bench-view table compares against are stated, once each.
+TARGETS_DOC = ROOT / "docs" / "performance.md"
+ANCHORS = ROOT / "docs" / "anchors" / "llvmpipe.toml"
+
+#: The bench-view table's rows: label, how to pick our row, the target's key in the "Targets" section
+#: of ``docs/performance.md``, the llvmpipe figure's key in ``docs/anchors/llvmpipe.toml`` (the
+#: closest GLSL port: the anchor's own configuration is stated there).
+TARGET_ROWS = [
+    ("offset (limited)", dict(method="offset", mode="limited"), "offset-limited", "offset-limited"),
+    ("layered 32 (POM, linear)", dict(method="layered", mode="linear", value=32), "layered-32", "pom-32"),
+    ("Donnelly 16 + finish (safe map, auto size)", dict(method="donnelly", mode="fixed", value=16), "donnelly-16",
+     "donnelly-16"),
+    ("Donnelly 16, no finish (safe map, auto size)", dict(method="donnelly", mode="fixed-nofinish", value=16),
+     "donnelly-16", "donnelly-16"),
     ("Donnelly 16, 256x256x16 (textbook map, no finish: the GPU port's loop)",
-     dict(method="donnelly", mode="textbook-fixed", value=16), 40, 49.6, 5.86, 18.7),
-    ("exact", dict(method="exact"), 200, 680, None, None),
+     dict(method="donnelly", mode="textbook-fixed", value=16), "donnelly-16", "donnelly-16"),
+    ("exact", dict(method="exact"), "exact", "reference-1024"),
 ]
+#: The target of the last row (refined, adaptive, the cheapest point at a mean error <= 1 texel).
+REFINED_TARGET = "refined-1-texel"
+
+
+def targets(path: Path = TARGETS_DOC) -> dict:
+    """The targets stated in the "Targets" section of ``docs/performance.md``: ``{key: bound}``,
+    from the rows of its table whose first cell is a backquoted key (the bound is the number after
+    the ``≤`` or ``≥`` of the row's last cell)."""
+    text = path.read_text(encoding="utf-8")
+    section = text.split("\n## Targets", 1)[1].split("\n## ", 1)[0]
+    out = {}
+    for key, rest in re.findall(r"^\| `([\w-]+)` \|(.*)$", section, re.M):
+        m = re.search(r"[≤≥]\s*([0-9.]+)", rest.rstrip().rstrip("|").rsplit("|", 1)[-1])
+        if m:
+            value = float(m.group(1))
+            out[key] = int(value) if value.is_integer() else value
+    return out
+
+
+def llvmpipe_anchors(path: Path = ANCHORS) -> dict:
+    """``docs/anchors/llvmpipe.toml``: ``provenance`` (how the figures were measured), ``figures``
+    (``{key: {label, ms_per_frame, steps, uv_error_texel?, psnr_db?}}``; a figure that was not
+    recorded is absent) and ``side_by_side``."""
+    with open(path, "rb") as f:
+        return tomllib.load(f)
 
 
 def _pick(rows, **want):
@@ -181,27 +215,33 @@ def front_list(rows) -> str:
 
 
 def targets_table(rows) -> str:
+    goal, lp = targets(), llvmpipe_anchors()["figures"]
     lines = ["| method (bench view) | ours ms/frame | ours parallax stage ms | target ms | llvmpipe ms "
              "| ours mean hit error (texel) | ours mean uv error | llvmpipe mean uv error | ours PSNR dB | llvmpipe dB |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for label, want, target, lp_ms, lp_err, lp_db in TARGETS:
+    for label, want, target_key, anchor_key in TARGET_ROWS:
         r = _pick(rows, **want)
         if r is None:
             continue
-        lines.append(f"| {label} | {_f(r['ms_per_frame'])} | {_f(r['ms_parallax'])} | ≤ {target} | {lp_ms} "
-                     f"| {_f(r['hit_error_mean'], 2)} "
-                     f"| {_f(r['uv_error_mean'], 2)} | {_f(lp_err, 2)} | {_f(r['psnr_db'])} | {_f(lp_db)} |")
+        a = lp.get(anchor_key, {}) if anchor_key else {}
+        lp_ms = a.get("ms_per_frame")
+        lines.append(f"| {label} | {_f(r['ms_per_frame'])} | {_f(r['ms_parallax'])} | ≤ {goal[target_key]:g} "
+                     f"| {'—' if lp_ms is None else f'{lp_ms:g}'} | {_f(r['hit_error_mean'], 2)} "
+                     f"| {_f(r['uv_error_mean'], 2)} | {_f(a.get('uv_error_texel'), 2)} | {_f(r['psnr_db'])} "
+                     f"| {_f(a.get('psnr_db'))} |")
     ad = [r for r in rows if r["method"] == "refined" and r["mode"] == "adaptive"]
     best = min((r for r in ad if r["hit_error_mean"] <= 1.0), key=lambda r: r["ms_per_frame"], default=None)
+    bound = f"≤ {goal[REFINED_TARGET]:g}"
     if best is not None:
         lines.append(f"| refined adaptive, cheapest at mean error ≤ 1 texel ({_point(best)}) | "
-                     f"{_f(best['ms_per_frame'])} | {_f(best['ms_parallax'])} | ≤ 25 | — | {_f(best['hit_error_mean'], 2)} "
+                     f"{_f(best['ms_per_frame'])} | {_f(best['ms_parallax'])} | {bound} | — "
+                     f"| {_f(best['hit_error_mean'], 2)} "
                      f"| {_f(best['uv_error_mean'], 2)} | — | {_f(best['psnr_db'])} | — |")
     else:
         low = min(ad, key=lambda r: r["hit_error_mean"], default=None)
         note = (f" (lowest: {_f(low['hit_error_mean'], 2)} texel at {_point(low)}, {_f(low['ms_per_frame'])} ms)"
                 if low is not None else "")
-        lines.append(f"| refined adaptive at mean error ≤ 1 texel | not reached{note} | — | ≤ 25 | — | — | — | — | — "
+        lines.append(f"| refined adaptive at mean error ≤ 1 texel | not reached{note} | — | {bound} | — | — | — | — | — "
                      "| — |")
     return "\n".join(lines)
 
@@ -244,10 +284,14 @@ def build_markdown(per_scene, meta) -> str:
            "recorded when each map was baked.", ""]
     bench = next((rows for name, rows, _ in per_scene if name == "bench.toml"), None)
     if bench is not None:
+        anchor = llvmpipe_anchors()["provenance"]
         out += ["## The bench view beside the targets and llvmpipe", "",
-                "Our figures are from this run; the targets are issue 5's; the llvmpipe figures are from "
-                "another run (Mesa 22.3.6 llvmpipe, 2 threads, `docs` performance note), whose error is the mean "
-                "**uv** error against a 1024-step march — compare it with our uv column.", "",
+                "Our figures are from this run; the targets are those of "
+                "[`docs/performance.md`](performance.md#targets), \"Targets\"; the llvmpipe figures come from "
+                "[`docs/anchors/llvmpipe.toml`](anchors/llvmpipe.toml) — GLSL ports rendered by "
+                f"{anchor['renderer']} with {anchor['threads']} threads, measured {anchor['date']}; the file says "
+                "how — and their error is the mean **uv** error against a 1024-step march: compare it with our "
+                "uv column. A figure the anchors do not record is left blank (—).", "",
                 targets_table(bench), ""]
     discussion = ROOT / "docs" / "tradeoff" / "discussion.md"
     if discussion.exists():
@@ -267,6 +311,18 @@ def build_markdown(per_scene, meta) -> str:
                 f"Every point: [`tradeoff/{stem}.md`](tradeoff/{stem}.md) (CSV: [`tradeoff/{stem}.csv`]"
                 f"(tradeoff/{stem}.csv)).", ""]
     return "\n".join(out) + "\n"
+
+
+def _cpu_model() -> str:
+    """The CPU's model name as the kernel reports it (``/proc/cpuinfo``), or the platform's guess."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
 
 
 def _load():
@@ -291,7 +347,8 @@ def main(argv=None) -> int:
         keep = set(args.scenes.split(","))
         chosen = [s for s in REPORT_SCENES if Path(s[0]).stem in keep]
     meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "commit": _git_commit(),
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+            "machine": f"{platform.machine()}, {_cpu_model()}, {os.cpu_count()} cores, "
+                       f"Python {platform.python_version()}",
             "load_before": _load()}
     t0 = time.perf_counter()
     per_scene = []
