@@ -4,8 +4,8 @@
 looking at the centre of a square plane (``Mesh.plane(size=1)``: z = 0, facing +z, uv (0, 0) at
 the corner (-0.5, +0.5), u along +x, v along -y) from the distance at which the plane exactly fills
 the screen's width at the depth of its centre.  The plane then covers 76.9 % of the screen (709k
-fragments), as in the llvmpipe measurements of ``performance.md``.  One tile of the 1024^2
-Bricks076C texture spans the plane: about one texel per pixel at the centre.
+fragments), as in the llvmpipe anchor figures (``docs/anchors/llvmpipe.toml``).  One tile of the
+1024^2 Bricks076C texture spans the plane: about one texel per pixel at the centre.
 """
 
 from __future__ import annotations

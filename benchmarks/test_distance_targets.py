@@ -1,5 +1,9 @@
 """The distance-map methods on the bench view: accuracy, cost and safety, per bundled height map.
 
+The targets these figures are held against (``donnelly-16``, ``bins-iterations``) are stated in
+``docs/performance.md`` ("Targets"); the recorded figures, with their date, commit and machine, in
+``docs/performance.md`` ("Distance maps and their tracer").
+
 Full run (``--benchmark-enable``): the bench view's 709k rays (``bench_view.bench_rays(None)``), each
 bundled height map at full resolution and the bench depth, 2 threads; the rays go to the kernel as
 ``resolve`` hands them (float32), and the kernel alone is timed (``run``: the parallax stage's work;

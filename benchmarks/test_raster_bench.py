@@ -1,9 +1,10 @@
 """The rasterizer on the bench view: a textured plane, albedo bilinear, no parallax.
 
-Target (issue 2): <= 8 ms/frame with 2 threads and >= 1.7x from 1 to 2 threads on this machine
-class (Mesa llvmpipe: 8.7 ms for this view with one extra height fetch per fragment).  A frame is
-rasterize (uv) + bilinear albedo + sRGB encode into an RGB8 framebuffer; writing the PNG is not
-part of it.
+Targets: ``raster-frame`` and ``raster-scaling`` (``docs/performance.md``, "Targets"); for scale,
+llvmpipe renders this view with offset mapping, one extra height fetch per fragment, in the time
+``docs/anchors/llvmpipe.toml`` records (``offset-limited``).  A frame is rasterize (uv) + bilinear
+albedo + sRGB encode into an RGB8 framebuffer; writing the PNG is not part of it.  Measured
+figures: ``docs/performance.md``, "The raster frame (bench view)".
 
 Run for real: ``python -m pytest benchmarks/test_raster_bench.py --benchmark-only``.
 """
@@ -56,7 +57,8 @@ def test_raster_stage_alone(benchmark, bench_scene):
 
 def test_thread_scaling(benchmark, bench_scene):
     """1- and 2-thread frames measured in alternating blocks, so both see the same machine: the ratio
-    of their medians is the 1 -> 2 thread speed-up of one run (target >= 1.7x).
+    of their medians is the 1 -> 2 thread speed-up of one run (target: ``raster-scaling``,
+    ``docs/performance.md``).
 
     Each block renders ``BLOCK`` frames with one thread count and drops the first: a frame right
     after a switch pays for waking the second core and refilling its caches, which a renderer that
