@@ -193,7 +193,7 @@ def documents():
             for k, cell in enumerate(nb["cells"]):
                 if cell["cell_type"] == "markdown":
                     out.append((f"{rel} cell {k}", "".join(cell["source"]), path, False))
-        elif rel.endswith(".py") and path.is_file():
+        elif rel.endswith(".py") and path.is_file() and rel != "tests/test_docs.py":  # this one shows examples
             doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8")), clean=True)
             if doc:
                 out.append((f"{rel} (module docstring)", doc, path, True))
