@@ -1,8 +1,9 @@
 """The teaching notebooks (``notebooks/*.ipynb``) run top to bottom, and are stored without outputs.
 
 Each notebook is executed in a fresh kernel with nbclient, cell timeout 120 s (a hang guard only:
-the target is under 60 s per notebook on a 2-core machine, printed here — run ``pytest -s`` to
-see it — but not asserted, since wall time depends on the machine).  The kernel starts in
+each notebook's wall time is printed here — run ``pytest -s`` to see it — against the notebook
+target of ``docs/performance.md``, "Targets", but not asserted, since wall time depends on the
+machine).  The kernel starts in
 ``notebooks/`` with the repository root on ``PYTHONPATH``, so ``import raster, parallax`` works
 with or without an editable install, and bakes go to the test run's private cache (conftest sets
 ``RASTER_CACHE_DIR``, which the kernel inherits).

@@ -266,7 +266,7 @@ def generate(count: int, seed: int, folder: Path) -> list[dict]:
         cases.append({"id": len(cases), "argv": argv, "outputs": list(outputs), "expect": list(expect),
                       "setup": setup})
 
-    # The valid inputs the issue names: hidden objects, 1-pixel frames, a single-frame GIF.
+    # Valid inputs that once failed: hidden objects, 1-pixel and 2048x1 frames, a single-frame GIF.
     sunken = folder / "valid_sunken.toml"
     sunken.write_text(scenes["sunken"])
     for extra in ([*TINY, "--set", "objects[1].translate=[0,0,50]", "--set", "objects[2].translate=[0,0,50]"],
