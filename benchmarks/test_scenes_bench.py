@@ -11,9 +11,9 @@ counters' totals and the per-stage timings (ms) of the last render.
 Measuring (``--benchmark-enable``): the scenes at their own size, the distance methods at their
 defaults (maps of the resolution policy, ``map_size = "auto"``, uint8; ``refined`` with the
 direction bins that cover the frame's rays, ``omega = "auto"``).  Smoke run (the configured
-``--benchmark-disable``): each scene at 160 x 90 and the distance maps (the Euclidean map and the
-bins) at 32 x 32 x 8, so that CI's run of the whole suite stays fast; ``extra_info["smoke"]`` says
-which.
+``--benchmark-disable``): each scene at 160 x 90, with each method's ``smoke_params`` (the distance
+maps, the Euclidean map and the bins, at 32 x 32 x 8), so that CI's run of the whole suite stays
+fast; ``extra_info["smoke"]`` says which.  The methods are every registered one.
 
     python -m pytest benchmarks/test_scenes_bench.py --benchmark-enable --benchmark-only
 """
@@ -28,10 +28,10 @@ from renderer.pipeline import Pipeline
 from renderer.scene import load_scene
 
 SCENES = sorted((Path(__file__).resolve().parent.parent / "scenes").glob("*.toml"))
-METHODS = ["offset", "layered", "donnelly", "refined", "exact"]
+#: Every registered method (a newly registered one is benchmarked with no edit here).
+METHODS = parallax.methods()
 THREADS = 2
 SMOKE_SIZE = [("output.width", "160"), ("output.height", "90")]
-SMOKE_PARAMS = {"donnelly": {"map_size": [32, 32, 8]}, "refined": {"map_size": [32, 32, 8]}}
 
 
 def _smoke(request) -> bool:
@@ -41,10 +41,11 @@ def _smoke(request) -> bool:
 def _pipeline(path, method, smoke):
     scene = load_scene(path, overrides=SMOKE_SIZE if smoke else (), method=method)
     pipeline = Pipeline(scene, num_threads=THREADS)
-    if smoke and method in SMOKE_PARAMS:
-        for res in pipeline.materials:  # small bakes: a smoke run must not bake full-resolution maps
+    smoke_params = parallax.method_class(method).smoke_params  # e.g. small bakes for the distance maps
+    if smoke and smoke_params:
+        for res in pipeline.materials:
             if res.method is not None:
-                res.method = parallax.get(method, **SMOKE_PARAMS[method])
+                res.method = parallax.get(method, **smoke_params)
     return pipeline
 
 

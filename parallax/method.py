@@ -49,7 +49,7 @@ from raster.counters import declare_counter
 from .errors import ParameterError, did_you_mean
 from .heightfield import HeightField
 
-__all__ = ["ParallaxMethod", "TraceResult", "RayBuffers", "ITERATIONS", "HEIGHT_FETCHES", "MAP_FETCHES"]
+__all__ = ["ParallaxMethod", "TraceResult", "RayBuffers", "SweepPoint", "ITERATIONS", "HEIGHT_FETCHES", "MAP_FETCHES"]
 
 ITERATIONS = declare_counter(
     "parallax/iterations", "iterations of the method's main loop for the fragment's ray", __name__
@@ -61,6 +61,23 @@ MAP_FETCHES = declare_counter(
     "parallax/map_fetches", "distance-map reads (a safe map's: one voxel, nearest; a textbook map's: eight, trilinear) for the fragment's ray", __name__
 )
 MISSES = declare_counter("parallax/misses", "1 where the fragment's ray found no surface", __name__)
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One setting of a method's quality knob, as a trade-off sweeps it: ``mode`` names its curve
+    (``"linear"``, ``"fixed"``, ``""`` for a method with one curve), ``knob`` the parameter that
+    varies along it and ``value`` its value here; ``params`` are the method's parameters."""
+
+    method: str
+    mode: str
+    knob: str
+    value: float
+    params: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return f"{self.method}/{self.mode}" if self.mode else self.method
 
 
 @dataclass
@@ -148,10 +165,24 @@ class ParallaxMethod:
     """
 
     name: ClassVar[str] = ""
+    #: How reports and plots name the method, and the matplotlib colour of its curves.
+    display_name: ClassVar[str] = ""
+    colour: ClassVar[str] = "tab:red"
+    #: Per sweep mode (a curve of :meth:`sweep`): its matplotlib ``(marker, linestyle)``.
+    mode_styles: ClassVar[dict] = {}
+    #: Parameters that make the method cheap enough for the benchmarks' smoke runs (tiny frames).
+    smoke_params: ClassVar[dict] = {}
 
     @dataclass(frozen=True)
     class Params:
         pass
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        """The settings a trade-off sweeps (``raster tradeoff``, ``docs/tradeoff.md``): one point at
+        the defaults unless the method says more.  ``quick``: at most two points per curve;
+        ``map_xy``: texels per layer of any textbook maps the sweep includes."""
+        return [SweepPoint(cls.name, "", "default", 0, {})]
 
     def __init__(self, params=None):
         self.params = params if params is not None else self.Params()

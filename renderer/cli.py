@@ -30,6 +30,7 @@ import io
 import sys
 import time
 import tomllib
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -127,6 +128,37 @@ def _scenes(args) -> int:
     width = max((len(r[0]) for r in rows), default=0)
     for name, desc in rows:
         print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def methods_index() -> str:
+    """The index of the registered methods (``raster methods``): for each, its name and display name,
+    the first paragraph of its module's docstring, its module file, its parameters with their defaults
+    and the knob a trade-off sweeps.  Built from the registry, so a new method appears in it with no
+    other edit."""
+    lines = []
+    for name in parallax.methods():
+        cls = parallax.method_class(name)
+        module = sys.modules[cls.__module__]
+        summary = " ".join((module.__doc__ or cls.__doc__ or "").strip().split("\n\n")[0].split())
+        path = Path(module.__file__).resolve()
+        try:
+            path = path.relative_to(bundled_scenes_dir().parent)
+        except ValueError:
+            pass
+        defaults = cls.Params()
+        params = ", ".join(f"{f.name}={getattr(defaults, f.name)!r}" for f in fields(cls.Params)) or "none"
+        curves = {}
+        for point in cls.sweep(quick=False):
+            curves.setdefault(point.knob, []).append(point.mode or "-")
+        sweep = "; ".join(f"{knob} ({', '.join(dict.fromkeys(modes))})" for knob, modes in curves.items())
+        lines += [f"{name}: {cls.display_name or name}", f"    {summary}", f"    module      {path.as_posix()}",
+                  f"    parameters  {params}", f"    sweeps      {sweep}"]
+    return "\n".join(lines)
+
+
+def _methods(args) -> int:
+    print(methods_index())
     return 0
 
 
@@ -258,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     sc = sub.add_parser("scenes", help="list the bundled scenes")
     sc.set_defaults(run=_scenes)
+
+    mt = sub.add_parser("methods", help="list the registered parallax methods: parameters, defaults, swept knobs")
+    mt.set_defaults(run=_methods)
 
     cp = sub.add_parser("compare", help="render a scene with every method and write a labelled grid with error images")
     cp.add_argument("scene", type=Path)

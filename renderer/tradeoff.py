@@ -32,7 +32,8 @@ the frame's own rays exactly (the reference hits), then, for every point of ever
   a bin's recorded bake time leaves out the Euclidean box distances it starts from, counted once in
   the Euclidean map's); for another method, the arrays its prepared data holds.
 
-Knobs (:func:`sweep_points`): ``layered`` ``max_layers`` 4...256 (``min_layers = max_layers / 4``,
+Knobs (:func:`sweep_points`; each method declares its own, :meth:`parallax.ParallaxMethod.sweep`,
+next to its parameters): ``layered`` ``max_layers`` 4...256 (``min_layers = max_layers / 4``,
 the default's ratio 8:32) for each ``refine`` mode; ``donnelly`` and ``refined`` (``refined`` with
 ``omega = "auto"``: the direction bins that cover the frame's rays), on maps of the resolution
 policy (``map_size = "auto"``, uint8):
@@ -48,7 +49,7 @@ overshoot column shows by how much): ``textbook-fixed`` (``iterations`` 4, 16, 6
 ``textbook-adaptive`` (``tolerance`` 1 and 0.25, at most 256 steps); ``refined`` only, the paper's
 map (``omega = "hemisphere"``, its defaults): ``hemisphere-fixed`` (16 map steps and the default
 finish) and ``hemisphere-adaptive`` (tolerance 0.25, at most 256 steps).
-``offset`` its two forms; ``exact`` one point.  A user-registered method is measured at its
+``offset`` its two forms; ``exact`` one point.  A method that declares no sweep is measured at its
 defaults.
 
 Outputs (:func:`write_outputs`, all three or none): ``tradeoff.csv`` (one row per point,
@@ -73,6 +74,7 @@ import numpy as np
 from tqdm import tqdm
 
 import parallax
+from parallax.method import SweepPoint
 from raster import rasterize
 from raster.outputs import OutputSet
 
@@ -92,87 +94,11 @@ COLUMNS = (
     "psnr_db", "ssim", "bake_seconds", "map_mib", "load_avg", "pareto",
 )
 
-LAYERS = (4, 8, 16, 32, 64, 128, 256)
-ITERATIONS = (1, 2, 4, 8, 16, 32, 64)
-NOFINISH_ITERATIONS = (16, 64)
-TOLERANCES = (4.0, 2.0, 1.0, 0.5, 0.25, 0.1)
-#: The most finish steps of an adaptive point (every ray should stop well before).
-ADAPTIVE_ITERATIONS = 256
-TEXTBOOK_ITERATIONS = (4, 16, 64)
-TEXTBOOK_TOLERANCES = (1.0, 0.25)
-#: Layers of the textbook map (Donnelly's 256 x 256 x 16 with the default ``map_xy``).
-TEXTBOOK_LAYERS = 16
-HEMISPHERE_ITERATIONS = 16
-HEMISPHERE_TOLERANCE = 0.25
-QUICK = {"layers": (4, 32), "iterations": (4, 16), "nofinish_iterations": (16, 64), "tolerances": (1.0, 0.25),
-         "textbook_iterations": (16,), "textbook_tolerances": (0.25,)}
-
-
-@dataclass(frozen=True)
-class SweepPoint:
-    """One setting of one method: ``mode`` names its curve (``"linear"``, ``"fixed"``, ...)."""
-
-    method: str
-    mode: str
-    knob: str
-    value: float
-    params: dict = field(default_factory=dict)
-
-    @property
-    def label(self) -> str:
-        return f"{self.method}/{self.mode}" if self.mode else self.method
-
-
 def sweep_points(methods, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
-    """The points of each method's knob (module docstring); ``quick``: at most two per curve.
-    ``map_xy``: texels per layer of the textbook maps (the other maps follow the resolution policy)."""
-    layers = QUICK["layers"] if quick else LAYERS
-    iterations = QUICK["iterations"] if quick else ITERATIONS
-    nofinish = QUICK["nofinish_iterations"] if quick else NOFINISH_ITERATIONS
-    tolerances = QUICK["tolerances"] if quick else TOLERANCES
-    textbook_iterations = QUICK["textbook_iterations"] if quick else TEXTBOOK_ITERATIONS
-    textbook_tolerances = QUICK["textbook_tolerances"] if quick else TEXTBOOK_TOLERANCES
-    W, H = (int(x) for x in map_xy)
-    out = []
-    for m in methods:
-        if m == "exact":
-            out.append(SweepPoint("exact", "", "reference", 0, {}))
-        elif m == "offset":
-            out.append(SweepPoint("offset", "limited", "limit", 1, {"limit": True}))
-            out.append(SweepPoint("offset", "classic", "limit", 0, {"limit": False}))
-        elif m == "layered":
-            for refine in ("none", "linear", "binary"):
-                for n in layers:
-                    out.append(SweepPoint("layered", refine, "max_layers", n,
-                                          {"max_layers": n, "min_layers": max(1, n // 4), "refine": refine}))
-        elif m in ("donnelly", "refined"):
-            for k in iterations:
-                out.append(SweepPoint(m, "fixed", "iterations", k, {"iterations": k, "stop": "fixed"}))
-            for k in nofinish:
-                out.append(SweepPoint(m, "fixed-nofinish", "iterations", k,
-                                      {"iterations": k, "stop": "fixed", "finish": 0}))
-            for tol in tolerances:
-                out.append(SweepPoint(m, "adaptive", "tolerance", tol,
-                                      {"iterations": ADAPTIVE_ITERATIONS, "stop": "adaptive", "tolerance": tol}))
-            if m == "donnelly":
-                size = [W, H, TEXTBOOK_LAYERS]
-                for k in textbook_iterations:
-                    out.append(SweepPoint(m, "textbook-fixed", "iterations", k,
-                                          {"map_size": size, "iterations": k, "stop": "fixed", "finish": 0,
-                                           "safe": False}))
-                for tol in textbook_tolerances:
-                    out.append(SweepPoint(m, "textbook-adaptive", "tolerance", tol,
-                                          {"map_size": size, "iterations": ADAPTIVE_ITERATIONS, "stop": "adaptive",
-                                           "tolerance": tol, "safe": False}))
-            else:
-                out.append(SweepPoint(m, "hemisphere-fixed", "iterations", HEMISPHERE_ITERATIONS,
-                                      {"omega": "hemisphere", "iterations": HEMISPHERE_ITERATIONS, "stop": "fixed"}))
-                out.append(SweepPoint(m, "hemisphere-adaptive", "tolerance", HEMISPHERE_TOLERANCE,
-                                      {"omega": "hemisphere", "iterations": ADAPTIVE_ITERATIONS, "stop": "adaptive",
-                                       "tolerance": HEMISPHERE_TOLERANCE}))
-        else:
-            out.append(SweepPoint(m, "", "default", 0, {}))
-    return out
+    """The points of each method's knob, as the method declares them
+    (:meth:`parallax.ParallaxMethod.sweep`); ``quick``: at most two per curve.  ``map_xy``: texels
+    per layer of the textbook maps (the other maps follow the resolution policy)."""
+    return [point for m in methods for point in parallax.method_class(m).sweep(quick=quick, map_xy=map_xy)]
 
 
 # -- image measures ---------------------------------------------------------------------------------
@@ -595,21 +521,19 @@ def plot_png(rows, title: str = "") -> bytes:
     curves = {}
     for r in rows:
         curves.setdefault((r["method"], r["mode"]), []).append(r)
-    colours = {"offset": "tab:gray", "layered": "tab:blue", "donnelly": "tab:orange", "refined": "tab:green",
-               "exact": "black"}
-    markers = {"limited": "o", "classic": "x", "none": "v", "linear": "o", "binary": "s", "fixed": "o",
-               "fixed-nofinish": "^", "adaptive": "s", "textbook-fixed": "P", "textbook-adaptive": "X",
-               "hemisphere-fixed": "D", "hemisphere-adaptive": "d"}
-    styles = {"none": ":", "binary": "--", "adaptive": "--", "fixed-nofinish": ":",
-              "textbook-fixed": (0, (1, 3)), "textbook-adaptive": (0, (5, 2, 1, 2)),
-              "hemisphere-fixed": "-.", "hemisphere-adaptive": (0, (3, 1, 1, 1, 1, 1))}
     palette = iter(["tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"])
+    colours = {}
     for (method, mode), pts in curves.items():
-        colour = colours.get(method) or next(palette, "tab:red")
+        cls = parallax.method_class(method)
+        if method not in colours:  # the method's own colour, unless another method took it already
+            own = cls.colour
+            colours[method] = own if own not in colours.values() else next(palette, "tab:red")
+        colour = colours[method]
+        marker, linestyle = cls.mode_styles.get(mode, ("o", "-"))
         label = f"{method}/{mode}" if mode else method
         err = [max(p["hit_error_mean"], ERROR_FLOOR) for p in pts]
         for ax, x in ((ax_t, [p["ms_per_frame"] for p in pts]), (ax_f, [max(p["fetches_mean"], 0.5) for p in pts])):
-            ax.plot(x, err, linestyle=styles.get(mode, "-"), marker=markers.get(mode, "o"), color=colour, label=label,
+            ax.plot(x, err, linestyle=linestyle, marker=marker, color=colour, label=label,
                     markersize=5, linewidth=1.2, alpha=0.9)
     front = sorted((r for r in rows if r["pareto"]), key=lambda r: r["ms_per_frame"])
     if front:

@@ -11,7 +11,7 @@ from ..bakers.cache import cached_bake
 from ..bakers.euclidean import bake_euclidean, euclidean_params, resolve_map_size
 from ..heightfield import HeightField
 from ..vectors import unit_vector
-from ..method import ParallaxMethod, RayBuffers
+from ..method import ParallaxMethod, RayBuffers, SweepPoint
 from ._distance_trace import distance_trace
 
 STOP_MODES = ("fixed", "adaptive")
@@ -88,6 +88,31 @@ def kernel_maps(euclidean, refined=()) -> KernelMaps:
 class DistanceMapMethod(ParallaxMethod):
     """Base of the two distance-map methods.  A subclass's :meth:`prepare` returns what
     :meth:`kernel_maps_for` turns into :class:`KernelMaps` for a batch of rays."""
+
+    mode_styles = {"fixed": ("o", "-"), "fixed-nofinish": ("^", ":"), "adaptive": ("s", "--")}
+    #: The knobs a trade-off sweeps, on maps of the resolution policy: ``fixed``, ``iterations`` map
+    #: steps then the default finish; ``fixed-nofinish``, ``iterations`` with ``finish = 0`` (pure
+    #: sphere tracing, Donnelly's loop on the new map); ``adaptive``, ``tolerance`` texels with
+    #: ``stop = "adaptive"`` and at most :attr:`ADAPTIVE_STEPS` finish steps.
+    SWEEP_ITERATIONS = (1, 2, 4, 8, 16, 32, 64)
+    SWEEP_NOFINISH_ITERATIONS = (16, 64)
+    SWEEP_TOLERANCES = (4.0, 2.0, 1.0, 0.5, 0.25, 0.1)
+    QUICK_ITERATIONS = (4, 16)
+    QUICK_TOLERANCES = (1.0, 0.25)
+    #: The most finish steps of an adaptive point (every ray should stop well before).
+    ADAPTIVE_STEPS = 256
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        m = cls.name
+        out = [SweepPoint(m, "fixed", "iterations", k, {"iterations": k, "stop": "fixed"})
+               for k in (cls.QUICK_ITERATIONS if quick else cls.SWEEP_ITERATIONS)]
+        out += [SweepPoint(m, "fixed-nofinish", "iterations", k, {"iterations": k, "stop": "fixed", "finish": 0})
+                for k in cls.SWEEP_NOFINISH_ITERATIONS]
+        out += [SweepPoint(m, "adaptive", "tolerance", tol,
+                           {"iterations": cls.ADAPTIVE_STEPS, "stop": "adaptive", "tolerance": tol})
+                for tol in (cls.QUICK_TOLERANCES if quick else cls.SWEEP_TOLERANCES)]
+        return out
 
     def euclidean_map(self, heightfield: HeightField, num_threads=None):
         p = self.params

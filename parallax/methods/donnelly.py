@@ -31,13 +31,14 @@ name            type             default        meaning
                                                 between voxel centres, read trilinearly)
 ==============  ===============  =============  ====================================================
 
-Example scene snippet (a material's ``parallax`` table, ``docs/scenes.md``)::
+Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md``)::
 
     [materials.bricks]
     albedo = "textures/bricks_ambientcg/Bricks076C_diffuse.png"
     height = "textures/bricks_ambientcg/Bricks076C_height.png"
     depth = 0.08
-    parallax = { method = "donnelly", iterations = 16, finish = 32 }
+    method = "donnelly"
+    params = { iterations = 16, finish = 32 }
 
 Cost model: ``iterations`` = map steps plus finish steps; ``map_fetches`` = one map read per step
 (a read touches one voxel, nearest, for the safe map; eight, trilinear, for the textbook one); ``height_fetches`` = one
@@ -51,6 +52,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..heightfield import HeightField
+from ..method import SweepPoint
 from ..registry import register
 from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps, normalise_map_size
 
@@ -60,6 +62,31 @@ __all__ = ["DonnellyParallax"]
 @register("donnelly")
 class DonnellyParallax(DistanceMapMethod):
     """Sphere tracing through the Euclidean distance map."""
+
+    display_name = "Donnelly (Euclidean distance map)"
+    colour = "tab:orange"
+    smoke_params = {"map_size": [32, 32, 8]}  # a smoke run must not bake full-resolution maps
+    mode_styles = {**DistanceMapMethod.mode_styles, "textbook-fixed": ("P", (0, (1, 3))),
+                   "textbook-adaptive": ("X", (0, (5, 2, 1, 2)))}
+    #: Donnelly's original (textbook, ``safe = false``) map, ``map_xy`` texels by this many layers
+    #: (Donnelly's 256 x 256 x 16 with the default ``map_xy``), kept to compare against a GPU port:
+    #: ``textbook-fixed`` (no finish) and ``textbook-adaptive``.
+    TEXTBOOK_LAYERS = 16
+    SWEEP_TEXTBOOK_ITERATIONS = (4, 16, 64)
+    SWEEP_TEXTBOOK_TOLERANCES = (1.0, 0.25)
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        size = [int(map_xy[0]), int(map_xy[1]), cls.TEXTBOOK_LAYERS]
+        out = super().sweep(quick, map_xy)
+        out += [SweepPoint(cls.name, "textbook-fixed", "iterations", k,
+                           {"map_size": size, "iterations": k, "stop": "fixed", "finish": 0, "safe": False})
+                for k in ((16,) if quick else cls.SWEEP_TEXTBOOK_ITERATIONS)]
+        out += [SweepPoint(cls.name, "textbook-adaptive", "tolerance", tol,
+                           {"map_size": size, "iterations": cls.ADAPTIVE_STEPS, "stop": "adaptive", "tolerance": tol,
+                            "safe": False})
+                for tol in ((0.25,) if quick else cls.SWEEP_TEXTBOOK_TOLERANCES)]
+        return out
 
     @dataclass(frozen=True)
     class Params:

@@ -35,9 +35,10 @@ name           type  default    meaning
                                 that gives up is a miss (``hit = False``)
 =============  ====  =========  ==============================================================
 
-Example scene snippet::
+Example scene snippet (a material's ``method``, ``docs/scenes.md``)::
 
-    [materials.bricks.parallax]
+    [materials.bricks]
+    height = "textures/bricks_ambientcg/Bricks076C_height.png"
     method = "exact"
 
 Cost model: ``iterations`` = walk steps (each a cell or a pyramid block tested against the ray:
@@ -61,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..heightfield import HeightField
-from ..method import ParallaxMethod, RayBuffers
+from ..method import ParallaxMethod, RayBuffers, SweepPoint
 from ..registry import register
 from ._exact import exact_kernel
 
@@ -109,6 +110,14 @@ class _Prepared:
 @register("exact")
 class ExactParallax(ParallaxMethod):
     """Exact first hit on the bilinear surface (cell walk, quadratic per cell, max pyramid)."""
+
+    display_name = "exact (the reference)"
+    colour = "black"
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        """One point: the reference every other point is measured against."""
+        return [SweepPoint(cls.name, "", "reference", 0, {})]
 
     @dataclass(frozen=True)
     class Params:

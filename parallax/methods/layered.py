@@ -32,10 +32,13 @@ name              type  default   meaning
 ``binary_steps``  int   5         bisections with ``refine = "binary"``, >= 0
 ================  ====  ========  ============================================================
 
-Example scene snippet::
+Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md``)::
 
-    [materials.bricks.parallax]
+    [materials.bricks]
+    height = "textures/bricks_ambientcg/Bricks076C_height.png"
     method = "layered"
+
+    [materials.bricks.params]
     max_layers = 32
     refine = "linear"
 
@@ -58,7 +61,7 @@ from dataclasses import dataclass, field
 from raster import limits
 
 from ..heightfield import HeightField
-from ..method import ParallaxMethod, RayBuffers
+from ..method import ParallaxMethod, RayBuffers, SweepPoint
 from ..registry import register
 from ._layered import layered_kernel
 
@@ -71,6 +74,20 @@ REFINE_MODES = ("none", "linear", "binary")
 @register("layered")
 class LayeredParallax(ParallaxMethod):
     """Linear search through equal layers, then no / linear / binary refinement."""
+
+    display_name = "layered (steep / POM / relief)"
+    colour = "tab:blue"
+    mode_styles = {"none": ("v", ":"), "linear": ("o", "-"), "binary": ("s", "--")}
+    #: The knob a trade-off sweeps: ``max_layers`` (with ``min_layers = max_layers / 4``, the
+    #: defaults' ratio 8:32), for each ``refine`` mode.
+    SWEEP_LAYERS = (4, 8, 16, 32, 64, 128, 256)
+    QUICK_LAYERS = (4, 32)
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        return [SweepPoint(cls.name, refine, "max_layers", n, {"max_layers": n, "min_layers": max(1, n // 4),
+                                                               "refine": refine})
+                for refine in REFINE_MODES for n in (cls.QUICK_LAYERS if quick else cls.SWEEP_LAYERS)]
 
     @dataclass(frozen=True)
     class Params:

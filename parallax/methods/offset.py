@@ -23,10 +23,13 @@ name            type    default  meaning
                                  of ``(1 - h)``
 ==============  ======  =======  ===============================================================
 
-Example scene snippet::
+Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md``)::
 
-    [materials.bricks.parallax]
+    [materials.bricks]
+    height = "textures/bricks_ambientcg/Bricks076C_height.png"
     method = "offset"
+
+    [materials.bricks.params]
     limit = true
 
 Results.  ``uv`` is the offset point; ``w = h(uv0)`` (the height that was read); ``t`` is the ray
@@ -51,7 +54,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..heightfield import HeightField
-from ..method import ParallaxMethod, RayBuffers
+from ..method import ParallaxMethod, RayBuffers, SweepPoint
 from ..registry import register
 from ._offset import offset_kernel
 
@@ -64,6 +67,16 @@ GRAZING_CLAMP = 1e-3
 @register("offset")
 class OffsetParallax(ParallaxMethod):
     """Offset-limited parallax mapping: one fetch, one shift (see the module docstring)."""
+
+    display_name = "offset-limited parallax"
+    colour = "tab:gray"
+    mode_styles = {"limited": ("o", "-"), "classic": ("x", "-")}
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        """Its two forms: Welsh's limited shift and the classic one."""
+        return [SweepPoint(cls.name, "limited", "limit", 1, {"limit": True}),
+                SweepPoint(cls.name, "classic", "limit", 0, {"limit": False})]
 
     @dataclass(frozen=True)
     class Params:

@@ -45,13 +45,14 @@ name            type             default        meaning
                                                 ``Omega`` spans, in [0, 89]
 ==============  ===============  =============  ====================================================
 
-Example scene snippet (a material's ``parallax`` table, ``docs/scenes.md``)::
+Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md``)::
 
     [materials.rock]
     albedo = "textures/rock_ambientcg/Rock20_diffuse.png"
     height = "textures/rock_ambientcg/Rock20_height.png"
     depth = 0.1
-    parallax = { method = "refined", omega = "auto", bin_angle = 10, stop = "adaptive", iterations = 64 }
+    method = "refined"
+    params = { omega = "auto", bin_angle = 10, stop = "adaptive", iterations = 64 }
 
 Cost model: as ``donnelly``.  ``prepare`` bakes the Euclidean map (every ray's fallback); the
 refined maps are baked when first needed (a bin when a batch of rays first falls in it), all through
@@ -73,7 +74,7 @@ from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float3
 from ..bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
-from ..method import RayBuffers
+from ..method import RayBuffers, SweepPoint
 from ..registry import register
 from ..vectors import unit_vector
 from ._distance_common import DistanceMapMethod, KernelMaps, kernel_maps
@@ -100,6 +101,26 @@ def normalise_axis(value) -> tuple:
 @register("refined")
 class RefinedParallax(DistanceMapMethod):
     """Sphere tracing through refined (direction-restricted) distance maps."""
+
+    display_name = "refined (direction-restricted distance maps)"
+    colour = "tab:green"
+    smoke_params = {"map_size": [32, 32, 8]}  # a smoke run must not bake full-resolution maps
+    mode_styles = {**DistanceMapMethod.mode_styles, "hemisphere-fixed": ("D", "-."),
+                   "hemisphere-adaptive": ("d", (0, (3, 1, 1, 1, 1, 1)))}
+    #: The paper's map (``omega = "hemisphere"``, its defaults) beside the bins of the default:
+    #: ``hemisphere-fixed`` (16 map steps, the default finish) and ``hemisphere-adaptive`` (0.25 texel).
+    HEMISPHERE_ITERATIONS = 16
+    HEMISPHERE_TOLERANCE = 0.25
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        return super().sweep(quick, map_xy) + [
+            SweepPoint(cls.name, "hemisphere-fixed", "iterations", cls.HEMISPHERE_ITERATIONS,
+                       {"omega": "hemisphere", "iterations": cls.HEMISPHERE_ITERATIONS, "stop": "fixed"}),
+            SweepPoint(cls.name, "hemisphere-adaptive", "tolerance", cls.HEMISPHERE_TOLERANCE,
+                       {"omega": "hemisphere", "iterations": cls.ADAPTIVE_STEPS, "stop": "adaptive",
+                        "tolerance": cls.HEMISPHERE_TOLERANCE}),
+        ]
 
     @dataclass(frozen=True)
     class Params(DonnellyParallax.Params):

@@ -80,7 +80,7 @@ def test01_outputs_have_the_columns(sweep_dir):
     assert {mode for m, mode in curves if m == "refined"} == set(REFINED_MODES)
     assert {("layered", "none"), ("layered", "linear"), ("layered", "binary"), ("offset", "limited"),
             ("exact", "")} <= curves
-    assert len(rows) == len(tradeoff.sweep_points(["offset", "layered", "donnelly", "refined", "exact"], quick=True))
+    assert len(rows) == len(tradeoff.sweep_points(parallax.methods(), quick=True))  # every registered method
     for r in rows:
         assert float(r["ms_per_frame"]) > 0
         assert int(r["rays"]) > 0
@@ -219,14 +219,13 @@ def test08_knob_ranges():
     for m in ("donnelly", "refined"):
         mine = [p for p in pts if p.method == m]
         fixed = [p for p in mine if p.mode == "fixed"]
-        assert [p.value for p in fixed] == list(tradeoff.ITERATIONS) and min(tradeoff.ITERATIONS) == 1
-        assert max(tradeoff.ITERATIONS) == 64
+        assert [p.value for p in fixed] == [1, 2, 4, 8, 16, 32, 64]
         assert all(p.params == {"iterations": p.value, "stop": "fixed"} for p in fixed)  # auto map, default finish
         nofinish = [p for p in mine if p.mode == "fixed-nofinish"]
         assert [p.value for p in nofinish] == [16, 64]
         assert all(p.params == {"iterations": p.value, "stop": "fixed", "finish": 0} for p in nofinish)
         adaptive = [p for p in mine if p.mode == "adaptive"]
-        assert [p.value for p in adaptive] == list(tradeoff.TOLERANCES) and len(adaptive) >= 5
+        assert [p.value for p in adaptive] == [4.0, 2.0, 1.0, 0.5, 0.25, 0.1]
         assert all(p.params == {"iterations": 256, "stop": "adaptive", "tolerance": p.value} for p in adaptive)
         assert not any(p.mode.startswith("slices") for p in mine)
         for p in mine:  # every point is a valid method; only the textbook maps set a size
@@ -238,8 +237,8 @@ def test08_knob_ranges():
     assert {p.mode for p in textbook} == {"textbook-fixed", "textbook-adaptive"}
     assert all(p.params["map_size"] == [256, 256, 16] and p.params["safe"] is False for p in textbook)
     assert all(p.params["finish"] == 0 for p in textbook if p.mode == "textbook-fixed")
-    assert [p.value for p in textbook if p.mode == "textbook-fixed"] == list(tradeoff.TEXTBOOK_ITERATIONS)
-    assert [p.value for p in textbook if p.mode == "textbook-adaptive"] == list(tradeoff.TEXTBOOK_TOLERANCES)
+    assert [p.value for p in textbook if p.mode == "textbook-fixed"] == [4, 16, 64]
+    assert [p.value for p in textbook if p.mode == "textbook-adaptive"] == [1.0, 0.25]
     refined = [p for p in pts if p.method == "refined"]
     assert not any(p.mode.startswith("textbook") for p in refined)
     hemi = {p.mode: p for p in refined if p.mode.startswith("hemisphere")}
