@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # runs the commands on a copy of the repository
+
 ROOT = Path(__file__).resolve().parent.parent
 TEX = ROOT / "scenes" / "textures" / "bricks_ambientcg"
 SCENE = f"""format = 1

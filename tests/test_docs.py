@@ -207,7 +207,7 @@ def test_the_extractor_finds_what_it_should():
         "See [the conventions](conventions.md) and [nothing](nowhere.md), [a URL](https://example.org/x.md),\n"
         "`docs/performance.md`, `docs/missing.md`, `parallax/iterations` (a counter), `out/bench.png`,\n"
         "`bricks.png` (a user's output), `heightfield.py`, `no_such_module.py`, `parallax/bakers/`,\n"
-        "`parallax/no_folder/`, `tests/test_notebooks.py::test02_stored_without_outputs[01_rasterization]`,\n"
+        "`parallax/no_folder/`, `tests/test_notebooks.py::test_stored_without_outputs[01_rasterization]`,\n"
         "`test_notebooks.py::test_no_such_test`, `docs/conventions.md`, \"Distance maps\",\n"
         "`docs/conventions.md` (\"No such section\").\n\n"
         "```sh\nraster render scenes/bench.toml -o bench.png && raster render scenes/nope.toml\n```\n"

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # executes every notebook
+
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 EXPECTED = [
@@ -40,7 +42,7 @@ def _notebook(name: str) -> Path:
     return NOTEBOOKS / f"{name}.ipynb"
 
 
-def test01_every_notebook_exists_and_is_linked_from_the_readmes():
+def test_every_notebook_exists_and_is_linked_from_the_readmes():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     index = (NOTEBOOKS / "README.md").read_text(encoding="utf-8")
     for name in EXPECTED:
@@ -50,7 +52,7 @@ def test01_every_notebook_exists_and_is_linked_from_the_readmes():
 
 
 @pytest.mark.parametrize("name", EXPECTED)
-def test02_stored_without_outputs(name):
+def test_stored_without_outputs(name):
     nb = nbformat.read(_notebook(name), as_version=4)
     for k, cell in enumerate(nb.cells):
         if cell.cell_type != "code":
@@ -62,7 +64,7 @@ def test02_stored_without_outputs(name):
 @pytest.mark.slow
 @pytest.mark.filterwarnings(JUPYTER_PATHS)
 @pytest.mark.parametrize("name", EXPECTED)
-def test03_executes_top_to_bottom_in_a_fresh_kernel(name, monkeypatch):
+def test_executes_top_to_bottom_in_a_fresh_kernel(name, monkeypatch):
     from nbclient import NotebookClient
 
     nb = nbformat.read(_notebook(name), as_version=4)

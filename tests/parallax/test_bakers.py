@@ -74,7 +74,7 @@ def true_distance(hf, uvw, pts):
 
 # -- E ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
-def test01_textbook_E_is_the_EDT_between_centres(addressing):
+def test_textbook_E_is_the_EDT_between_centres(addressing):
     """safe=False: Donnelly's map = brute-force distance from each centre to the nearest solid centre
     (centres of the tile and, for repeat, its periodic images; for clamp, the clamped surface beyond)."""
     hf = tiny_field(addressing)
@@ -114,7 +114,7 @@ def prism_box_distances(hf, W, H, D):
 
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
 @pytest.mark.parametrize("map_size", [(6, 5, 4), (4, 7, 3), (9, 9, 5)])
-def test02_safe_E_is_the_exact_box_distance_to_the_prisms(addressing, map_size):
+def test_safe_E_is_the_exact_box_distance_to_the_prisms(addressing, map_size):
     """The lower-envelope transform gives exactly the brute-force minimum over the prisms."""
     hf = tiny_field(addressing)
     got = box_distances(hf, map_grid(hf, map_size), num_threads=1)
@@ -123,7 +123,7 @@ def test02_safe_E_is_the_exact_box_distance_to_the_prisms(addressing, map_size):
 
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
 @pytest.mark.parametrize("storage", ["float32", "uint8"])
-def test02b_safe_E_read_nearest_never_overstates_and_is_tight(addressing, storage):
+def test_safe_E_read_nearest_never_overstates_and_is_tight(addressing, storage):
     """Anywhere (random points, and for clamp beyond the tile, where the read clamps), the voxel
     that holds a point stores at most the point's true distance to the continuous bilinear solid;
     and within a voxel diagonal of it (the box's own extent) where the surface is near."""
@@ -139,7 +139,8 @@ def test02b_safe_E_read_nearest_never_overstates_and_is_tight(addressing, storag
     brute = true_distance(hf, X, pts)  # >= true distance, by at most eps
     read = nearest(dm, X, addressing == "repeat")
     # brute is within eps above the true distance, and a tight map may come that close: the
-    # exact construction is checked in test02, this checks the reads against the real surface
+    # exact construction is checked by test_safe_E_is_the_exact_box_distance_to_the_prisms; this checks
+    # the reads against the real surface
     assert np.all(read <= brute + 1e-12), (read - brute).max()
     diag = 2 * map_grid(hf, map_size).half_diag
     patch = math.hypot(1 / hf.shape[1], 1 / hf.shape[0])
@@ -150,7 +151,7 @@ def test02b_safe_E_read_nearest_never_overstates_and_is_tight(addressing, storag
     assert np.median(slack) <= diag + quantum  # and typically within the box's own size
 
 
-def test03_E_wraps_for_repeat_and_not_for_clamp():
+def test_E_wraps_for_repeat_and_not_for_clamp():
     """A single tall spike in column 0: the voxel column at the far edge (u near 1) is one voxel away
     from it through the tile edge with repeat; with clamp the spike is a whole tile away."""
     h = np.zeros((8, 8))
@@ -169,7 +170,7 @@ def test03_E_wraps_for_repeat_and_not_for_clamp():
             assert np.all(box > 0.3)
 
 
-def test03b_the_resolution_policy():
+def test_the_resolution_policy():
     """"auto": two-texel voxels beyond 256 texels a side, one below; layers as tall as a voxel is
     wide, between 4 and 64."""
     big = HeightField(np.zeros((1024, 1024)), 0.08)
@@ -184,7 +185,7 @@ def test03b_the_resolution_policy():
 # -- storage -----------------------------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(0, 0.5, allow_nan=False), min_size=1, max_size=50), st.floats(0.01, 1.0))
-def test04_quantisation_never_overstates(dist, value_range):
+def test_quantisation_never_overstates(dist, value_range):
     """float32 rounds toward zero; uint8 stores q = floor(255 sqrt(d / range)) meaning q^2 scale:
     never above d, and below it by at most one step of the square-root code."""
     d = np.asarray(dist)
@@ -198,7 +199,7 @@ def test04_quantisation_never_overstates(dist, value_range):
             assert np.all(stored >= x - (2 * np.sqrt(x * value_range) / 255 + scale) * (1 + 1e-9))
 
 
-def test05_uint8_maps_are_below_float32_maps_by_at_most_one_step():
+def test_uint8_maps_are_below_float32_maps_by_at_most_one_step():
     hf = bundled("rock_ambientcg", 32)
     for bake in (lambda s: bake_euclidean(hf, (32, 32, 8), s), lambda s: bake_refined(hf, (32, 32, 8), s, directions=32, progress=False)):
         f, b = bake("float32"), bake("uint8")
@@ -246,7 +247,7 @@ def march(hf, P, d, steps=400):
     return reached, np.where(first == 0, 0.0, hi)
 
 
-def test06_R_is_at_least_E_and_identical_for_any_thread_count():
+def test_R_is_at_least_E_and_identical_for_any_thread_count():
     hf = bundled("bricks_ambientcg", 32, depth=0.1)
     e = bake_euclidean(hf, (32, 32, 16), "float32")
     r1 = bake_refined(hf, (32, 32, 16), "float32", directions=64, num_threads=1, progress=False)
@@ -258,7 +259,7 @@ def test06_R_is_at_least_E_and_identical_for_any_thread_count():
     np.testing.assert_array_equal(u1.values, u2.values)
 
 
-def test07_R_equals_E_over_a_flat_patch():
+def test_R_equals_E_over_a_flat_patch():
     """Over a flat floor the straight-down ray (a direction sample) reaches every point: R = E."""
     hf = HeightField(np.full((16, 16), 0.3), 0.2)
     for safe in (True, False):
@@ -268,7 +269,7 @@ def test07_R_equals_E_over_a_flat_patch():
         np.testing.assert_allclose(r[free], e[free], rtol=1e-6)
 
 
-def test08_R_against_the_definition_by_brute_force():
+def test_R_against_the_definition_by_brute_force():
     """Per voxel and per sampled direction: march up (reached?) and down (distance to the hit).
     Safe R is at most the definition's minimum everywhere; the textbook R follows it closely."""
     hf = tiny_field("repeat", seed=5, W=8, H=8, depth=0.3)
@@ -290,7 +291,7 @@ def test08_R_against_the_definition_by_brute_force():
     assert np.median(np.abs(text[both] - R[both])) < voxel
 
 
-def test09_R_read_anywhere_never_exceeds_the_hit_distance_of_a_ray_that_got_there():
+def test_R_read_anywhere_never_exceeds_the_hit_distance_of_a_ray_that_got_there():
     """The property the tracer relies on: for random points X and random directions in Omega (not
     only the samples), when the ray reaches X unblocked, R at X (read nearest, as the tracer does,
     and trilinearly: the construction covers a voxel's whole neighbourhood) <= its distance to the hit."""
@@ -325,7 +326,7 @@ class CountingBake:
 PARAMS = {"map_size": [8, 8, 4], "storage": "float32", "safe": True}
 
 
-def test10_cache_hit_returns_identical_data(tmp_path, monkeypatch):
+def test_cache_hit_returns_identical_data(tmp_path, monkeypatch):
     monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
     hf = tiny_field()
     bake = CountingBake(hf)
@@ -339,7 +340,7 @@ def test10_cache_hit_returns_identical_data(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("damage", ["flip", "truncate", "stale", "garbage"])
-def test11_damaged_or_stale_cache_entries_are_detected_and_rebuilt(tmp_path, monkeypatch, caplog, damage):
+def test_damaged_or_stale_cache_entries_are_detected_and_rebuilt(tmp_path, monkeypatch, caplog, damage):
     monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
     hf = tiny_field()
     bake = CountingBake(hf)
@@ -366,7 +367,7 @@ def test11_damaged_or_stale_cache_entries_are_detected_and_rebuilt(tmp_path, mon
     np.testing.assert_array_equal(DistanceMap.load(path).values, good.values)
 
 
-def test12_every_parameter_changes_the_key():
+def test_every_parameter_changes_the_key():
     hf = tiny_field()
     base = cache_path(hf.digest(), "refined", {"map_size": [8, 8, 4], "storage": "float32", "safe": True, "directions": 16, "max_angle": 60.0})
     variants = [
@@ -382,7 +383,7 @@ def test12_every_parameter_changes_the_key():
     assert cache_path(hf.with_depth(0.5).digest(), "refined", variants[0][1]) != cache_path(hf.digest(), "refined", variants[0][1])
 
 
-def test13_save_load_round_trip(tmp_path):
+def test_save_load_round_trip(tmp_path):
     dm = bake_refined(tiny_field(), (6, 5, 4), directions=8, progress=False)
     dm.save(tmp_path / "m.npz")
     back = DistanceMap.load(tmp_path / "m.npz")
@@ -391,7 +392,7 @@ def test13_save_load_round_trip(tmp_path):
     assert back.nbytes == dm.values.nbytes and "refined" in repr(back)
 
 
-def test14_R_exceeds_E_in_deep_grooves_under_a_narrow_omega():
+def test_R_exceeds_E_in_deep_grooves_under_a_narrow_omega():
     """Where the definition allows a gain — deep grooves, Omega of 15 degrees — R is larger than E:
     the textbook map by about 2.5x on average, the safe one still on a sixth of the free voxels."""
     h = np.ones((64, 64))
@@ -419,7 +420,7 @@ def cone_directions(axis, half_angle, n, rng):
 
 @pytest.mark.parametrize("name, addressing", [("bricks_ambientcg", "repeat"), ("terrain_jacksboro", "clamp")])
 @pytest.mark.parametrize("axis_angle, half_angle", [(60.0, 10.0), (30.0, 20.0), (80.0, 5.0)])
-def test15_bin_map_never_exceeds_the_free_distance_of_any_ray_of_its_bin(name, addressing, axis_angle, half_angle):
+def test_bin_map_never_exceeds_the_free_distance_of_any_ray_of_its_bin(name, addressing, axis_angle, half_angle):
     """For random points X (reached or not) and random directions d of the cone, the bin map read
     at X (nearest, as the tracer reads it) is at most the distance along d to the first hit, by a
     fine march on the bilinear surface; it is at least E voxel by voxel, and for a narrow bin well
@@ -441,7 +442,7 @@ def test15_bin_map_never_exceeds_the_free_distance_of_any_ray_of_its_bin(name, a
         assert dm.extra["mean_over_euclidean"] > 1.3
 
 
-def test16_bin_maps_identical_for_any_thread_count_and_cached_by_their_cone(tmp_path, monkeypatch):
+def test_bin_maps_identical_for_any_thread_count_and_cached_by_their_cone(tmp_path, monkeypatch):
     monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
     hf = bundled("rock_ambientcg", 32)
     axis = lattice_axis(4, 3, 10.0)
@@ -452,7 +453,7 @@ def test16_bin_maps_identical_for_any_thread_count_and_cached_by_their_cone(tmp_
     np.testing.assert_allclose(a.extra["axis"], axis / np.linalg.norm(axis))
 
 
-def test17_choose_bins_covers_the_rays_and_is_stable():
+def test_choose_bins_covers_the_rays_and_is_stable():
     """Every descending ray lies within the half-angle of some chosen bin's axis (the lattice's
     covering radius is the half-angle); the choice depends on the directions only, in a fixed order."""
     _, view = random_rays(20000, 75.0, seed=3, min_angle_deg=40.0)

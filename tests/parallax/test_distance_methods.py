@@ -21,9 +21,9 @@ def height_above(hf, result):
     return (result.w - hf.sample(result.uv)) * hf.depth * hf.texel_scale
 
 
-# -- test01: parameters ------------------------------------------------------------------------------
+# -- parameters ------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
-def test01_parameters(name):
+def test_parameters(name):
     m = parallax.get(name)
     p = m.params
     assert (p.map_size, p.iterations, p.finish, p.stop, p.storage, p.safe) == ("auto", 16, 32, "fixed", "uint8", True)
@@ -40,7 +40,7 @@ def test01_parameters(name):
     assert name in repr(m)
 
 
-def test01b_refined_parameters():
+def test_refined_parameters():
     p = parallax.get("refined").params
     assert (p.omega, p.bin_angle, p.max_bins, p.axis, p.directions, p.max_angle) == ("auto", 10.0, 32, (0.0, 0.0, -1.0), 64, 70.0)
     assert parallax.get("refined", axis=[1, 0, -1]).params.axis == (1.0, 0.0, -1.0)
@@ -55,10 +55,10 @@ def test01b_refined_parameters():
         parallax.get("donnelly", directions=64)
 
 
-# -- test02: accuracy at equal tolerance ---------------------------------------------------------------
+# -- accuracy at equal tolerance ---------------------------------------------------------------
 @pytest.mark.parametrize("hmap", ["terrain_himalaya", "bricks_ambientcg"])
 @pytest.mark.parametrize("omega", ["auto", "hemisphere"])
-def test02_refined_needs_no_more_iterations_on_average_and_both_land_within_tolerance(hmap, omega):
+def test_refined_needs_no_more_iterations_on_average_and_both_land_within_tolerance(hmap, omega):
     """Random sweep, map-independent stop at a quarter texel: refined (bins, or the paper's map)
     takes no more iterations than donnelly on average, and no more on >= 90 % of rays (the maps are
     read nearest, a value that is piecewise constant along the ray, so a ray further along can meet a
@@ -82,9 +82,9 @@ def test02_refined_needs_no_more_iterations_on_average_and_both_land_within_tole
         assert np.mean(err <= 1.0) >= 0.9
 
 
-# -- test03: the kernel's contract ------------------------------------------------------------------------
+# -- the kernel's contract ------------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
-def test03_fixed_mode_counts_its_steps_and_records_its_path(name):
+def test_fixed_mode_counts_its_steps_and_records_its_path(name):
     """Without a finish: at most ``iterations`` map reads, a read of 0 ending them early (the ray
     would not move again: a longer budget gives the same answer), no height fetch.  With one: the
     finish steps are the height fetches, at most ``finish``, each with its map read.  The recorded
@@ -125,7 +125,7 @@ def test03_fixed_mode_counts_its_steps_and_records_its_path(name):
 
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
 @pytest.mark.parametrize("stop", ["fixed", "adaptive"])
-def test04_identical_results_for_any_thread_count(name, stop):
+def test_identical_results_for_any_thread_count(name, stop):
     hf = bundled("roof_tiles_polyhaven", 32)
     uv0, view = random_rays(2000, 80.0, seed=4)
     m = parallax.get(name, map_size="match", stop=stop, iterations=64)
@@ -136,7 +136,7 @@ def test04_identical_results_for_any_thread_count(name, stop):
 
 
 @pytest.mark.parametrize("storage", ["float32", "uint8"])
-def test05_float32_rays_agree_with_float64_rays(storage):
+def test_float32_rays_agree_with_float64_rays(storage):
     """``resolve`` hands the kernel float32 rays; the kernel computes in double either way."""
     hf = bundled("panel_bevy", 32)
     uv0, view = random_rays(1000, 60.0, seed=5)
@@ -149,7 +149,7 @@ def test05_float32_rays_agree_with_float64_rays(storage):
     assert close.mean() > 0.99
 
 
-def test06_rays_outside_omega_trace_the_euclidean_map():
+def test_rays_outside_omega_trace_the_euclidean_map():
     """With Omega = 30 degrees, rays at 40-80 degrees give exactly donnelly's answers."""
     hf = bundled("bricks_godot", 32)
     uv0, view = random_rays(1000, 80.0, seed=6, min_angle_deg=40.0)
@@ -165,7 +165,7 @@ def test06_rays_outside_omega_trace_the_euclidean_map():
 
 
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
-def test07_rays_that_do_not_descend(name):
+def test_rays_that_do_not_descend(name):
     h = np.full((8, 8), 0.5)
     h[2, 3] = 1.0
     hf = HeightField(h, 0.1)
@@ -177,7 +177,7 @@ def test07_rays_that_do_not_descend(name):
     np.testing.assert_array_equal(res.uv, uv0)
 
 
-def test08_depth_zero_is_plain_texture_mapping():
+def test_depth_zero_is_plain_texture_mapping():
     hf = bundled("rock_ambientcg", 16).with_depth(0.0)
     uv0, view = random_rays(50, 60.0)
     res = parallax.get("refined").trace(hf, uv0, view)  # no bake, no kernel
@@ -185,7 +185,7 @@ def test08_depth_zero_is_plain_texture_mapping():
     assert (res.iterations == 0).all() and (res.map_fetches == 0).all()
 
 
-def test09_clamp_addressing_is_safe_outside_the_tile():
+def test_clamp_addressing_is_safe_outside_the_tile():
     """Grazing rays entering near the edges leave the tile; the clamped surface is traced there."""
     hf = bundled("terrain_jacksboro", 32, depth=0.15, addressing="clamp")
     uv0, view = random_rays(3000, 80.0, seed=9)
@@ -200,7 +200,7 @@ def test09_clamp_addressing_is_safe_outside_the_tile():
         assert not overshoot(fixed, ex, hf).any()
 
 
-def test10_refined_takes_fewer_iterations_in_deep_grooves():
+def test_refined_takes_fewer_iterations_in_deep_grooves():
     """The paper's case: deep grooves, views within 15 degrees of the normal.  The paper's own map
     (hemisphere up to 15 degrees) saves a little (its margins eat most of the gain); bins of
     +-10 degrees chosen for the rays save a quarter of the iterations; neither ever overshoots."""
@@ -221,7 +221,7 @@ def test10_refined_takes_fewer_iterations_in_deep_grooves():
 
 @pytest.mark.parametrize("storage", ["float32", "uint8"])
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
-def test11_every_read_of_a_map_decodes_it_alike(storage, addressing):
+def test_every_read_of_a_map_decodes_it_alike(storage, addressing):
     """The vectorised map steps, the scalar ones (recording, clamp) and the finish read the same
     distances, for the textbook map's trilinear reads as for the safe map's nearest ones, in either
     storage (uint8 holds q and means q^2): recorded and plain traces agree, and so do the safe

@@ -19,11 +19,11 @@ def trace1(hf, uv0, view, **params):
     return parallax.get("exact", **params).trace(hf, [uv0], [view])
 
 
-# -- test01: flat surfaces -------------------------------------------------------------------------
+# -- flat surfaces -------------------------------------------------------------------------
 @pytest.mark.parametrize("height", [0.0, 0.25, 0.5, 0.8, 1.0])
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
 @pytest.mark.parametrize("view", [(0.3, -0.2, -0.9), (0.0, 0.0, -1.0), (-0.9, 0.1, -0.2)])
-def test01_flat(height, addressing, view):
+def test_flat(height, addressing, view):
     depth = 0.1
     hf = HeightField(np.full((8, 16), height), depth, addressing)
     uv0 = np.array([0.3, 0.7])
@@ -37,8 +37,8 @@ def test01_flat(height, addressing, view):
     assert r.w[0] == pytest.approx(height, abs=1e-12)
 
 
-# -- test02: a constant slope ----------------------------------------------------------------------
-def test02_constant_slope():
+# -- a constant slope ----------------------------------------------------------------------
+def test_constant_slope():
     # Texel i of an 8-wide clamp map holds 0.125 * i, so between texel centres h = 0.125 * x with
     # x = u * 8 - 0.5 (texel-centre space): a plane.  The ray: u = u0 + Vx t, w = 1 + Vz t / depth.
     W, depth = 8, 0.25
@@ -56,8 +56,8 @@ def test02_constant_slope():
     assert r.w[0] == pytest.approx(0.125 * x, rel=1e-12)
 
 
-# -- test03: one bilinear cell, hand-solved quadratics ---------------------------------------------
-def test03_bilinear_cell_quadratic():
+# -- one bilinear cell, hand-solved quadratics ---------------------------------------------
+def test_bilinear_cell_quadratic():
     # 2x2 clamp map: cell 0 spans u, v in [0.25, 0.75]; in it h = h00 + B fx + C fy + D fx fy with
     # h00 = 0.25, B = 0.25, C = 0.5, D = -1.  Along fx = fy = s (V.x = V.y), h = 0.25 + 0.75 s - s^2.
     # With V = (1, 1, -1)/sqrt(3) and depth 0.5: fx = 2 V.x t, w = 1 - s, so the hit solves
@@ -72,7 +72,7 @@ def test03_bilinear_cell_quadratic():
     assert r.t[0] == pytest.approx(s / (2 * v[0]), abs=1e-12)
 
 
-def test04_tangent_root():
+def test_tangent_root():
     # h00 = 0.75, h10 = 0.75, h01 = 1, h11 = 0: along fx = fy = s, h = 0.75 + 0.25 s - s^2.
     # With V = (1, 1, -0.75) (normalised) and depth 0.5, w = 1 - 0.75 s, so the ray's height above
     # the patch is (s - 0.5)^2: it touches the surface at s = 0.5 and would rise again.  Touching
@@ -84,7 +84,7 @@ def test04_tangent_root():
     assert r.w[0] == pytest.approx(0.625, abs=1e-6)
 
 
-def test05_start_in_solid():
+def test_start_in_solid():
     # h(uv0) = 1: the entry point is already solid, the hit is at t = 0.
     heights = np.zeros((4, 4))
     heights[1, 1] = 1.0
@@ -95,8 +95,8 @@ def test05_start_in_solid():
     np.testing.assert_array_equal(r.uv[0], uv0)
 
 
-# -- test06: a step edge ---------------------------------------------------------------------------
-def test06_step_edge():
+# -- a step edge ---------------------------------------------------------------------------
+def test_step_edge():
     # Texels 0..3 at 0, 4..7 at 1: between the centres of texels 3 and 4 (x in [3, 4]) h = x - 3.
     # V = (1, 0, -1)/sqrt(2), depth 0.5, W = 8: from x0 = 1, w = 1 - (x - 1) / 4, so the ray meets
     # the ramp at 1 - (x - 1)/4 = x - 3  =>  x = 3.4, w = 0.4.
@@ -109,8 +109,8 @@ def test06_step_edge():
     assert r.t[0] == pytest.approx(2.4 / 8 * math.sqrt(2), abs=1e-12)
 
 
-# -- test07: wrap-around and clamp at the tile border ----------------------------------------------
-def test07_repeat_wraps_across_the_border():
+# -- wrap-around and clamp at the tile border ----------------------------------------------
+def test_repeat_wraps_across_the_border():
     # One row [1, 0, 0, 0], repeat: cell 3 (x in [3, 4]) joins texel 3 (h = 0) to texel 0 of the next
     # tile (h = 1), so h = x - 3 there.  V = (1, 0, -0.5), depth 0.5: from x0 = 2, w = 1 - (x - 2)/4,
     # hit at x = 3.6 (u = 1.025, past the border), w = 0.6.
@@ -125,7 +125,7 @@ def test07_repeat_wraps_across_the_border():
         assert r.t[0] == pytest.approx(1.6 / (4 * v[0]), abs=1e-9)
 
 
-def test08_clamp_extends_the_edge():
+def test_clamp_extends_the_edge():
     # The same row with clamp: past texel 3's centre the surface stays at 0, so the ray reaches the
     # bottom: w = 1 - (x - 2)/4 = 0 at x = 6 (u = 1.625).
     hf = HeightField(np.array([[1.0, 0.0, 0.0, 0.0]]), 0.5, "clamp")
@@ -139,7 +139,7 @@ def test08_clamp_extends_the_edge():
     assert r.hit[0] and r.t[0] == 0.0
 
 
-def test09_one_by_one_and_one_by_n_maps():
+def test_one_by_one_and_one_by_n_maps():
     hf = HeightField(np.array([[0.5]]), 0.2)
     r = trace1(hf, [3.3, -7.1], [0.1, 0.2, -0.5])
     v = unit([0.1, 0.2, -0.5])
@@ -154,7 +154,7 @@ def test09_one_by_one_and_one_by_n_maps():
     np.testing.assert_allclose(ra.uv[0], rb.uv[0][::-1], atol=1e-12)
 
 
-def test10_max_cells_gives_up_as_documented():
+def test_max_cells_gives_up_as_documented():
     rng = np.random.default_rng(3)
     hf = HeightField(rng.random((16, 16)), 0.05)
     r = parallax.get("exact", max_cells=50).trace(hf, [[0.5, 0.5]], [[1.0, 0.3, -1e-9]])
@@ -164,7 +164,7 @@ def test10_max_cells_gives_up_as_documented():
     np.testing.assert_array_equal(r.uv[0], [0.5, 0.5])
 
 
-# -- test11: any ray ends on the surface, and nothing before it is solid ---------------------------
+# -- any ray ends on the surface, and nothing before it is solid ---------------------------
 @settings(max_examples=60, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
@@ -175,7 +175,7 @@ def test10_max_cells_gives_up_as_documented():
     angle=st.floats(0, 2 * math.pi),
     tilt=st.floats(0.05, 1.4),
 )
-def test11_hit_is_the_first_solid_point(seed, addressing, shape, u0, v0, angle, tilt):
+def test_hit_is_the_first_solid_point(seed, addressing, shape, u0, v0, angle, tilt):
     rng = np.random.default_rng(seed)
     depth = 0.2
     hf = HeightField(rng.random(shape), depth, addressing)
@@ -193,8 +193,8 @@ def test11_hit_is_the_first_solid_point(seed, addressing, shape, u0, v0, angle, 
     assert np.all(w - h > -1e-9)
 
 
-# -- test12: the pyramid's skipping changes nothing --------------------------------------------------
-def test12_pyramid_walk_matches_the_plain_cell_walk_on_a_real_map():
+# -- the pyramid's skipping changes nothing --------------------------------------------------
+def test_pyramid_walk_matches_the_plain_cell_walk_on_a_real_map():
     # repeat addressing walks the max pyramid; clamp addressing visits every cell.  Inside the map
     # (rays that start and end away from the borders) both trace the same surface.
     import imageio.v3 as iio

@@ -17,7 +17,7 @@ def unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def test01_parameters():
+def test_parameters():
     m = parallax.get("layered")
     assert (m.params.min_layers, m.params.max_layers, m.params.refine, m.params.binary_steps) == (8, 32, "linear", 5)
     with pytest.raises(ParameterError, match="min_layers .*must not exceed max_layers"):
@@ -33,7 +33,7 @@ def test01_parameters():
 
 @pytest.mark.parametrize("vz", [-1.0, -0.8, -0.5, -0.3, -0.05])
 @pytest.mark.parametrize("height", [0.0, 0.3, 0.625, 1.0])
-def test02_layer_count_and_cost_on_a_flat_surface(vz, height):
+def test_layer_count_and_cost_on_a_flat_surface(vz, height):
     # n = round(32 + (8 - 32) |V.z|); the march samples w_k = 1 - k/n and stops at the first
     # k with w_k <= c, i.e. k = ceil(n (1 - c)); linear refinement adds one (fetch-free) step.
     hf = HeightField(np.full((4, 4), height), 0.1)
@@ -55,7 +55,7 @@ def test02_layer_count_and_cost_on_a_flat_surface(vz, height):
         assert r.hit[0]
 
 
-def test03_a_feature_thinner_than_a_layer_is_stepped_through():
+def test_a_feature_thinner_than_a_layer_is_stepped_through():
     # One row of 64 texels, all 0 but texel 20 at 1: a tent 2 texels wide (h = 1 - |x - 20| in
     # texel-centre space x = 64 u - 0.5).  With 8 layers, V = (1, 0, -1)/sqrt(2) and depth 0.5, the
     # ray advances 64 * 0.5 / 8 = 4 texels per layer: from x0 = 2 the samples sit at x = 2, 6, ...,
@@ -82,7 +82,7 @@ def test03_a_feature_thinner_than_a_layer_is_stepped_through():
     assert r.uv[0, 0] == pytest.approx(20.5 / 64, abs=1e-12) and r.w[0] == pytest.approx(0.4375)
 
 
-def test04_binary_steps_zero_is_no_refinement():
+def test_binary_steps_zero_is_no_refinement():
     rng = np.random.default_rng(0)
     hf = HeightField(rng.random((16, 16)), 0.1)
     uv0 = rng.random((500, 2))
@@ -93,7 +93,7 @@ def test04_binary_steps_zero_is_no_refinement():
     np.testing.assert_array_equal(a.height_fetches, b.height_fetches)
 
 
-def test05_refinements_are_ordered_in_accuracy_on_a_real_map():
+def test_refinements_are_ordered_in_accuracy_on_a_real_map():
     import imageio.v3 as iio
 
     img = iio.imread(BRICKS).astype(np.float64) / 255.0
@@ -122,7 +122,7 @@ def test05_refinements_are_ordered_in_accuracy_on_a_real_map():
         assert more_layers[stat] < linear[stat]
 
 
-def test06_grazing_views_stay_finite():
+def test_grazing_views_stay_finite():
     rng = np.random.default_rng(1)
     for addressing in ("repeat", "clamp"):
         hf = HeightField(rng.random((8, 8)), 0.05, addressing)
@@ -133,7 +133,7 @@ def test06_grazing_views_stay_finite():
         assert r.iterations.max() <= 33 + 6
 
 
-def test07_record_holds_the_samples():
+def test_record_holds_the_samples():
     hf = HeightField(np.full((4, 4), 0.5), 0.1)
     m = parallax.get("layered", min_layers=4, max_layers=4, refine="none")
     r = m.trace(hf, [[0.1, 0.1]], [[0.6, 0.0, -0.8]], record=True)

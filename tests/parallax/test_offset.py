@@ -21,7 +21,7 @@ def slope():
 
 @pytest.mark.parametrize("limit", [True, False])
 @pytest.mark.parametrize("scale_bias", [False, True])
-def test01_closed_forms(slope, limit, scale_bias):
+def test_closed_forms(slope, limit, scale_bias):
     rng = np.random.default_rng(2)
     uv0 = rng.uniform(-0.2, 1.2, (50, 2))
     view = unit(np.column_stack([rng.normal(size=(50, 2)), -rng.uniform(0.05, 1, 50)]))
@@ -38,7 +38,7 @@ def test01_closed_forms(slope, limit, scale_bias):
     assert (r.iterations == 1).all() and (r.height_fetches == 1).all() and (r.map_fetches == 0).all()
 
 
-def test02_classic_formula_is_exact_on_a_flat_surface():
+def test_classic_formula_is_exact_on_a_flat_surface():
     hf = HeightField(np.full((4, 4), 0.25), 0.1)
     view = unit([[0.6, 0.0, -0.8]])
     classic = parallax.get("offset", limit=False).trace(hf, [[0.3, 0.4]], view)
@@ -49,7 +49,7 @@ def test02_classic_formula_is_exact_on_a_flat_surface():
     np.testing.assert_allclose(limited.uv - [0.3, 0.4], (exact.uv - [0.3, 0.4]) * 0.8, atol=1e-15)
 
 
-def test03_grazing_clamp():
+def test_grazing_clamp():
     hf = HeightField(np.full((2, 2), 0.5), 0.1)
     r = parallax.get("offset", limit=False).trace(hf, [[0.5, 0.5]], [[1.0, 0.0, -1e-9]])
     # -V.z is clamped to 1e-3: t = (1 - 0.5) * 0.1 / 1e-3
@@ -59,14 +59,14 @@ def test03_grazing_clamp():
     assert limited.t[0] == pytest.approx(0.05)
 
 
-def test04_scale_bias_shifts_backwards_above_mid_depth():
+def test_scale_bias_shifts_backwards_above_mid_depth():
     hf = HeightField(np.full((2, 2), 0.75), 0.2)
     r = parallax.get("offset", scale_bias=True).trace(hf, [[0.5, 0.5]], [[1.0, 0.0, -1.0]])
     assert r.t[0] == pytest.approx(-0.25 * 0.2)
     assert r.uv[0, 0] < 0.5
 
 
-def test05_rays_that_do_not_descend():
+def test_rays_that_do_not_descend():
     hf = HeightField(np.array([[1.0, 0.0], [0.0, 0.0]]), 0.1, "clamp")
     uv0 = [[0.1, 0.1], [0.9, 0.9]]  # h = 1 (clamped corner), h = 0
     r = parallax.get("offset").trace(hf, uv0, [[0.5, 0.0, 0.2], [0.0, 0.0, 0.0]])
@@ -75,7 +75,7 @@ def test05_rays_that_do_not_descend():
     assert (r.t == 0).all() and (r.w == 1).all()
 
 
-def test06_record():
+def test_record():
     hf = HeightField(np.full((2, 2), 0.5), 0.1)
     m = parallax.get("offset")
     assert m.record_capacity(hf) == 2

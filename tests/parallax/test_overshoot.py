@@ -20,6 +20,8 @@ from parallax import HeightField
 
 from _distance_helpers import HEIGHT_MAPS, bundled, overshoot, random_rays
 
+pytestmark = pytest.mark.slow  # 100 000 rays per height map and map
+
 N_RAYS = 100_000
 
 
@@ -42,7 +44,7 @@ SAFE = [
 
 
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
-def test01_safe_maps_never_overshoot(name):
+def test_safe_maps_never_overshoot(name):
     hf, uv0, view, ex = sweep(name)
     steep = np.degrees(np.arccos(-view[:, 2])) > 80
     assert steep.sum() > 5000
@@ -55,7 +57,7 @@ def test01_safe_maps_never_overshoot(name):
 
 
 @pytest.mark.parametrize("storage", ["float32", "uint8"])
-def test02_safe_maps_coarser_than_the_height_map_never_overshoot(storage):
+def test_safe_maps_coarser_than_the_height_map_never_overshoot(storage):
     hf, uv0, view, ex = sweep("rock_ambientcg", seed=12)
     for method in ("donnelly", "refined"):
         m = parallax.get(method, map_size=(24, 24, 8), stop="adaptive", iterations=4000, storage=storage)
@@ -64,7 +66,7 @@ def test02_safe_maps_coarser_than_the_height_map_never_overshoot(storage):
 
 
 @pytest.mark.parametrize("name", ["rock_ambientcg", "terrain_himalaya"])
-def test03_the_textbook_maps_do_overshoot(name):
+def test_the_textbook_maps_do_overshoot(name):
     """safe=False (Donnelly's centre-sampled EDT read trilinearly; the paper's refined map without
     neighbourhoods or direction cells), run as a GPU runs it (16 fixed steps, no finish): a
     measurable fraction of rays goes through the surface."""
@@ -87,7 +89,7 @@ HARD = {
 
 @pytest.mark.parametrize("relief", sorted(HARD))
 @pytest.mark.parametrize("depth", [0.05, 1.0])
-def test04_hard_cases_stay_finite_terminate_and_never_overshoot(relief, depth):
+def test_hard_cases_stay_finite_terminate_and_never_overshoot(relief, depth):
     """Cliffs, one-texel walls and spikes, at a shallow and at the deepest relief (depth 1: as deep
     as the tile is wide), with views from the normal to V.z -> 0 (89.99 degrees)."""
     hf = HeightField(HARD[relief], depth)

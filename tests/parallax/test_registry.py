@@ -11,13 +11,13 @@ from parallax.registry import _REGISTRY
 from raster import Counters, Fragments
 
 
-def test01_builtins_are_listed():
+def test_builtins_are_listed():
     names = parallax.methods()
     assert names == sorted(names)
     assert {"offset", "layered", "exact"} <= set(names)
 
 
-def test02_unknown_name_lists_the_known_ones_and_suggests():
+def test_unknown_name_lists_the_known_ones_and_suggests():
     with pytest.raises(UnknownMethodError) as info:
         parallax.get("layerd")
     msg = str(info.value)
@@ -27,7 +27,7 @@ def test02_unknown_name_lists_the_known_ones_and_suggests():
     assert isinstance(info.value, KeyError) and isinstance(info.value, ValueError)
 
 
-def test03_unknown_parameter_lists_the_valid_ones():
+def test_unknown_parameter_lists_the_valid_ones():
     with pytest.raises(ParameterError) as info:
         parallax.get("layered", max_layer=16)
     msg = str(info.value)
@@ -50,19 +50,19 @@ def test03_unknown_parameter_lists_the_valid_ones():
         ("exact", {"max_cells": 1.5}, "must be an integer"),
     ],
 )
-def test04_bad_values_are_rejected(name, params, message):
+def test_bad_values_are_rejected(name, params, message):
     with pytest.raises(ParameterError, match=message):
         parallax.get(name, **params)
 
 
-def test05_good_values_are_kept():
+def test_good_values_are_kept():
     m = parallax.get("layered", min_layers=np.int64(4), max_layers=12, refine="binary", binary_steps=3)
     assert (m.params.min_layers, m.params.max_layers, m.params.refine, m.params.binary_steps) == (4, 12, "binary", 3)
     assert parallax.get("offset", limit=np.bool_(False)).params.limit is False
     assert parallax.get("exact", max_cells=10).params.max_cells == 10
 
 
-def test06_taken_names_are_protected():
+def test_taken_names_are_protected():
     with pytest.raises(ValueError, match="already registered"):
 
         @parallax.register("offset")
@@ -106,7 +106,7 @@ def numpy_method():
     del _REGISTRY["numpy_offset"]
 
 
-def test07_user_method_through_trace_and_resolve(numpy_method):
+def test_user_method_through_trace_and_resolve(numpy_method):
     assert "numpy_offset" in parallax.methods()
     with pytest.raises(ParameterError, match="must be > 0"):
         parallax.get("numpy_offset", gain=0.0)
@@ -140,7 +140,7 @@ def test07_user_method_through_trace_and_resolve(numpy_method):
     np.testing.assert_allclose(frags.uv[0], before[0] + 2.0 * 0.5 * 0.2 * view[0, :2], atol=1e-6)
 
 
-def test08_builtins_resolve_fragments_with_counters():
+def test_builtins_resolve_fragments_with_counters():
     hf = HeightField(np.full((8, 8), 0.5), 0.1)
     for name in ("offset", "layered", "exact"):
         frags = Fragments(

@@ -10,7 +10,7 @@ from raster import Counters, declare_counter
 TEST_COUNTER = declare_counter("test/bumps", "bumps made by this test module", __name__)
 
 
-def test01_add_at_sums_repeated_pixels_and_scalars():
+def test_add_at_sums_repeated_pixels_and_scalars():
     c = Counters(4, 3)
     c.add_at(TEST_COUNTER, np.array([0, 5, 5, 11]), np.array([1, 2, 3, 4], dtype=np.int32))
     c.add_at(TEST_COUNTER, np.array([5]), 10)
@@ -19,13 +19,13 @@ def test01_add_at_sums_repeated_pixels_and_scalars():
     assert np.array_equal(c[TEST_COUNTER].reshape(-1), expected)
 
 
-def test02_add_at_rejects_pixels_outside_the_frame():
+def test_add_at_rejects_pixels_outside_the_frame():
     c = Counters(4, 3)
     with pytest.raises(IndexError, match="12"):
         c.add_at(TEST_COUNTER, np.array([1, 12]), np.array([1, 1]))
 
 
-def test03_undeclared_names_and_bad_names_are_errors():
+def test_undeclared_names_and_bad_names_are_errors():
     c = Counters(2, 2)
     with pytest.raises(KeyError, match="never declared"):
         c.array("test/undeclared")
@@ -37,7 +37,7 @@ def test03_undeclared_names_and_bad_names_are_errors():
         c[TEST_COUNTER]
 
 
-def test04_stats_are_over_covered_pixels(tmp_path):
+def test_stats_are_over_covered_pixels(tmp_path):
     c = Counters(3, 2)
     c.covered = np.array([[True, True, False], [True, False, False]])
     c.add_at(TEST_COUNTER, np.array([0, 1, 3]), np.array([2, 4, 6]))
@@ -51,7 +51,7 @@ def test04_stats_are_over_covered_pixels(tmp_path):
     assert (tmp_path / "h.png").stat().st_size > 1000
 
 
-def test05_atomic_writes_get_ordinary_permissions(tmp_path):
+def test_atomic_writes_get_ordinary_permissions(tmp_path):
     import os
 
     from raster.io import atomic_write_text
@@ -67,7 +67,7 @@ def test05_atomic_writes_get_ordinary_permissions(tmp_path):
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test06_add_at_large_sorted_unsorted_and_out_of_range(threads):
+def test_add_at_large_sorted_unsorted_and_out_of_range(threads):
     """Past 65536 fragments a strictly increasing pixel list is added in parallel; any other order
     serially.  Both equal NumPy's unbuffered np.add.at, for any thread count."""
     W, H = 640, 480

@@ -13,7 +13,7 @@ def face_normals(mesh):
 
 
 @pytest.mark.parametrize("mesh", [Mesh.plane(), Mesh.cube(), Mesh.uv_sphere(), Mesh.cylinder()], ids=lambda m: m.name)
-def test01_builders_wind_counter_clockwise_seen_from_outside(mesh):
+def test_builders_wind_counter_clockwise_seen_from_outside(mesh):
     n, area = face_normals(mesh)
     ok = area > 1e-12  # the sphere's pole triangles are degenerate
     vertex_side = mesh.normals[mesh.indices].sum(axis=1)
@@ -21,7 +21,7 @@ def test01_builders_wind_counter_clockwise_seen_from_outside(mesh):
 
 
 @pytest.mark.parametrize("mesh", [Mesh.plane(), Mesh.cube(), Mesh.cylinder()], ids=lambda m: m.name)
-def test02_builder_tangents_are_dP_du_and_generated_ones_agree(mesh):
+def test_builder_tangents_are_dP_du_and_generated_ones_agree(mesh):
     g = mesh.with_generated_tangents()
     assert np.allclose(g.tangents, mesh.tangents, atol=1e-9)
     # B = sign * cross(N, T) points along dP/dv: check on every triangle with its own uv gradient.
@@ -35,7 +35,7 @@ def test02_builder_tangents_are_dP_du_and_generated_ones_agree(mesh):
     assert (np.sum(B * dPdv, axis=1) > 0).all()
 
 
-def test03_plane_layout():
+def test_plane_layout():
     m = Mesh.plane(size=2.0, tiles=(3, 2))
     corner = np.argmin(np.linalg.norm(m.positions - [-1, 1, 0], axis=1))
     assert np.allclose(m.uvs[corner], [0, 0])
@@ -44,7 +44,7 @@ def test03_plane_layout():
     assert np.allclose(m.normals, [0, 0, 1])
 
 
-def test04_obj_quads_negative_indices_and_vt_flip(tmp_path):
+def test_obj_quads_negative_indices_and_vt_flip(tmp_path):
     path = tmp_path / "quad.obj"
     path.write_text(
         "# a unit quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
@@ -61,7 +61,7 @@ def test04_obj_quads_negative_indices_and_vt_flip(tmp_path):
     assert np.allclose(m.tangents[:, 3], -1)
 
 
-def test05_obj_without_normals_gets_face_normals(tmp_path):
+def test_obj_without_normals_gets_face_normals(tmp_path):
     path = tmp_path / "tri.obj"
     path.write_text("v 0 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n")
     m = Mesh.from_obj(path)
@@ -75,19 +75,19 @@ def test05_obj_without_normals_gets_face_normals(tmp_path):
     ("v a b c\n", r"bad.obj:1"),
     ("v 0 0 0\n", r"no faces"),
 ])
-def test06_bad_obj_files_name_file_and_line(tmp_path, text, match):
+def test_bad_obj_files_name_file_and_line(tmp_path, text, match):
     path = tmp_path / "bad.obj"
     path.write_text(text)
     with pytest.raises(MeshError, match=match):
         Mesh.from_obj(path)
 
 
-def test07_missing_obj_file(tmp_path):
+def test_missing_obj_file(tmp_path):
     with pytest.raises(MeshError, match="nothere.obj"):
         Mesh.from_obj(tmp_path / "nothere.obj")
 
 
-def test08_transforms_move_normals_by_the_inverse_transpose():
+def test_transforms_move_normals_by_the_inverse_transpose():
     m = Mesh.plane()
     # Non-uniform scale then rotation: the plane's normal stays perpendicular to the plane.
     mat = transform.compose(transform.rotate("y", 40), transform.scale(2.0, 1.0, 0.5))
@@ -102,7 +102,7 @@ def test08_transforms_move_normals_by_the_inverse_transpose():
     assert np.allclose(mirrored.tangents[:, 3], -m.tangents[:, 3])
 
 
-def test09_builders_reject_bad_parameters():
+def test_builders_reject_bad_parameters():
     with pytest.raises(MeshError, match="size"):
         Mesh.plane(size=-1)
     with pytest.raises(MeshError, match="segments"):
@@ -112,7 +112,7 @@ def test09_builders_reject_bad_parameters():
 
 
 @pytest.mark.parametrize("dtype", [np.int32, np.int64, np.uint16])
-def test10_out_of_range_indices_are_named_for_any_integer_type(dtype):
+def test_out_of_range_indices_are_named_for_any_integer_type(dtype):
     plane = Mesh.plane()
     idx = plane.indices.astype(dtype)
     idx[1, 2] = 4  # the plane has vertices 0..3

@@ -56,7 +56,7 @@ def brute_force_coverage(sx, sy, tri, width, height):
     return inside
 
 
-def test01_perspective_correct_uv_matches_ray_plane_intersection():
+def test_perspective_correct_uv_matches_ray_plane_intersection():
     cam = tilted_camera()
     fr = rasterize(Mesh.plane(size=1.0), cam, W, H, attributes=("uv",))
     inside, uv_exact, _, _ = plane_hits(cam, W, H)
@@ -67,7 +67,7 @@ def test01_perspective_correct_uv_matches_ray_plane_intersection():
     assert err < 1e-4, err
 
 
-def test02_affine_interpolation_fails_the_same_test():
+def test_affine_interpolation_fails_the_same_test():
     """Screen-space (affine) interpolation of uv is visibly wrong on the same view: the test above
     discriminates."""
     cam = tilted_camera()
@@ -88,7 +88,7 @@ def test02_affine_interpolation_fails_the_same_test():
     assert err > 1e-2, err
 
 
-def test03_watertight_grid_covers_every_pixel_exactly_once():
+def test_watertight_grid_covers_every_pixel_exactly_once():
     rng = np.random.default_rng(7)
     n = 23
     mesh = Mesh.plane(size=4.0, subdivisions=n)
@@ -106,7 +106,7 @@ def test03_watertight_grid_covers_every_pixel_exactly_once():
     assert fr.count == W * H
 
 
-def test04_fill_rule_on_edges_through_pixel_centres():
+def test_fill_rule_on_edges_through_pixel_centres():
     """A square split along its diagonal, with every edge passing exactly through pixel centres:
     each centre on the shared diagonal is covered once; the top and left edges are in, the bottom
     and right edges out; the result equals the brute-force top-left rule."""
@@ -130,7 +130,7 @@ def test04_fill_rule_on_edges_through_pixel_centres():
         assert np.array_equal(ids == t, brute_force_coverage(sx, sy, tri, width, height))
 
 
-def test05_tangent_space_view_vector_is_analytic():
+def test_tangent_space_view_vector_is_analytic():
     cam = tilted_camera()
     fr = rasterize(Mesh.plane(size=1.0), cam, W, H, attributes=("view",))
     _, _, _, d = plane_hits(cam, W, H)
@@ -141,7 +141,7 @@ def test05_tangent_space_view_vector_is_analytic():
     assert (fr.view[:, 2] < 0).all()
 
 
-def test06_tangent_space_view_on_a_rotated_plane():
+def test_tangent_space_view_on_a_rotated_plane():
     """Model transforms move the frame: a plane rotated and shifted still gets the analytic view."""
     m = raster.transform.compose(raster.transform.translate(0.2, 0.1, -0.3), raster.transform.rotate("x", 30))
     cam = Camera(eye=(0.3, -1.5, 1.2), target=(0.2, 0.1, -0.3), up=(0, 0, 1), fov_y=45, aspect=W / H)
@@ -157,7 +157,7 @@ def test06_tangent_space_view_on_a_rotated_plane():
     assert np.abs(fr.tangent - T).max() < 1e-6
 
 
-def test07_uv_derivatives_match_finite_differences():
+def test_uv_derivatives_match_finite_differences():
     cam = tilted_camera()
     fr = rasterize(Mesh.plane(size=1.0), cam, W, H, attributes=("uv", "uv_derivatives"))
     _, uv_exact, _, _ = plane_hits(cam, W, H)
@@ -175,7 +175,7 @@ def test07_uv_derivatives_match_finite_differences():
     assert np.abs(img_dy[inner] - dy[inner]).max() < 1e-2 * np.abs(dy[inner]).max()
 
 
-def test08_near_plane_crossing_matches_ray_cast():
+def test_near_plane_crossing_matches_ray_cast():
     """A large floor that passes under and behind the camera is clipped at the near plane; its
     coverage equals the ray cast, and nothing is NaN or infinite."""
     cam = Camera(eye=(0, 0, 0.3), target=(0, 3, 0.0), up=(0, 0, 1), fov_y=70, aspect=W / H, near=0.05, far=50)
@@ -192,7 +192,7 @@ def test08_near_plane_crossing_matches_ray_cast():
     assert np.abs(fr.uv - 10 * uv.reshape(-1, 2)[fr.pixel]).max() < 1e-3  # 10 tiles: uv scaled by 10
 
 
-def test09_triangles_behind_offscreen_degenerate_give_no_fragments():
+def test_triangles_behind_offscreen_degenerate_give_no_fragments():
     cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), up=(0, 1, 0), fov_y=60, aspect=1.0)
     behind = [[-1, -1, 1], [1, -1, 1], [0, 1, 1]]
     offscreen = [[50, 50, -2], [51, 50, -2], [50, 51, -2]]
@@ -204,7 +204,7 @@ def test09_triangles_behind_offscreen_degenerate_give_no_fragments():
         assert fr.count == 0, name
 
 
-def test10_sliver_triangles_match_brute_force_and_stay_finite():
+def test_sliver_triangles_match_brute_force_and_stay_finite():
     rng = np.random.default_rng(3)
     cam = Camera(eye=(0, 0, 2), target=(0, 0, 0), up=(0, 1, 0), fov_y=60, aspect=W / H)
     for k in range(20):
@@ -222,7 +222,7 @@ def test10_sliver_triangles_match_brute_force_and_stay_finite():
             assert np.isfinite(arr).all()
 
 
-def test11_duplicate_vertices_give_the_same_image():
+def test_duplicate_vertices_give_the_same_image():
     cam = tilted_camera()
     plane = Mesh.plane(size=1.0, subdivisions=4)
     # Every triangle gets its own copy of its three vertices.
@@ -235,7 +235,7 @@ def test11_duplicate_vertices_give_the_same_image():
     assert np.abs(a.uv - b.uv).max() < 1e-6
 
 
-def test12_depth_test_resolves_interpenetrating_triangles():
+def test_depth_test_resolves_interpenetrating_triangles():
     cam = Camera(eye=(0, 0, 3), target=(0, 0, 0), up=(0, 1, 0), fov_y=50, aspect=W / H)
     # Two large triangles that cross along the line x = 0 (one tilts up in x, the other down).
     t1 = np.array([[-2, -2, -0.5], [2, -2, 0.5], [0, 2, 0.0]])
@@ -256,7 +256,7 @@ def test12_depth_test_resolves_interpenetrating_triangles():
     assert np.array_equal(fr.triangle_id[clear], nearer[clear])
 
 
-def test13_one_and_two_threads_give_identical_fragments():
+def test_one_and_two_threads_give_identical_fragments():
     cam = Camera(eye=(1.5, -2.0, 1.4), target=(0, 0, 0.2), up=(0, 0, 1), fov_y=50, aspect=W / H)
     scene = [Mesh.plane(size=3.0, tiles=3, subdivisions=8), (Mesh.uv_sphere(0.5, 24, 12), raster.transform.translate(0, 0, 0.4)),
              (Mesh.cube(0.6), raster.transform.compose(raster.transform.translate(0.8, 0.5, 0.3), raster.transform.rotate("z", 30)))]
@@ -273,7 +273,7 @@ def test13_one_and_two_threads_give_identical_fragments():
     assert set(np.unique(a.object_id)) == {0, 1, 2}
 
 
-def test14_only_requested_attributes_are_allocated():
+def test_only_requested_attributes_are_allocated():
     cam = tilted_camera()
     fr = rasterize(Mesh.plane(), cam, W, H, attributes=("uv",))
     assert fr.uv is not None
@@ -283,7 +283,7 @@ def test14_only_requested_attributes_are_allocated():
     assert none.uv is None and none.count == fr.count
 
 
-def test15_backface_culling():
+def test_backface_culling():
     cam = Camera(eye=(0, 0, -2), target=(0, 0, 0), up=(0, 1, 0), fov_y=50, aspect=1.0)  # looks at the back
     assert rasterize(Mesh.plane(), cam, 32, 32, cull_backfaces=True).count == 0
     assert rasterize(Mesh.plane(), cam, 32, 32, cull_backfaces=False).count > 0
@@ -292,12 +292,12 @@ def test15_backface_culling():
 
 
 @pytest.mark.parametrize("width,height", [(0, 10), (10, 0), (-5, 10), (100000, 100000)])
-def test16_bad_viewports_are_rejected(width, height):
+def test_bad_viewports_are_rejected(width, height):
     with pytest.raises(ValueError, match="width|height|too large"):
         rasterize(Mesh.plane(), tilted_camera(), width, height)
 
 
-def test17_nan_in_a_mesh_is_rejected_with_its_name():
+def test_nan_in_a_mesh_is_rejected_with_its_name():
     plane = Mesh.plane(name="floor")
     plane.positions[1, 2] = np.nan
     with pytest.raises(raster.MeshError, match="floor"):
@@ -309,7 +309,7 @@ def test17_nan_in_a_mesh_is_rejected_with_its_name():
         Mesh(bad.positions, bad.normals, bad.uvs, bad.tangents, bad.indices + 10, name="x")
 
 
-def test18_huge_scene_coordinates_stay_finite():
+def test_huge_scene_coordinates_stay_finite():
     """Coordinates whose squares overflow single precision (1e20) still give unit frame and view vectors."""
     s = 1e20
     cam = Camera(eye=(0.1 * s, -1.5 * s, 1.2 * s), target=(0, 0, 0), up=(0, 0, 1), fov_y=45, aspect=W / H,
@@ -325,7 +325,7 @@ def test18_huge_scene_coordinates_stay_finite():
     assert np.abs(small.view - fr.view).max() < 1e-5
 
 
-def test19_camera_matrices_are_computed_once_and_frozen():
+def test_camera_matrices_are_computed_once_and_frozen():
     cam = Camera(eye=(1.0, -2.0, 3.0), target=(0.0, 0.5, 0.0), up=(0.0, 0.0, 1.0), fov_y=40.0, aspect=1.5)
     # The cached product is the product of the cached factors, and look-at maps the eye to the origin.
     np.testing.assert_allclose(cam.view_projection, cam.projection_matrix @ cam.view_matrix, rtol=0, atol=1e-15)
@@ -336,7 +336,7 @@ def test19_camera_matrices_are_computed_once_and_frozen():
         cam.view_projection[0, 0] = 2.0  # read-only: a frame can never see a half-edited camera
 
 
-def test20_a_tangent_parallel_to_its_normal_is_named_only_when_the_frame_is_needed():
+def test_a_tangent_parallel_to_its_normal_is_named_only_when_the_frame_is_needed():
     good = Mesh.plane(size=1.0)
     bad = Mesh.plane(size=1.0, name="bent")
     bad.tangents[2, :3] = bad.normals[2] * 2.0  # no tangent plane left at vertex 2
@@ -350,7 +350,7 @@ def test20_a_tangent_parallel_to_its_normal_is_named_only_when_the_frame_is_need
     np.testing.assert_array_equal(both.uv, ref.uv)
 
 
-def test21_the_uncleared_z_buffer_never_leaks_between_frames():
+def test_the_uncleared_z_buffer_never_leaks_between_frames():
     """The z-buffer is not cleared between frames (a pixel without a triangle ignores its depth):
     a far surface drawn after a near one, or over NaN garbage, is drawn exactly as on its own."""
     from raster import rasterizer
@@ -370,7 +370,7 @@ def test21_the_uncleared_z_buffer_never_leaks_between_frames():
             assert np.array_equal(getattr(result, field), getattr(reference, field)), field
 
 
-def test22_covered_mask_marks_exactly_the_fragment_pixels():
+def test_covered_mask_marks_exactly_the_fragment_pixels():
     fr = raster.Fragments(width=4, height=3, pixel=np.array([0, 5, 6, 11], dtype=np.int32))
     expected = np.zeros((3, 4), dtype=bool)
     expected[0, 0] = expected[1, 1] = expected[1, 2] = expected[2, 3] = True

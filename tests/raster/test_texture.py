@@ -16,13 +16,13 @@ def uv(*pairs):
     return np.array(pairs, dtype=np.float64)
 
 
-def test01_nearest_picks_the_texel_containing_uv():
+def test_nearest_picks_the_texel_containing_uv():
     t = Texture(GREY)
     got = t.sample(uv((0.01, 0.01), (0.5, 0.3), (0.99, 0.99), (0.34, 0.74)), filter="nearest")[:, 0]
     assert np.allclose(got, [0.0, 0.2, 1.0, 0.8])
 
 
-def test02_nearest_repeat_and_clamp_outside_the_unit_square():
+def test_nearest_repeat_and_clamp_outside_the_unit_square():
     rep = Texture(GREY, addressing="repeat")
     cl = Texture(GREY, addressing="clamp")
     pts = uv((1.01, 0.01), (-0.01, 0.01), (0.5, -0.3), (7.5, 3.3))
@@ -30,7 +30,7 @@ def test02_nearest_repeat_and_clamp_outside_the_unit_square():
     assert np.allclose(cl.sample(pts, filter="nearest")[:, 0], [0.4, 0.0, 0.2, 1.0])
 
 
-def test03_bilinear_at_texel_centres_and_between():
+def test_bilinear_at_texel_centres_and_between():
     t = Texture(GREY, addressing="clamp")
     # At centres: the texel values.
     centres = uv((1 / 6, 0.25), (0.5, 0.25), (5 / 6, 0.75))
@@ -41,7 +41,7 @@ def test03_bilinear_at_texel_centres_and_between():
     assert np.allclose(t.sample(uv((1 / 6 + 1 / 12, 0.25)))[:, 0], [0.05], atol=1e-6)
 
 
-def test04_bilinear_repeat_wraps_and_clamp_holds_the_edge():
+def test_bilinear_repeat_wraps_and_clamp_holds_the_edge():
     rep = Texture(GREY, addressing="repeat")
     cl = Texture(GREY, addressing="clamp")
     # u = 0, v = 0.25: halfway between the last column (0.4) and the first (0.0) under repeat.
@@ -54,7 +54,7 @@ def test04_bilinear_repeat_wraps_and_clamp_holds_the_edge():
     assert np.allclose(rep.sample(uv((1 / 3 + 1000, 0.5 - 250)))[:, 0], [0.4], atol=1e-4)
 
 
-def test05_trilinear_selects_levels_by_derivative():
+def test_trilinear_selects_levels_by_derivative():
     data = np.zeros((4, 4))
     data[:, 2:] = 1.0  # level 1 (2x2): [[0, 1], [0, 1]]; level 2 (1x1): 0.5
     t = Texture(data, addressing="repeat")
@@ -80,7 +80,7 @@ def test05_trilinear_selects_levels_by_derivative():
     assert np.allclose(t.sample(p, "trilinear", zero, two)[:, 0], [l1], atol=1e-6)
 
 
-def test06_eight_bit_image_decodes_srgb(tmp_path):
+def test_eight_bit_image_decodes_srgb(tmp_path):
     rgb = np.array([[[0, 128, 255], [64, 64, 64]]], dtype=np.uint8)
     path = tmp_path / "c.png"
     iio.imwrite(path, rgb)
@@ -92,7 +92,7 @@ def test06_eight_bit_image_decodes_srgb(tmp_path):
     assert np.allclose(lin, rgb[0, :1] / 255.0, atol=1e-6)
 
 
-def test07_sixteen_bit_grey_is_linear_by_default(tmp_path):
+def test_sixteen_bit_grey_is_linear_by_default(tmp_path):
     g = np.array([[0, 65535], [32768, 16384]], dtype=np.uint16)
     path = tmp_path / "g16.png"
     iio.imwrite(path, g)
@@ -102,7 +102,7 @@ def test07_sixteen_bit_grey_is_linear_by_default(tmp_path):
     assert np.allclose(got, [0.0, 1.0, 32768 / 65535, (0 + 65535 + 32768 + 16384) / 4 / 65535], atol=1e-6)
 
 
-def test08_rgba_alpha_stays_linear(tmp_path):
+def test_rgba_alpha_stays_linear(tmp_path):
     rgba = np.array([[[255, 0, 0, 128]]], dtype=np.uint8)
     path = tmp_path / "a.png"
     iio.imwrite(path, rgba)
@@ -110,12 +110,12 @@ def test08_rgba_alpha_stays_linear(tmp_path):
     assert np.allclose(got, [1.0, 0.0, 0.0, 128 / 255], atol=1e-6)
 
 
-def test09_srgb_round_trip():
+def test_srgb_round_trip():
     x = np.linspace(0, 1, 1001)
     assert np.allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-12)
 
 
-def test10_bad_inputs_name_the_problem(tmp_path):
+def test_bad_inputs_name_the_problem(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.png"):
         Texture.from_image(tmp_path / "missing.png")
     junk = tmp_path / "junk.png"
@@ -134,7 +134,7 @@ def test10_bad_inputs_name_the_problem(tmp_path):
         Texture(GREY).sample(uv((0.5, 0.5)), filter="trilinear")
 
 
-def test11_float32_and_float64_uv_agree():
+def test_float32_and_float64_uv_agree():
     rng = np.random.default_rng(0)
     t = Texture(rng.random((16, 16, 3)))
     p = rng.uniform(-2, 3, size=(500, 2))
@@ -144,7 +144,7 @@ def test11_float32_and_float64_uv_agree():
 
 
 @pytest.mark.parametrize("filter", ["nearest", "bilinear", "trilinear"])
-def test12_unlit_one_pass_equals_shade_then_encode(filter):
+def test_unlit_one_pass_equals_shade_then_encode(filter):
     import raster
 
     rng = np.random.default_rng(1)
@@ -158,7 +158,7 @@ def test12_unlit_one_pass_equals_shade_then_encode(filter):
 
 
 @pytest.mark.parametrize("background", [(0.1, 0.2), (0.1, -0.2, 0.3), (np.nan, 0, 0), "red", "123", 3.0])
-def test13_a_bad_background_is_named(background):
+def test_a_bad_background_is_named(background):
     import raster
 
     cam = raster.Camera(eye=(0, 0, 2), target=(0, 0, 0), fov_y=60, aspect=1.0)
@@ -167,7 +167,7 @@ def test13_a_bad_background_is_named(background):
         raster.albedo_to_srgb8(fr, Texture(np.ones((2, 2, 3))), background=background)
 
 
-def test14_background_bytes_are_the_kernels_encoding():
+def test_background_bytes_are_the_kernels_encoding():
     import raster
 
     cam = raster.Camera(eye=(0, 0, 2), target=(0, 0, 0), fov_y=10, aspect=1.0)

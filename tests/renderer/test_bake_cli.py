@@ -34,7 +34,7 @@ def hf():
     ("refined", ["--directions", "4"], "refined"),
     ("cone", ["--axis", ",".join(f"{x:.17g}" for x in AXIS), "--bin-angle", "10"], "cone"),
 ])
-def test01_bake_then_inspect_defaults(tmp_path, capsys, hf, method, extra_args, kind):
+def test_bake_then_inspect_defaults(tmp_path, capsys, hf, method, extra_args, kind):
     out = tmp_path / "map.npz"
     rc = main(["bake", str(HEIGHT), "--method", method, "-o", str(out), "--depth", str(DEPTH), *extra_args])
     assert rc == 0, capsys.readouterr().err
@@ -71,7 +71,7 @@ def test01_bake_then_inspect_defaults(tmp_path, capsys, hf, method, extra_args, 
         assert gain == pytest.approx(dm.extra["mean_over_euclidean"], rel=1e-5) and gain >= 1.0
 
 
-def test02_the_cli_bakes_what_the_method_reads(tmp_path, capsys, hf):
+def test_the_cli_bakes_what_the_method_reads(tmp_path, capsys, hf):
     """The same parameters give the map ``refined`` bakes for that bin, and ``donnelly``'s map."""
     out = tmp_path / "bin.npz"
     axis = ",".join(f"{x:.17g}" for x in AXIS)
@@ -88,7 +88,7 @@ def test02_the_cli_bakes_what_the_method_reads(tmp_path, capsys, hf):
 
 
 @pytest.mark.parametrize("size, expect", [("16,16,4", (16, 16, 4)), ("match", None)])
-def test03_sizes_storage_and_textbook(tmp_path, capsys, hf, size, expect):
+def test_sizes_storage_and_textbook(tmp_path, capsys, hf, size, expect):
     out = tmp_path / "map.npz"
     rc = main(["bake", str(HEIGHT), "--method", "donnelly", "-o", str(out), "--depth", str(DEPTH), "--size", size,
                "--storage", "float32", "--textbook"])
@@ -119,7 +119,7 @@ def test03_sizes_storage_and_textbook(tmp_path, capsys, hf, size, expect):
     (["--method", "donnelly", "--depth", "0"], "--depth"),
     (["--method", "donnelly", "--storage", "float16"], "--storage"),
 ])
-def test04_bad_input_one_line_exit_2(tmp_path, capsys, args, needle):
+def test_bad_input_one_line_exit_2(tmp_path, capsys, args, needle):
     out = tmp_path / "map.npz"
     assert main(["bake", str(HEIGHT), "-o", str(out), *args]) == 2
     err = capsys.readouterr().err
@@ -127,7 +127,7 @@ def test04_bad_input_one_line_exit_2(tmp_path, capsys, args, needle):
     assert not out.exists()
 
 
-def test05_inspect_rejects_a_damaged_file(tmp_path, capsys):
+def test_inspect_rejects_a_damaged_file(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 truncated")
     assert main(["inspect", str(bad)]) == 2

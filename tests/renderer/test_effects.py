@@ -61,7 +61,7 @@ def _project_row(pipe, point):
 
 
 @pytest.mark.parametrize("on", [False, True])
-def test01_depth_offset_moves_the_intersection_to_the_relief(grey_png, on):
+def test_depth_offset_moves_the_intersection_to_the_relief(grey_png, on):
     """A flat relief at height h, depth d lies at z = -(1 - h) d (plane size 1: one texture unit per
     scene unit).  A sphere of radius r at the origin meets it on the circle of radius
     rho = sqrt(r^2 - z^2); seen from (0, -1.5, 1), the centre column's boundary between floor and
@@ -85,7 +85,7 @@ def test01_depth_offset_moves_the_intersection_to_the_relief(grey_png, on):
         assert "depth_offset/candidates" not in result.counters
 
 
-def test02_height_normals_of_a_ramp():
+def test_height_normals_of_a_ramp():
     """h(u) = u on a repeat-free clamp ramp: n = (-d, 0, 1)/sqrt(1 + d^2) away from the edges."""
     Wt = 64
     heights = np.tile((np.arange(Wt) + 0.5) / Wt, (16, 1))
@@ -97,7 +97,7 @@ def test02_height_normals_of_a_ramp():
     assert np.allclose(n, expected, atol=1e-5)
 
 
-def test03_lambert_and_blinn_phong_closed_form():
+def test_lambert_and_blinn_phong_closed_form():
     from renderer.scene import Light
 
     light = Light("directional", (0.0, 0.0, -1.0), None, (1.0, 1.0, 1.0), 2.0)
@@ -111,7 +111,7 @@ def test03_lambert_and_blinn_phong_closed_form():
     assert np.allclose(c[1], 0.5 * 0.1 + 2.0 * (0.5 * ndl + 0.25 * ndl ** 8), atol=1e-5)
 
 
-def test04_self_shadow_of_a_wall():
+def test_self_shadow_of_a_wall():
     """A wall (h = 1 on texels 32..39 of 64) on a floor (h = 0), depth 0.1, lit from +u at 30 degrees
     elevation: floor points within depth / tan(30 deg) = 0.173 texture units before the wall's foot
     are shadowed, points farther away are lit (the exact method traces the shadow rays)."""
@@ -136,7 +136,7 @@ def test04_self_shadow_of_a_wall():
     assert soft[0] == 0.0 and soft[3] == 1.0
 
 
-def test05_flat_relief_casts_no_shadow():
+def test_flat_relief_casts_no_shadow():
     hf = parallax.HeightField(np.full((8, 8), 0.5), depth=0.1)
     rng = np.random.default_rng(1)
     uv = rng.random((200, 2))
@@ -147,7 +147,7 @@ def test05_flat_relief_casts_no_shadow():
         assert (vis == 1.0).all(), name
 
 
-def test06_silhouette_discards_rays_leaving_a_clamped_cube(grey_png):
+def test_silhouette_discards_rays_leaving_a_clamped_cube(grey_png):
     png = grey_png(np.full((8, 8), 0.0))  # a box of depth 0.1 below every face
     text = f"""format = 1
 [output]

@@ -3,8 +3,12 @@ no hang, no warning, one line for bad input, nothing changed on failure, no temp
 runner's memory within the budget.  A larger, fresh corpus: ``python tests/renderer/hostile_corpus.py``.
 """
 
+import pytest
+
 import hostile_corpus
 from raster import limits
+
+pytestmark = pytest.mark.slow  # 500 command lines in a subprocess
 
 CASES = 500
 SEED = 20261216

@@ -23,7 +23,7 @@ silhouette = true
 EFFECT_COUNTERS = ("lighting/", "shadow/", "mipmap/", "depth_offset/", "silhouette/")
 
 
-def test01_bench_scene_builds_only_raster_parallax_albedo():
+def test_bench_scene_builds_only_raster_parallax_albedo():
     scene = load_scene(SCENES / "bench.toml", overrides=[("output.width", "64"), ("output.height", "36")])
     p = plan(scene)
     assert p.stages == ("raster", "parallax", "albedo", "compose")
@@ -38,7 +38,7 @@ def test01_bench_scene_builds_only_raster_parallax_albedo():
     assert set(r.timings) == set(p.stages) | {"total"}
 
 
-def test02_every_effect_on_is_built_and_counted():
+def test_every_effect_on_is_built_and_counted():
     scene = parse_scene(ALL_EFFECTS, file="all.toml")
     p = plan(scene)
     assert p.stages == ("raster", "parallax", "silhouette", "depth_offset", "albedo", "lighting", "self_shadow", "compose")
@@ -56,7 +56,7 @@ def test02_every_effect_on_is_built_and_counted():
         assert st["total"] == per_pixel * int(r.counters.covered.sum()), name
 
 
-def test03_plain_colour_scene_needs_no_uv_and_no_parallax():
+def test_plain_colour_scene_needs_no_uv_and_no_parallax():
     text = """format = 1
 [camera]
 eye = [0, -2, 1]
@@ -75,7 +75,7 @@ material = "red"
     assert np.allclose(img, [1.0, 0.0, 0.0])
 
 
-def test04_depth_offset_without_relief_is_not_built():
+def test_depth_offset_without_relief_is_not_built():
     text = GOOD.replace('height = "', 'normal_map = "').replace('method = "layered"\n', "")
     text += "[[lights]]\ntype = \"directional\"\ndirection = [0, 0, -1]\n[effects]\nlighting = true\ndepth_offset = true\n"
     scene = parse_scene(text, file="n.toml")
@@ -84,7 +84,7 @@ def test04_depth_offset_without_relief_is_not_built():
     assert "view" not in p.attributes and "triangle_id" not in p.attributes
 
 
-def test05_supersampling_is_a_box_filter_of_the_larger_render():
+def test_supersampling_is_a_box_filter_of_the_larger_render():
     big = parse_scene(GOOD.replace("width = 48", "width = 96").replace("height = 32", "height = 64"), file="a.toml")
     ss = parse_scene(GOOD.replace("[output]", "[output]\nsupersampling = 2"), file="b.toml")
     a = Pipeline(big).render()

@@ -12,13 +12,13 @@ from renderer.cli import main
 from renderer_helpers import BUNDLED, SCENES
 
 
-def test01_bundled_scenes_exist():
+def test_bundled_scenes_exist():
     names = {p.stem for p in BUNDLED}
     assert {"bench", "bricks", "rock", "terrain", "roof", "panel", "grazing", "sunken"} <= names
 
 
 @pytest.mark.parametrize("scene", BUNDLED, ids=lambda p: p.stem)
-def test02_bundled_scene_renders(scene, tmp_path, capsys):
+def test_bundled_scene_renders(scene, tmp_path, capsys):
     png, js, heat = tmp_path / "out.png", tmp_path / "c.json", tmp_path / "heat.png"
     rc = main(["render", str(scene), "-o", str(png), "--counters", str(js), "--heatmap",
                f"parallax/iterations:{heat}", "--set", "output.width=64", "--set", "output.height=36",
@@ -35,7 +35,7 @@ def test02_bundled_scene_renders(scene, tmp_path, capsys):
     assert "wrote" in out
 
 
-def test03_repeat_prints_per_stage_timings(minimal_scene, tmp_path, capsys):
+def test_repeat_prints_per_stage_timings(minimal_scene, tmp_path, capsys):
     rc = main(["render", str(minimal_scene), "-o", str(tmp_path / "a.png"), "--repeat", "3"])
     out = capsys.readouterr().out
     assert rc == 0
@@ -44,7 +44,7 @@ def test03_repeat_prints_per_stage_timings(minimal_scene, tmp_path, capsys):
     assert "(3 renders)" in out
 
 
-def test04_method_override_and_set(minimal_scene, tmp_path, capsys):
+def test_method_override_and_set(minimal_scene, tmp_path, capsys):
     js = tmp_path / "c.json"
     assert main(["render", str(minimal_scene), "-o", str(tmp_path / "a.png"), "--method", "offset",
                  "--counters", str(js)]) == 0
@@ -56,7 +56,7 @@ def test04_method_override_and_set(minimal_scene, tmp_path, capsys):
     assert "parallax/iterations" not in json.loads(js.read_text())["counters"]  # depth 0: no kernel, nothing counted
 
 
-def test05_scenes_lists_descriptions(capsys):
+def test_scenes_lists_descriptions(capsys):
     assert main(["scenes"]) == 0
     out = capsys.readouterr().out
     for p in BUNDLED:
@@ -64,14 +64,14 @@ def test05_scenes_lists_descriptions(capsys):
     assert "bench view" in out
 
 
-def test06_raster_entry_points_still_work(tmp_path, capsys):
+def test_raster_entry_points_still_work(tmp_path, capsys):
     assert raster_main(["--version"]) == 0
     assert "raster" in capsys.readouterr().out
     assert raster_main(["example", "-o", str(tmp_path / "e.png"), "--width", "64", "--height", "36"]) == 0
     assert iio.imread(tmp_path / "e.png").shape == (36, 64, 3)
 
 
-def test07_compare_writes_a_grid(tmp_path, capsys):
+def test_compare_writes_a_grid(tmp_path, capsys):
     out = tmp_path / "grid.png"
     rc = main(["compare", str(SCENES / "bench.toml"), "-o", str(out), "--set", "output.width=48",
                "--set", "output.height=27", "--methods", "offset,layered"])
@@ -82,7 +82,7 @@ def test07_compare_writes_a_grid(tmp_path, capsys):
         assert name in text
 
 
-def test08_bad_heatmap_counter_is_one_line(minimal_scene, tmp_path, capsys):
+def test_bad_heatmap_counter_is_one_line(minimal_scene, tmp_path, capsys):
     good = tmp_path / "a.png"
     rc = main(["render", str(minimal_scene), "-o", str(good), "--heatmap", f"parallax/iteration:{tmp_path / 'h.png'}"])
     err = capsys.readouterr().err.strip()

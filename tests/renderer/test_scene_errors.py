@@ -52,35 +52,35 @@ CASES = [
 
 
 @pytest.mark.parametrize("name,edit,key,words", CASES, ids=[c[0] for c in CASES])
-def test01_bad_scene_one_line(tmp_path, capsys, name, edit, key, words):
+def test_bad_scene_one_line(tmp_path, capsys, name, edit, key, words):
     line = _run(tmp_path, capsys, edit(GOOD))
     assert f": {key}: " in line, line
     for w in words:
         assert w in line, line
 
 
-def test02_empty_scene(tmp_path, capsys):
+def test_empty_scene(tmp_path, capsys):
     line = _run(tmp_path, capsys, "")
     assert "empty" in line
     line = _run(tmp_path, capsys, "# only a comment\n\n")
     assert "empty" in line
 
 
-def test03_toml_syntax_error_names_the_line(tmp_path, capsys):
+def test_toml_syntax_error_names_the_line(tmp_path, capsys):
     text = GOOD.replace("height = 32", "height = = 32")
     line = _run(tmp_path, capsys, text)
     lineno = text.splitlines().index("height = = 32") + 1
     assert f": line {lineno}: TOML syntax error" in line
 
 
-def test04_unreadable_image(tmp_path, capsys):
+def test_unreadable_image(tmp_path, capsys):
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"not a png at all")
     line = _run(tmp_path, capsys, GOOD.replace(str(TEX / "Bricks076C_height.png"), str(bad)))
     assert ": materials.m.height: " in line and "broken.png: height image: not an image file" in line
 
 
-def test05_paths_resolve_relative_to_the_scene_file(tmp_path):
+def test_paths_resolve_relative_to_the_scene_file(tmp_path):
     text = GOOD.replace(str(TEX / "Bricks076C_height.png"), "textures/bricks_ambientcg/Bricks076C_height.png")
     scene = parse_scene(text, file="s.toml", base=SCENES)
     assert scene.materials["m"].height == SCENES / "textures" / "bricks_ambientcg" / "Bricks076C_height.png"
@@ -88,7 +88,7 @@ def test05_paths_resolve_relative_to_the_scene_file(tmp_path):
         parse_scene(text, file="s.toml", base=tmp_path)
 
 
-def test06_bad_set_and_method_options(tmp_path, capsys):
+def test_bad_set_and_method_options(tmp_path, capsys):
     line = _run(tmp_path, capsys, GOOD, ["--set", "materials.m.depht=0.1"])
     assert "materials.m.depht" in line and "did you mean 'depth'?" in line
     line = _run(tmp_path, capsys, GOOD, ["--set", "output.width=[1,"])
@@ -97,13 +97,13 @@ def test06_bad_set_and_method_options(tmp_path, capsys):
     assert "materials.m.method" in line and "did you mean 'exact'?" in line
 
 
-def test07_missing_scene_file(tmp_path, capsys):
+def test_missing_scene_file(tmp_path, capsys):
     rc = main(["render", str(tmp_path / "nope.toml"), "-o", str(tmp_path / "o.png")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "not found" in err
 
 
-def test08_bad_command_line_is_one_line(capsys):
+def test_bad_command_line_is_one_line(capsys):
     assert main(["render"]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert main(["rendr", "x"]) == 2

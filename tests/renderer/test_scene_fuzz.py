@@ -81,7 +81,7 @@ def mutated(draw):
 
 @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
-def test01_mutated_scenes_validate_or_fail_in_one_line(data):
+def test_mutated_scenes_validate_or_fail_in_one_line(data):
     text = to_toml(data)
     try:
         scene = parse_scene(text, file="fuzz.toml", base=SCENES)
@@ -93,7 +93,7 @@ def test01_mutated_scenes_validate_or_fail_in_one_line(data):
         assert isinstance(scene, Scene)
 
 
-def test02_serializer_round_trips_every_bundled_scene():
+def test_serializer_round_trips_every_bundled_scene():
     for base in BASES:
         assert tomllib.loads(to_toml(base)) == base
         parse_scene(to_toml(base), file="x.toml", base=SCENES)

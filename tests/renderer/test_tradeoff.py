@@ -72,7 +72,7 @@ DONNELLY_MODES = ("fixed", "fixed-nofinish", "adaptive", "textbook-fixed", "text
 REFINED_MODES = ("fixed", "fixed-nofinish", "adaptive", "hemisphere-fixed", "hemisphere-adaptive")
 
 
-def test01_outputs_have_the_columns(sweep_dir):
+def test_outputs_have_the_columns(sweep_dir):
     header, rows = _rows(sweep_dir)
     assert tuple(header) == tradeoff.COLUMNS
     curves = {(r["method"], r["mode"]) for r in rows}
@@ -101,7 +101,7 @@ def _row(rows, method, mode, value):
     return {k: (float(v) if k not in ("scene", "method", "mode", "knob", "params", "pareto") else v) for k, v in r.items()}
 
 
-def test01b_distance_points_cost_and_memory(sweep_dir, tiny_scene):
+def test_distance_points_cost_and_memory(sweep_dir, tiny_scene):
     """The counters follow the tracer's contract, the safe maps never overshoot, and the memory is
     that of the maps the frame reads (the tiny scene's 64 x 64 height map: auto maps 64 x 64 x 6)."""
     from parallax.bakers.euclidean import resolve_map_size
@@ -142,7 +142,7 @@ def test01b_distance_points_cost_and_memory(sweep_dir, tiny_scene):
     assert _row(rows, "donnelly", "textbook-fixed", 16)["overshoot_rate"] > 0.0
 
 
-def test02_exact_against_itself_is_exact(sweep_dir):
+def test_exact_against_itself_is_exact(sweep_dir):
     _, rows = _rows(sweep_dir)
     (ex,) = [r for r in rows if r["method"] == "exact"]
     assert float(ex["hit_error_mean"]) == 0.0 and float(ex["hit_error_p95"]) == 0.0
@@ -151,13 +151,13 @@ def test02_exact_against_itself_is_exact(sweep_dir):
     assert ex["pareto"] == "True"  # error 0: nothing beats it on error
 
 
-def test03_csv_round_trip(sweep_dir):
+def test_csv_round_trip(sweep_dir):
     rows = tradeoff.read_csv(sweep_dir / "tradeoff.csv")
     assert tradeoff.csv_text(rows) == (sweep_dir / "tradeoff.csv").read_text()
 
 
 # -- the measures on hand-made data ----------------------------------------------------------------
-def test04_psnr_closed_form():
+def test_psnr_closed_form():
     a = np.full((16, 16, 3), 0.5)
     assert math.isinf(tradeoff.psnr(a, a))
     noise = np.where((np.indices((16, 16)).sum(0) % 2 == 0)[..., None], 0.1, -0.1)  # |e| = 0.1 everywhere
@@ -167,7 +167,7 @@ def test04_psnr_closed_form():
     assert tradeoff.psnr(e, np.zeros_like(e)) == pytest.approx(10 * math.log10(1 / np.mean(e ** 2)))
 
 
-def test05_ssim_closed_forms():
+def test_ssim_closed_forms():
     rng = np.random.default_rng(2)
     x = rng.random((40, 40, 3))
     assert tradeoff.ssim(x, x) == 1.0
@@ -182,7 +182,7 @@ def test05_ssim_closed_forms():
     assert tradeoff.ssim(rgb, rgb * 0.9) == pytest.approx(tradeoff.ssim(tradeoff.luminance(rgb), tradeoff.luminance(rgb) * 0.9))
 
 
-def test06_pareto_front_by_hand():
+def test_pareto_front_by_hand():
     #        0    1    2    3    4    5    6
     cost = [1.0, 2.0, 3.0, 2.5, 5.0, 1.0, 3.0]
     err = [9.0, 5.0, 5.0, 6.0, 0.0, 9.0, 1.0]
@@ -192,7 +192,7 @@ def test06_pareto_front_by_hand():
     assert tradeoff.pareto_front([], []) == set()
 
 
-def test07_hit_error_and_overshoot_units():
+def test_hit_error_and_overshoot_units():
     from parallax import TraceResult
 
     def tr(uv, w, t, hit=True):
@@ -211,7 +211,7 @@ def test07_hit_error_and_overshoot_units():
     assert not over.any()  # no reference hit, no overshoot
 
 
-def test08_knob_ranges():
+def test_knob_ranges():
     pts = tradeoff.sweep_points(["layered", "donnelly", "refined", "exact"])
     for refine in ("none", "linear", "binary"):
         layers = [p.value for p in pts if p.method == "layered" and p.mode == refine]
@@ -270,7 +270,7 @@ def test08_knob_ranges():
     (["tradeoff", str(BENCH), "-o", "OUT", "--set", "output.width=-3"], "output.width"),
     (["tradeoff", str(BENCH)], "-o"),
 ])
-def test09_bad_input_one_line_exit_2(argv, needle, tmp_path, capsys):
+def test_bad_input_one_line_exit_2(argv, needle, tmp_path, capsys):
     argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err
@@ -278,14 +278,14 @@ def test09_bad_input_one_line_exit_2(argv, needle, tmp_path, capsys):
     assert not (tmp_path / "out").exists()  # nothing written on bad input
 
 
-def test10_output_is_a_file(tmp_path, capsys):
+def test_output_is_a_file(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     assert main(["tradeoff", str(BENCH), "-o", str(f), "--quick", *TINY]) == 2
     assert "not a directory" in capsys.readouterr().err
 
 
-def test11_measurement_order_is_round_robin():
+def test_measurement_order_is_round_robin():
     pts = tradeoff.sweep_points(["layered", "donnelly", "refined", "exact"], quick=True)
     order = tradeoff.measurement_order(pts)
     assert sorted(order) == list(range(len(pts)))
@@ -293,7 +293,7 @@ def test11_measurement_order_is_round_robin():
     assert sorted(first) == ["donnelly", "exact", "layered", "refined"]
 
 
-def test12_report_markdown_from_the_csv(sweep_dir):
+def test_report_markdown_from_the_csv(sweep_dir):
     from renderer import tradeoff_report
 
     rows = tradeoff.read_csv(sweep_dir / "tradeoff.csv")
