@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._scatter import scatter_add
+from ._scatter import mark, scatter_add
 from .io import heatmap_png
 from .outputs import write_file
 from .threads import resolve_threads
@@ -67,17 +67,27 @@ class Counters:
     ``covered`` (a boolean ``(height, width)`` mask, set by the renderer) marks the pixels that had
     a fragment; distributions are taken over those pixels, so a half-empty screen does not halve a
     mean.
+
+    Bumps are kept per fragment and scattered into the per-pixel arrays once, when a counter is
+    first read (``counters[name]``, :meth:`stats`, a report): a frame whose counters nobody reads
+    (a timed render, a PNG without ``--counters``) never builds a full-frame array, and a frame
+    whose counters are read builds each one in a single pass.  The sums are integers, so the
+    result does not depend on the order of the bumps.
     """
 
     def __init__(self, width: int, height: int):
         self.width = int(width)
         self.height = int(height)
-        self.covered: np.ndarray | None = None
         self._arrays: dict[str, np.ndarray] = {}
+        self._pending: dict[str, list] = {}  # name -> [(pixel, values, threads)] not yet scattered
+        self._covered: np.ndarray | None = None
+        self._covered_pending: list = []  # pixel arrays whose pixels are covered, not yet marked
 
     # -- bumping ------------------------------------------------------------------------------
     def array(self, name: str) -> np.ndarray:
-        """The per-pixel array of ``name``, allocated (zeroed) on first use. ``name`` must be declared."""
+        """The per-pixel array of ``name``, allocated (zeroed) on first use, with every pending bump
+        added in; ``name`` must be declared.  Code that bumps it in place (the rasterizer's overdraw)
+        writes into this array."""
         arr = self._arrays.get(name)
         if arr is None:
             if name not in _DECLARED:
@@ -85,42 +95,73 @@ class Counters:
                 raise KeyError(f"counter {name!r} was never declared (declared: {known})")
             arr = np.zeros((self.height, self.width), dtype=np.int64)
             self._arrays[name] = arr
+        pending = self._pending.pop(name, None)
+        if pending:
+            flat = arr.reshape(-1)
+            for pixel, values, threads in pending:
+                if values.ndim == 0:
+                    values = np.full(pixel.shape[0], values, dtype=np.int64)
+                scatter_add(pixel, values, flat, threads)
         return arr
 
     def add_at(self, name: str, pixel: np.ndarray, values, num_threads: int | None = None) -> None:
         """Add per-fragment ``values`` at linear pixel indices ``pixel`` (``y * width + x``);
-        repeated pixels add up.  ``values`` may be a scalar.  Pixels in strictly increasing order
-        (a rasterized fragment list) are added in parallel; the result never depends on it."""
+        repeated pixels add up.  ``values`` may be a scalar.  The arrays are kept, not copied, until
+        the counter is read: do not change them afterwards.  Pixels in strictly increasing order (a
+        rasterized fragment list) are added in parallel; the result never depends on it."""
+        if name not in _DECLARED:
+            self.array(name)  # the error naming the declared counters
         pixel = np.ascontiguousarray(pixel, dtype=np.int32)
         values = np.asarray(values)
-        if values.ndim == 0:
-            values = np.full(pixel.shape[0], values, dtype=np.int64)
-        if values.dtype not in (np.int32, np.int64, np.uint8):
+        if values.ndim and values.shape != pixel.shape:
+            raise ValueError(f"add_at: {values.shape[0]} values for {pixel.shape[0]} pixels")
+        if values.ndim and values.dtype not in (np.int32, np.int64, np.uint8):
             values = values.astype(np.int64)
-        scatter_add(pixel, np.ascontiguousarray(values), self.array(name).reshape(-1), resolve_threads(num_threads))
+        if pixel.size:  # checked now, so that a bad index fails where it was made, not when read
+            lo, hi = int(pixel.min()), int(pixel.max())
+            if lo < 0 or hi >= self.width * self.height:
+                bad = lo if lo < 0 else hi
+                raise IndexError(f"add_at: pixel index {bad} outside the {self.width}x{self.height} frame")
+        self._pending.setdefault(name, []).append((pixel, np.ascontiguousarray(values) if values.ndim else values,
+                                                   resolve_threads(num_threads)))
 
-    def merge(self, other: "Counters") -> None:
-        """Add every counter of ``other`` (same size) into this one."""
-        if (other.width, other.height) != (self.width, self.height):
-            raise ValueError("cannot merge counters of frames of different sizes")
-        for name, arr in other._arrays.items():
-            self.array(name)[...] += arr
+    def mark_covered(self, pixel: np.ndarray) -> None:
+        """Add the pixels ``pixel`` (linear indices) to :attr:`covered` (marked when it is read)."""
+        self._covered_pending.append(np.ascontiguousarray(pixel, dtype=np.int32))
+
+    @property
+    def covered(self) -> np.ndarray | None:
+        """The ``(height, width)`` mask of the pixels that hold a fragment, or ``None`` if unknown."""
+        if self._covered_pending:
+            mask = (np.zeros((self.height, self.width), dtype=bool) if self._covered is None
+                    else np.ascontiguousarray(self._covered, dtype=bool))
+            for pixel in self._covered_pending:
+                mark(pixel, mask.reshape(-1).view(np.uint8))
+            self._covered, self._covered_pending = mask, []
+        return self._covered
+
+    @covered.setter
+    def covered(self, mask) -> None:
+        self._covered, self._covered_pending = mask, []
+
+    def set_covered_pixels(self, pixel: np.ndarray) -> None:
+        """:attr:`covered` is exactly the pixels ``pixel`` (marked when it is read)."""
+        self._covered, self._covered_pending = None, [np.ascontiguousarray(pixel, dtype=np.int32)]
 
     # -- reading ------------------------------------------------------------------------------
     def names(self) -> list[str]:
-        return sorted(self._arrays)
+        return sorted(set(self._arrays) | set(self._pending))
 
     def __contains__(self, name: str) -> bool:
-        return name in self._arrays
+        return name in self._arrays or name in self._pending
 
     def __getitem__(self, name: str) -> np.ndarray:
-        try:
-            return self._arrays[name]
-        except KeyError:
-            raise KeyError(f"counter {name!r} was not bumped in this frame (bumped: {self.names()})") from None
+        if name not in self:
+            raise KeyError(f"counter {name!r} was not bumped in this frame (bumped: {self.names()})")
+        return self.array(name)
 
     def get(self, name: str, default=None):
-        return self._arrays.get(name, default)
+        return self.array(name) if name in self else default
 
     def _sample(self, name: str) -> np.ndarray:
         arr = self[name]

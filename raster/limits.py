@@ -15,6 +15,7 @@ from __future__ import annotations
 __all__ = [
     "MEMORY_BUDGET_BYTES", "MAX_FRAME_SAMPLES", "MAX_IMAGE_PIXELS", "MAX_SCENE_BYTES", "MAX_SCENE_NESTING",
     "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
+    "MAX_BAKE_DOMAIN_VOXELS", "MAX_BAKE_PATCHES",
     "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "MAX_COLOUR", "MAX_INTENSITY",
     "MAX_SHININESS", "MAX_COORDINATE", "MIN_NEAR", "limit_error",
 ]
@@ -60,6 +61,17 @@ MAX_DIRECTIONS = 1024
 #: Voxels of one baked distance map (2^25: 1024 x 1024 x 32).  A bake holds about 12 bytes per voxel
 #: of float32 working arrays, 400 MiB at the cap; a refined map keeps up to 32 uint8 bins beside it.
 MAX_BAKE_VOXELS = 1 << 25
+
+#: Voxels of a bake's working domain: the map padded around the tile with the band in which a
+#: voxel's nearest solid (or free) cell, or the paper's direction lines, can lie (the Euclidean
+#: textbook map and the paper's refined map run an exact EDT over it, about 14 bytes a voxel at
+#: once, plus 8 for the bounds kept).  A deeper relief gets a narrower band than it asks for; the
+#: values then stop at the band's width, which keeps them lower bounds (``parallax/bakers``).
+MAX_BAKE_DOMAIN_VOXELS = 1 << 26
+
+#: Height-map patches (texel cells, the tile and its band) of the safe Euclidean bake's box
+#: distances: about 24 bytes each (float64 maxima, one float64 layer, float32 temporaries).
+MAX_BAKE_PATCHES = 1 << 25
 
 #: Size of a distance-map cache or ``.npz`` file on disk, and the uncompressed size of any one
 #: array inside it (read from the zip directory before decompressing, so a zip bomb is refused).

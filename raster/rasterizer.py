@@ -197,10 +197,6 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
                        row_start, threads)
     pixel, depth, out = _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads)
     if counters is not None:
-        # Accumulate, so that a frame rasterized in several passes (one per object) covers them all.
-        if counters.covered is None:
-            counters.covered = np.zeros((height, width), dtype=bool)
-        # The mask must be one contiguous bool buffer for the kernel to mark it in place.
-        counters.covered = np.ascontiguousarray(counters.covered, dtype=bool)
-        _scatter.mark(pixel, counters.covered.reshape(-1).view(np.uint8))
+        # Accumulates, so that a frame rasterized in several passes (one per object) covers them all.
+        counters.mark_covered(pixel)
     return Fragments(width=width, height=height, pixel=pixel, depth=depth, attributes=attributes, **out)

@@ -35,6 +35,7 @@ __all__ = ["Plan", "plan", "Pipeline", "RenderResult", "render_scene", "STAGES"]
 
 #: Every stage a pipeline may hold, in the order they run.
 STAGES = ("raster", "parallax", "silhouette", "depth_offset", "albedo", "lighting", "self_shadow", "compose",
+          "albedo_compose",
           "supersample")
 
 
@@ -68,19 +69,26 @@ def plan(scene: Scene) -> Plan:
         stages.append("silhouette")
     if depth:
         stages.append("depth_offset")
-    stages.append("albedo")
-    if lighting:
-        stages.append("lighting")
-    if shadow:
-        stages.append("self_shadow")
-    stages.append("compose")
     k = scene.output.supersampling
+    mipmap = "mipmap" in fx and any(m.albedo is not None for m in mats)
+    # One pass can sample the albedo and encode it straight into the frame: one material, unlit,
+    # a bilinear texture, no supersampling (the colour buffer a frame would otherwise write and
+    # read back is then never built; RenderResult.image computes the colours if asked).
+    fused = len(mats) == 1 and mats[0].albedo is not None and not lighting and not mipmap and k == 1
+    if fused:
+        stages.append("albedo_compose")
+    else:
+        stages.append("albedo")
+        if lighting:
+            stages.append("lighting")
+        if shadow:
+            stages.append("self_shadow")
+        stages.append("compose")
     if k > 1:
         stages.append("supersample")
     attrs = []
     if traced or any(m.albedo is not None for m in mats) or (lighting and any(m.normal_map is not None for m in mats)):
         attrs.append("uv")
-    mipmap = "mipmap" in fx and any(m.albedo is not None for m in mats)
     if mipmap:
         attrs.append("uv_derivatives")
     if traced:
@@ -121,10 +129,13 @@ class RenderResult:
     colour: np.ndarray | None = None  # (N, 3) linear colours of ``fragments`` (no supersampling)
     background: tuple = (0.0, 0.0, 0.0)
     linear: np.ndarray | None = None  # the linear frame, once composed
+    colour_source: object = None  # computes ``colour`` when the frame was encoded without it
 
     @property
     def image(self) -> np.ndarray:
         if self.linear is None:
+            if self.colour is None and self.colour_source is not None:
+                self.colour = self.colour_source()
             self.linear = compose(self.fragments, self.colour, background=self.background)
         return self.linear
 
@@ -237,16 +248,24 @@ class Pipeline:
         buffers = [stages.resolve_surface(frame, res, fr) for fr in parts]
         bar.update(sum(s in plan.stages for s in ("parallax", "silhouette", "depth_offset")))
         surface = stages.merge_surfaces(frame, res, buffers)
-        colour = stages.shade(frame, res, surface)
-        bar.update(sum(s in plan.stages for s in ("albedo", "lighting", "self_shadow")))
         background = self.scene.output.background
-        composed = stages.compose_frame(frame, surface, colour, background)
+        if "albedo_compose" in plan.stages:
+            composed = stages.albedo_compose(frame, res, surface, background)
+            colour = None
+        else:
+            colour = stages.shade(frame, res, surface)
+            bar.update(sum(s in plan.stages for s in ("albedo", "lighting", "self_shadow")))
+            composed = stages.compose_frame(frame, surface, colour, background)
         bar.update(1 + (plan.supersampling > 1))
         bar.close()
         frame.timings["total"] = 1e3 * (time.perf_counter() - t_start)
-        return RenderResult(composed.counters, frame.timings, plan, surface.fragments, surface.material,
-                            self.material_names, composed.frame8, colour=colour if composed.linear is None else None,
-                            background=tuple(background), linear=composed.linear)
+        result = RenderResult(composed.counters, frame.timings, plan, surface.fragments, surface.material,
+                              self.material_names, composed.frame8, colour=colour if composed.linear is None else None,
+                              background=tuple(background), linear=composed.linear)
+        if colour is None and composed.linear is None:  # the fused pass: the colours only if asked for
+            result.colour_source = lambda: stages.shade(stages.Frame(plan, Counters(*plan.frame), self.num_threads),
+                                                        res, surface)
+        return result
 
 
 def _one_line(exc) -> str:

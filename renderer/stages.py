@@ -9,6 +9,8 @@
     shade(frame, resources, surface)             -> colours (N, 3)     albedo, lighting, self-shadow
     compose_frame(frame, surface, colours)       -> Composed           sRGB8 frame (and the linear
                                                                        one with supersampling)
+    albedo_compose(frame, resources, surface)    -> Composed           shade + compose in one pass,
+                                                                       when the plan allows it
 
 A :class:`Frame` carries what every stage of one render shares: the plan, the counters, the per-stage
 timer and the thread count.  :class:`Resources` is what :class:`~renderer.pipeline.Pipeline` loaded
@@ -24,7 +26,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from raster import Counters, Fragments, compose, encode_srgb8, rasterize as raster_rasterize, to_srgb8
+from raster import Counters, Fragments, albedo_to_srgb8, compose, encode_srgb8, to_srgb8
+from raster import rasterize as raster_rasterize
 
 from .effects import depth_offset as fx_depth
 from .effects import lighting as fx_light
@@ -34,7 +37,7 @@ from .effects import silhouette as fx_sil
 from .effects import supersample as fx_ss
 
 __all__ = ["Frame", "Resources", "SurfaceBuffer", "Surface", "Composed", "rasterize", "resolve_surface",
-           "merge_surfaces", "shade", "compose_frame", "material_groups"]
+           "merge_surfaces", "shade", "compose_frame", "albedo_compose", "material_groups"]
 
 
 @dataclass
@@ -309,12 +312,25 @@ def _lit(frame: Frame, resources: Resources, surface: Surface, res, idx, pixel, 
 
 
 # -- compose ------------------------------------------------------------------------------------------
+def albedo_compose(frame: Frame, resources: Resources, surface: Surface, background) -> Composed:
+    """The fused unlit pass (the plan's ``albedo_compose``): one material's bilinear albedo sampled
+    at every visible fragment and encoded straight into the sRGB8 frame, with no colour buffer
+    (:func:`raster.albedo_to_srgb8`: the same bytes as :func:`shade` then :func:`compose_frame`)."""
+    fr = surface.fragments
+    with frame.stage("albedo_compose"):
+        frame.counters.set_covered_pixels(fr.pixel)
+        frame8 = albedo_to_srgb8(fr, resources.materials[0].albedo, filter="bilinear", background=background,
+                                 num_threads=frame.num_threads)
+    return Composed(frame8, None, frame.counters)
+
+
+
 def compose_frame(frame: Frame, surface: Surface, colour: np.ndarray, background) -> Composed:
     """Scatter the colours into the frame and encode it; with supersampling, compose the linear
     frame, box-filter it (and the counters) to the output size, then encode."""
     fr, k, threads = surface.fragments, frame.plan.supersampling, frame.num_threads
     with frame.stage("compose"):
-        frame.counters.covered = fr.covered()
+        frame.counters.set_covered_pixels(fr.pixel)  # the visible fragments' pixels, marked if read
         if k == 1:  # straight to the encoded frame, in one pass; the linear one only on demand
             return Composed(to_srgb8(fr, colour, background=background, num_threads=threads), None, frame.counters)
         linear = compose(fr, colour, background=background, num_threads=threads)

@@ -26,7 +26,7 @@ EFFECT_COUNTERS = ("lighting/", "shadow/", "mipmap/", "depth_offset/", "silhouet
 def test_bench_scene_builds_only_raster_parallax_albedo():
     scene = load_scene(SCENES / "bench.toml", overrides=[("output.width", "64"), ("output.height", "36")])
     p = plan(scene)
-    assert p.stages == ("raster", "parallax", "albedo", "compose")
+    assert p.stages == ("raster", "parallax", "albedo_compose")  # one material, unlit: the fused pass
     assert p.attributes == ("uv", "view")
     assert not p.per_object_raster and p.albedo_filter == "bilinear"
     pipe = Pipeline(scene)
