@@ -311,10 +311,9 @@ class ParallaxMethod:
             ):
                 if values.any() or name in counters:
                     counters.add_at(name, pixel, values, num_threads=threads)
-            missed = rays.hit == 0
-            if missed.any():
-                counters.add_at(MISSES, pixel, missed.view(np.uint8), num_threads=threads)
-        return rays.w, rays.hit.astype(bool)
+            if not rays.hit.all():
+                counters.add_at(MISSES, pixel, (rays.hit == 0).view(np.uint8), num_threads=threads)
+        return rays.w, rays.hit.view(bool)  # the kernels store 0 or 1: a bool view, not a copy
 
 
 def _identity(rays: RayBuffers) -> None:
@@ -341,9 +340,12 @@ def _rays_array(a, columns: int, label: str) -> np.ndarray:
 def _check_finite(arr: np.ndarray, label: str, where: str, item: str) -> None:
     """``ValueError`` naming the first ray (fragment) whose ``label`` is NaN or infinite.
 
-    One vectorised test per buffer; the search for the culprit runs only when it fails.
+    One vectorised pass per buffer: the float64 sum of the values is finite exactly when every value
+    is (NaN and infinity propagate through a sum), unless finite float64 values overflow it, which
+    the elementwise test then settles.  (A float32 buffer cannot overflow it.)  The search for the
+    culprit runs only when the test fails.
     """
-    if np.isfinite(arr).all():
+    if math.isfinite(float(arr.sum(dtype=np.float64))) or np.isfinite(arr).all():
         return
     i = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
     bad = int((~np.isfinite(arr).all(axis=1)).sum())

@@ -82,6 +82,7 @@ class Counters:
         self._pending: dict[str, list] = {}  # name -> [(pixel, values, threads)] not yet scattered
         self._covered: np.ndarray | None = None
         self._covered_pending: list = []  # pixel arrays whose pixels are covered, not yet marked
+        self._checked_pixel = None  # the last pixel array add_at checked (it is kept, so it cannot change id)
 
     # -- bumping ------------------------------------------------------------------------------
     def array(self, name: str) -> np.ndarray:
@@ -117,11 +118,12 @@ class Counters:
             raise ValueError(f"add_at: {values.shape[0]} values for {pixel.shape[0]} pixels")
         if values.ndim and values.dtype not in (np.int32, np.int64, np.uint8):
             values = values.astype(np.int64)
-        if pixel.size:  # checked now, so that a bad index fails where it was made, not when read
+        if pixel.size and pixel is not self._checked_pixel:  # checked now, so a bad index fails where it was made
             lo, hi = int(pixel.min()), int(pixel.max())
             if lo < 0 or hi >= self.width * self.height:
                 bad = lo if lo < 0 else hi
                 raise IndexError(f"add_at: pixel index {bad} outside the {self.width}x{self.height} frame")
+            self._checked_pixel = pixel  # the next bumps of one fragment list skip the check
         self._pending.setdefault(name, []).append((pixel, np.ascontiguousarray(values) if values.ndim else values,
                                                    resolve_threads(num_threads)))
 
