@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["HeightField", "ADDRESSING_MODES"]
+__all__ = ["HeightField", "ADDRESSING_MODES", "FLAT_RELIEF_TEXELS", "bilinear_sample"]
 
 ADDRESSING_MODES = ("repeat", "clamp")
 
@@ -140,31 +140,36 @@ class HeightField:
 
         A NumPy reference of the surface every kernel traces (for tests and notebooks).
         """
-        uv = np.asarray(uv, dtype=np.float64)
-        H, W = self.shape
-        x = uv[..., 0] * W - 0.5
-        y = uv[..., 1] * H - 0.5
-        x0 = np.floor(x)
-        y0 = np.floor(y)
-        fx = x - x0
-        fy = y - y0
-        x0 = x0.astype(np.int64)
-        y0 = y0.astype(np.int64)
-        x1, y1 = x0 + 1, y0 + 1
-        if self.addressing == "repeat":
-            x0, x1, y0, y1 = x0 % W, x1 % W, y0 % H, y1 % H
-        else:
-            x0, x1 = np.clip(x0, 0, W - 1), np.clip(x1, 0, W - 1)
-            y0, y1 = np.clip(y0, 0, H - 1), np.clip(y1, 0, H - 1)
-        h = self._heights.astype(np.float64)
-        top = h[y0, x0] * (1 - fx) + h[y0, x1] * fx
-        bottom = h[y1, x0] * (1 - fx) + h[y1, x1] * fx
-        return top * (1 - fy) + bottom * fy
+        return bilinear_sample(self._heights.astype(np.float64), self.addressing, uv)
 
     def __repr__(self) -> str:
         H, W = self.shape
         src = f", name={self.name!r}" if self.name else ""
         return f"HeightField({W}x{H}, depth={self.depth:g}, addressing={self.addressing!r}{src})"
+
+
+def bilinear_sample(h: np.ndarray, addressing: str, uv) -> np.ndarray:
+    """:meth:`HeightField.sample` on float64 heights ``h`` (H, W): for callers that sample one map
+    many times (the bakers, a band of rows at a time) and convert the heights once."""
+    uv = np.asarray(uv, dtype=np.float64)
+    H, W = h.shape
+    x = uv[..., 0] * W - 0.5
+    y = uv[..., 1] * H - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = x - x0
+    fy = y - y0
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    x1, y1 = x0 + 1, y0 + 1
+    if addressing == "repeat":
+        x0, x1, y0, y1 = x0 % W, x1 % W, y0 % H, y1 % H
+    else:
+        x0, x1 = np.clip(x0, 0, W - 1), np.clip(x1, 0, W - 1)
+        y0, y1 = np.clip(y0, 0, H - 1), np.clip(y1, 0, H - 1)
+    top = h[y0, x0] * (1 - fx) + h[y0, x1] * fx
+    bottom = h[y1, x0] * (1 - fx) + h[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
 
 
 def _check_depth(depth, label: str) -> float:
@@ -178,8 +183,7 @@ def _check_depth(depth, label: str) -> float:
         raise ValueError(f"{label}: depth must be finite and >= 0, got {depth!r}")
     if value > limits.MAX_DEPTH_UV_SCALE:
         raise ValueError(f"{label}: " + limits.limit_error("depth", f"{value:g}", "MAX_DEPTH_UV_SCALE",
-                                                           limits.MAX_DEPTH_UV_SCALE)
-                         + " (depth * uv_scale: beyond it the ray offsets outgrow the samplers' range)")
+                                                           limits.MAX_DEPTH_UV_SCALE))
     return value
 
 

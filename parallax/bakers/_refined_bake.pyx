@@ -20,6 +20,11 @@ Per line, top to bottom, one pass:
 
 ``L`` and ``F`` are given on the tile extended by ``pad`` voxels on each side in ``u`` and ``v``
 (the height field's addressing decides what is there), so lines may start outside the tile.
+
+``wrap`` (``repeat`` addressing, a relief too deep for a band): the lines run on the torus.  The
+offsets are given modulo the tile (``0 <= dx < W``, ``0 <= dy < H``), the lines start in the tile
+and every point of a line is taken modulo the tile: the lines of a direction still partition the
+voxels (on the torus), and no index leaves ``[0, W) x [0, H)``.
 """
 
 from cython.parallel cimport prange
@@ -43,6 +48,7 @@ def sweep_directions(
     int reach_self,
     double drop_slack,
     int num_threads,
+    bint wrap=False,
 ):
     """Fold directions ``s_begin .. s_end - 1`` into ``out`` (D, H, W), a running minimum.
 
@@ -53,18 +59,27 @@ def sweep_directions(
     cdef int D = out.shape[0]
     cdef int H = out.shape[1]
     cdef int W = out.shape[2]
-    cdef int s, k, m, i0, j0, pi, pj, ilo, ihi, jlo, jhi, found
+    cdef int s, k, m, i0, j0, pi, pj, qi, qj, ilo, ihi, jlo, jhi, found
     cdef double M, g, thr, T, rdz, ar, ah, sl, NEG = -1e300
-    if L.shape[0] != D or F.shape[0] != D or L.shape[1] != H + 2 * pad or L.shape[2] != W + 2 * pad:
+    if pad < 0 or L.shape[0] != D or F.shape[0] != D or L.shape[1] != H + 2 * pad or L.shape[2] != W + 2 * pad:
         raise ValueError("sweep_directions: L, F must be (D, H + 2 pad, W + 2 pad)")
     if F.shape[1] != L.shape[1] or F.shape[2] != L.shape[2] or dx.shape[1] != D or dy.shape[1] != D:
         raise ValueError("sweep_directions: inconsistent shapes")
+    if dx.shape[0] != dy.shape[0] or not (0 <= s_begin <= s_end <= dx.shape[0]):
+        raise ValueError("sweep_directions: directions out of range")
+    if (grow.shape[0] < s_end or a_reach.shape[0] < s_end or a_hit.shape[0] < s_end
+            or step.shape[0] < s_end):
+        raise ValueError("sweep_directions: per-direction arrays too short")
     for s in range(s_begin, s_end):
         ilo = 0
         ihi = W
         jlo = 0
         jhi = H
         for k in range(D):
+            if wrap:
+                if dx[s, k] < 0 or dx[s, k] >= W or dy[s, k] < 0 or dy[s, k] >= H:
+                    raise ValueError("sweep_directions: wrapped offsets must lie in [0, W) x [0, H)")
+                continue
             if dx[s, k] > pad or -dx[s, k] > pad or dy[s, k] > pad or -dy[s, k] > pad:
                 raise ValueError("sweep_directions: a line leaves the padded domain")
             ilo = min(ilo, -dx[s, k])
@@ -81,6 +96,11 @@ def sweep_directions(
                 for k in range(D - 1, -1, -1):
                     pi = i0 + dx[s, k]
                     pj = j0 + dy[s, k]
+                    if wrap:  # i0 < W and dx < W: one subtraction wraps
+                        if pi >= W:
+                            pi = pi - W
+                        if pj >= H:
+                            pj = pj - H
                     if reach_self:
                         g = F[k, pj + pad, pi + pad] - k * rdz
                         if g > M:
@@ -90,7 +110,14 @@ def sweep_directions(
                         m = k
                         while m >= 0:
                             thr = ah + (k - m) * rdz
-                            if L[m, j0 + dy[s, m] + pad, i0 + dx[s, m] + pad] <= thr:
+                            qi = i0 + dx[s, m]
+                            qj = j0 + dy[s, m]
+                            if wrap:
+                                if qi >= W:
+                                    qi = qi - W
+                                if qj >= H:
+                                    qj = qj - H
+                            if L[m, qj + pad, qi + pad] <= thr:
                                 found = 1
                                 break
                             m = m - 1

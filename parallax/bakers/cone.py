@@ -56,7 +56,7 @@ from raster.threads import resolve_threads
 from ..vectors import unit_rows, unit_vector
 from ._box_distance import cone_march_volume
 from .distance_map import STORAGES, DistanceMap, quantise
-from .euclidean import box_distances, map_grid
+from .euclidean import box_distances, check_relief, map_grid
 
 __all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "lower_float32", "MAX_VALUE_DEPTHS"]
 
@@ -164,8 +164,7 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     """
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
-    if heightfield.depth <= 0:
-        raise ValueError("a distance map needs depth > 0 (depth = 0 is plain texture mapping)")
+    check_relief(heightfield)
     if not (0.0 < half_angle < 90.0):
         raise ValueError(f"half_angle must be in (0, 90) degrees, got {half_angle!r}")
     a = unit_vector(axis)

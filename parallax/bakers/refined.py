@@ -67,6 +67,14 @@ Clamp addressing: the bake runs on the clamped surface beyond the tile; a tracer
 tile reads the Euclidean map (whose clamped reads stay safe there), see
 ``parallax/methods/_distance_trace.pyx``.
 
+Deep reliefs (:func:`sweep_mode`): the lines leave the tile by up to ``depth * tan(max_angle)``, and
+the bounds ``L``, ``F`` are needed on that band.  When the band and its EDT context would exceed
+:data:`raster.limits.MAX_BAKE_DOMAIN_VOXELS`, ``repeat`` maps sweep the lines on the torus (offsets
+modulo the tile; the surface, and so every distance, repeats), so the bounds are needed on the tile
+alone; ``clamp`` maps keep a narrower EDT context when the lines' band still fits, and otherwise
+store ``E`` (no sweep: safe, no gain; ``extra["sweep"]`` says which).  Bounds from a narrowed EDT
+context stop at its width, so they stay lower bounds and every argument above holds.
+
 The textbook construction (``safe=False``)
 ------------------------------------------
 Centre flags (a voxel is solid when its centre is), a digital line is "reached" when every voxel on
@@ -85,10 +93,12 @@ import time
 import numpy as np
 
 from .distance_map import STORAGES, DistanceMap, quantise
-from .euclidean import box_distances, map_grid, volume_bounds
+from raster import limits
+
+from .euclidean import box_distances, check_relief, domain_voxels, edt_pad, map_grid, volume_bounds
 from ._refined_bake import sweep_directions
 
-__all__ = ["direction_samples", "bake_refined", "refined_params"]
+__all__ = ["direction_samples", "bake_refined", "refined_params", "sweep_mode"]
 
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
@@ -116,6 +126,25 @@ def direction_samples(n: int, max_angle_deg: float, grid_points: int = 401):
     np.maximum.at(rho, owner, dist)
     rho += spacing / math.sqrt(2.0)
     return q, rho
+
+
+def sweep_mode(grid, pad: int, addressing: str) -> str:
+    """How the bake sweeps the direction lines, from the band ``pad`` they leave the tile by:
+
+    * ``"padded"``: the bounds on the tile and that band, the band's EDT context around it, within
+      :data:`raster.limits.MAX_BAKE_DOMAIN_VOXELS` (every relief up to a few tenths of the tile
+      deep);
+    * ``"wrapped"`` (``repeat``, beyond that budget): the lines run on the torus, their offsets
+      taken modulo the tile, so the bounds are needed on the tile alone (the surface repeats, so
+      does every distance);
+    * ``"euclidean"`` (``clamp``, beyond it): no sweep; the map is its Euclidean floor ``E`` (safe,
+      no gain), since the lines' band would not fit.
+    """
+    if domain_voxels(grid, pad + edt_pad(grid)) <= limits.MAX_BAKE_DOMAIN_VOXELS:
+        return "padded"
+    if addressing == "repeat":
+        return "wrapped"
+    return "padded" if domain_voxels(grid, pad + 1) <= limits.MAX_BAKE_DOMAIN_VOXELS else "euclidean"
 
 
 def refined_params(map_size, storage: str, safe: bool, directions: int, max_angle: float) -> dict:
@@ -150,10 +179,11 @@ def bake_refined(
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
     if not (0.0 <= max_angle < 90.0):
         raise ValueError(f"max_angle must be in [0, 90) degrees, got {max_angle!r}")
-    if directions < 1:
+    if not directions >= 1:
         raise ValueError(f"directions must be >= 1, got {directions!r}")
-    if heightfield.depth <= 0:
-        raise ValueError("a distance map needs depth > 0 (depth = 0 is plain texture mapping)")
+    if directions > limits.MAX_DIRECTIONS:
+        raise ValueError(limits.limit_error("directions", directions, "MAX_DIRECTIONS", limits.MAX_DIRECTIONS))
+    check_relief(heightfield)
     threads = resolve_threads(num_threads)
     start = time.perf_counter()
     grid = map_grid(heightfield, map_size)
@@ -163,20 +193,22 @@ def bake_refined(
     qn = np.hypot(q[:, 0], q[:, 1])
     Q = math.tan(math.radians(max_angle))
     drop = (D - 1 - np.arange(D)) * dz  # vertical drop from the top layer to layer k
-    dx = np.rint(drop[None, :] * q[:, 0:1] / du).astype(np.int32)
-    dy = np.rint(drop[None, :] * q[:, 1:2] / dv).astype(np.int32)
+    dx = np.rint(drop[None, :] * q[:, 0:1] / du).astype(np.int64)
+    dy = np.rint(drop[None, :] * q[:, 1:2] / dv).astype(np.int64)
     pad = int(max(np.abs(dx).max(), np.abs(dy).max()))
+    sweep = sweep_mode(grid, pad, heightfield.addressing)
+    if sweep == "wrapped":  # lines on the torus: offsets modulo the tile, no band for them
+        pad = 0
+        dx, dy = dx % W, dy % H
+    dx, dy = dx.astype(np.int32), dy.astype(np.int32)
 
     step = dz * np.sqrt(1.0 + qn**2)  # line length per layer
-    if safe:
-        b = volume_bounds(heightfield, grid, pad, safe=True)
-        L = np.ascontiguousarray(b["E_lb"], dtype=np.float32)
-        F = np.ascontiguousarray(b["F_lb"], dtype=np.float32)
-        # float32 rounding of the bounds must not raise them: nudge down one ulp where it did.
-        for arr, src in ((L, b["E_lb"]), (F, b["F_lb"])):
-            over = arr.astype(np.float64) > src
-            arr[over] = np.nextafter(arr[over], np.float32(-1))
-        e_safe = box_distances(heightfield, grid, threads)
+    if sweep == "euclidean":
+        pass  # no sweep: every voxel keeps the Euclidean floor below
+    elif safe:
+        # the bounds rounded toward zero to float32 (rounding must not raise a bound)
+        b = volume_bounds(heightfield, grid, pad, safe=True, lower_float32=True)
+        L, F = b.pop("E_lb"), b.pop("F_lb")
         hh = 0.5 * math.hypot(du, dv)
         ang = rho / np.sqrt(1.0 + np.maximum(qn - rho, 0.0) ** 2)
         grow = step * ang
@@ -185,33 +217,44 @@ def bake_refined(
         reach_self, slack = 0, 0.5
     else:
         b = volume_bounds(heightfield, grid, pad, safe=False)
-        solid = b["solid_centres"]
+        solid = b.pop("solid_centres")
         L = np.ascontiguousarray(np.where(solid, 0.0, 1.0), dtype=np.float32)
         F = np.ascontiguousarray(np.where(solid, 1.0, 0.0), dtype=np.float32)
         a_reach = a_hit = grow = np.zeros(directions)
         reach_self, slack = 1, 0.0
-        solid_tile = solid[:, pad : pad + H, pad : pad + W]
+        solid_tile = solid[:, pad : pad + H, pad : pad + W].copy()
+        e_tile = b.pop("E_centres")[:, pad : pad + H, pad : pad + W].copy()
+        del solid
 
     out = np.full((D, H, W), np.inf, dtype=np.float32)
-    chunk = max(1, directions // 32)
-    args = [np.ascontiguousarray(a, dtype=np.float64) for a in (grow, a_reach, a_hit, step)]
-    with tqdm(total=directions, desc=f"refined map {W}x{H}x{D}", unit="dir", disable=None if progress is None else not progress, leave=False) as bar:
-        for s0 in range(0, directions, chunk):
-            s1 = min(directions, s0 + chunk)
-            sweep_directions(L, F, out, dx, dy, *args, s0, s1, pad, reach_self, slack, threads)
-            bar.update(s1 - s0)
+    if sweep != "euclidean":
+        chunk = max(1, directions // 32)
+        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (grow, a_reach, a_hit, step)]
+        with tqdm(total=directions, desc=f"refined map {W}x{H}x{D}", unit="dir", disable=None if progress is None else not progress, leave=False) as bar:
+            for s0 in range(0, directions, chunk):
+                s1 = min(directions, s0 + chunk)
+                sweep_directions(L, F, out, dx, dy, *args, s0, s1, pad, reach_self, slack, threads,
+                                 sweep == "wrapped")
+                bar.update(s1 - s0)
+        del L, F
     value_range = float(heightfield.depth) * math.sqrt(1.0 + Q * Q)
     out = out.astype(np.float64)
     if safe:
+        e_safe = box_distances(heightfield, grid, threads)
         dist = np.where(np.isfinite(out), np.maximum(out, e_safe), e_safe)
     else:
-        dist = np.where(np.isfinite(out), out, value_range)
-        dist[solid_tile] = 0.0
-        # R >= E holds for the continuous definition; on digital lines the rounding of the line's
-        # offsets can make a drop look shorter than the distance between the centres, so restore it.
-        dist = np.maximum(dist, b["E_centres"][:, pad : pad + H, pad : pad + W])
+        if sweep == "euclidean":
+            e_tile = volume_bounds(heightfield, grid, 0, safe=False)["E_centres"]
+            dist = e_tile.copy()  # the textbook floor: no direction was swept
+        else:
+            dist = np.where(np.isfinite(out), out, value_range)
+            dist[solid_tile] = 0.0
+            # R >= E holds for the continuous definition; on digital lines the rounding of the
+            # line's offsets can make a drop look shorter than the distance between the centres,
+            # so restore it.
+            dist = np.maximum(dist, e_tile)
     values, scale = quantise(dist, storage, value_range)
-    e_floor = e_safe if safe else b["E_centres"][:, pad : pad + H, pad : pad + W]
+    e_floor = e_safe if safe else e_tile
     free = e_floor > 0
     return DistanceMap(
         values=values,
@@ -227,5 +270,6 @@ def bake_refined(
             "reached_fraction": float(np.isfinite(out).mean()),
             "above_euclidean_fraction": float((dist[free] > e_floor[free]).mean()) if free.any() else 0.0,
             "mean_over_euclidean": float(dist[free].mean() / e_floor[free].mean()) if free.any() else 1.0,
+            **({} if sweep == "padded" else {"sweep": sweep}),
         },
     )

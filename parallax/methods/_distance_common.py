@@ -8,7 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..bakers.cache import cached_bake
-from ..bakers.euclidean import bake_euclidean, euclidean_params, resolve_map_size
+from raster import limits
+
+from ..bakers.euclidean import bake_euclidean, check_voxels, euclidean_params, resolve_map_size
 from ..heightfield import HeightField
 from ..vectors import unit_vector
 from ..method import ParallaxMethod, RayBuffers, SweepPoint
@@ -16,8 +18,9 @@ from ._distance_trace import distance_trace
 
 STOP_MODES = ("fixed", "adaptive")
 STORAGES = ("float32", "uint8")
-#: Most voxels one map may have (256 MiB in uint8).
-MAX_MAP_VOXELS = 2**28
+#: Most voxels one map may have: :data:`raster.limits.MAX_BAKE_VOXELS` (the bake's working arrays
+#: must fit the memory budget, not only the map).
+MAX_MAP_VOXELS = limits.MAX_BAKE_VOXELS
 
 
 def normalise_map_size(value):
@@ -34,9 +37,7 @@ def normalise_map_size(value):
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or x < 1:
             raise ValueError(f"map_size must be 'auto', 'match' or three positive integers [W, H, D], got {value!r}")
         out.append(int(x))
-    if out[0] * out[1] * out[2] > MAX_MAP_VOXELS:
-        raise ValueError(f"map_size {out} has more than 2^28 voxels")
-    return tuple(out)
+    return check_voxels(tuple(out))
 
 
 def check_common(params) -> None:
