@@ -17,7 +17,7 @@ __all__ = [
     "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
     "MAX_BAKE_DOMAIN_VOXELS", "MAX_BAKE_PATCHES",
     "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "MAX_COLOUR", "MAX_INTENSITY",
-    "MAX_SHININESS", "MAX_COORDINATE", "MIN_NEAR", "limit_error",
+    "MAX_SHININESS", "MAX_COORDINATE", "MIN_NEAR", "MIN_FOV_DEGREES", "limit_error",
 ]
 
 #: The memory no accepted input may exceed (peak resident set of one command).
@@ -98,6 +98,9 @@ MAX_SHININESS = 1e4
 #: (>= 1e-6), so that camera and transform products stay finite and depth keeps some precision.
 MAX_COORDINATE = 1e6
 MIN_NEAR = 1e-6
+#: The narrowest vertical field of view, degrees: below it the projection's 1/tan(fov/2) overflows
+#: toward the float range (at 1e-320 degrees it is infinite).
+MIN_FOV_DEGREES = 1e-3
 
 
 def limit_error(what: str, value, name: str, limit) -> str:

@@ -510,7 +510,7 @@ def _read_camera(t: Table) -> CameraSpec:
     eye = t.vector("eye", min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
     target = t.vector("target", (0.0, 0.0, 0.0), min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE)
     up = t.vector("up", (0.0, 0.0, 1.0), min=-limits.MAX_COORDINATE, max=limits.MAX_COORDINATE, nonzero=True)
-    fov = t.number("fov_y", 45.0, gt=0.0, lt=180.0)
+    fov = t.number("fov_y", 45.0, min=limits.MIN_FOV_DEGREES, lt=180.0)
     near = t.number("near", 0.01, min=limits.MIN_NEAR, max=limits.MAX_COORDINATE)
     far = t.number("far", 100.0, gt=0.0, max=limits.MAX_COORDINATE)
     t.finish()
