@@ -287,13 +287,20 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True, l
 
     The EDT runs over the cropped domain plus a band of :func:`edt_pad` columns, where every
     nearest cell lies; when that domain would exceed :data:`raster.limits.MAX_BAKE_DOMAIN_VOXELS`
-    (a relief deep for its width) the band narrows to what fits and every distance stops at the
-    band's width (cells beyond it are at least that far), which keeps every value a lower bound
-    of the full computation's (``out["band_capped"]`` says so).  A ``pad`` that leaves no room
-    for a band of one column is refused (``ValueError``).
+    (a relief deep for its width), ``repeat`` first takes a band of half a tile (a repeating
+    solid has a copy of every cell within it: the same distances), and if that does not fit
+    either (``clamp``) the band narrows to what fits and every distance stops at the band's width
+    (cells beyond it are at least that far), which keeps every value a lower bound of the full
+    computation's (``out["band_capped"]`` says so).  A ``pad`` that leaves no room for a band of
+    one column is refused (``ValueError``).
     """
     e = edt_pad(grid)
     capped = domain_voxels(grid, pad + e) > limits.MAX_BAKE_DOMAIN_VOXELS
+    if capped and heightfield.addressing == "repeat":
+        # A repeating solid has a copy of every point within half a tile of any voxel: a band of
+        # half a tile gives the exact distances (no cap), however deep the relief.
+        e = min(e, max(-(-grid.W // 2), -(-grid.H // 2)) + 1)
+        capped = domain_voxels(grid, pad + e) > limits.MAX_BAKE_DOMAIN_VOXELS
     if capped:
         if domain_voxels(grid, pad + 1) > limits.MAX_BAKE_DOMAIN_VOXELS:
             raise ValueError(limits.limit_error(
