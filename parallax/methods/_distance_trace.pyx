@@ -200,8 +200,9 @@ cdef inline void steps_repeat_nearest(
 ) noexcept nogil:
     """Map steps of one tile, ``repeat``, nearest reads, no recording: ``parallax_nearest``'s read
     (``_distance_finish.h``) with 32-bit indices, written out here so that the loop over the tile
-    vectorises (one gather a step); ``test_distance_methods.py::test03`` checks it against the
-    scalar form."""
+    vectorises (one gather a step).  ``tests/parallax/test_distance_methods.py`` checks it against
+    the scalar form: the same rays traced with recording on (which takes ``steps_general``) give
+    the same answers, for either map storage and addressing."""
     cdef int it, r
     cdef int W = g.W, H = g.H
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1

@@ -123,7 +123,7 @@ cdef void layered_tile(
 
     The tile's state lives in small arrays (struct of arrays) and each pass of the inner loops
     advances every ray of the tile by one sample: branch-free bodies over contiguous data (the
-    shape ``performance.md`` recommends).  A ray that has stopped keeps computing (its results are
+    shape ``docs/performance.md`` recommends).  A ray that has stopped keeps computing (its results are
     masked), so per ray the arithmetic is the sequential march's, bit for bit: sample ``k`` of
     ``n`` layers at ``w = (n - k) / n``, stop at the first ``w <= h``, then refine.  Recording,
     when asked for, reads the same arrays afterwards.  Bench view, 709k rays, 2 threads: 32
