@@ -119,6 +119,8 @@ class RayBuffers:
     ``uv0`` (N, 2), ``view`` (N, 3) in; ``uv`` (N, 2), ``w``, ``t`` (N,), ``hit`` (N,) uint8,
     ``iterations``, ``height_fetches``, ``map_fetches`` (N,) int32 out.  With recording,
     ``path`` (N, K, 3) float64 and ``path_len`` (N,) int32 receive at most ``K`` samples per ray.
+    Every Cython kernel takes this object itself, as its first argument (the entry contract of
+    ``parallax/methods/_ray_common.pxd``), and refuses any array that breaks these rules.
     """
 
     uv0: np.ndarray

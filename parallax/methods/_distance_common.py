@@ -139,30 +139,6 @@ class DistanceMapMethod(ParallaxMethod):
         km = self.kernel_maps_for(prepared, heightfield, rays, num_threads)
         p = self.params
         adaptive = p.stop == "adaptive"
-        distance_trace(
-            rays.uv0,
-            rays.view,
-            rays.uv,
-            rays.w,
-            rays.t,
-            rays.hit,
-            rays.iterations,
-            rays.height_fetches,
-            rays.map_fetches,
-            heightfield.heights,
-            heightfield.addressing == "repeat",
-            float(heightfield.depth),
-            float(heightfield.texel_scale),
-            km.values,
-            km.scales,
-            km.axes,
-            km.cos_half,
-            km.trilinear,
-            int(p.iterations),
-            0 if adaptive else int(p.finish),
-            adaptive,
-            float(p.tolerance),
-            rays.path,
-            rays.path_len,
-            int(num_threads),
-        )
+        distance_trace(rays, heightfield, maps=km.values, scales=km.scales, axes=km.axes, cos_half=km.cos_half,
+                       trilinear=km.trilinear, iterations=p.iterations, finish=0 if adaptive else p.finish,
+                       adaptive=adaptive, tolerance=p.tolerance, num_threads=num_threads)

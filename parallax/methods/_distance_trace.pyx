@@ -41,8 +41,9 @@ stored unit).
 from libc.math cimport floor
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
+from parallax._sampling cimport HeightMap, bilinear_height
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
+                                           record_point)
 
 ctypedef fused mapval:
     unsigned char
@@ -477,41 +478,26 @@ cdef inline void textbook_reads(
 
 
 
-cdef struct Out:
-    # Where answers go (the kernel's output arrays, as pointers) and what recording needs.
-    void* uv
-    void* w
-    void* t
-    unsigned char* hit
-    int* iterations
-    int* height_fetches
-    int* map_fetches
-    double* path
-    int capacity
-    int* path_len
-
-
-cdef inline void retire(const Out* out, const HeightMap* hm, const Ray* ray, Py_ssize_t i, double t,
-                        bint descends, int map_fetches, int finish_steps, int* recorded, real dummy) noexcept nogil:
-    """Write ray ``i``'s answer (``dummy`` only picks the output type)."""
+cdef inline void retire(const RayView* rv, const Reals* x, const Ray* ray, Py_ssize_t i, double t,
+                        bint descends, int map_fetches, int finish_steps, int* recorded) noexcept nogil:
+    """Write ray ``i``'s answer."""
     write_answer(i, ray, t, descends, map_fetches + finish_steps, finish_steps, map_fetches + finish_steps,
-                 hm, <real*>out.uv, <real*>out.w, <real*>out.t, out.hit, out.iterations,
-                 out.height_fetches, out.map_fetches,
-                 out.path + i * out.capacity * 3 if out.path != NULL else NULL, out.capacity, recorded,
-                 out.path_len)
+                 &rv.hm, x.uv, x.w, x.t, rv.hit, rv.iterations, rv.height_fetches, rv.map_fetches,
+                 rv.path + i * rv.capacity * 3 if rv.path != NULL else NULL, rv.capacity, recorded,
+                 rv.path_len)
 
 
-cdef inline void record_pool(const Out* out, Pool* p, int k) noexcept nogil:
+cdef inline void record_pool(const RayView* rv, Pool* p, int k) noexcept nogil:
     """Append pool ray ``k``'s current point to its recorded path."""
     cdef double t = p.tt[k]
-    if out.path != NULL:
-        record_point(out.path + p.ray[k] * out.capacity * 3, out.capacity, &p.recorded[k],
+    if rv.path != NULL:
+        record_point(rv.path + p.ray[k] * rv.capacity * 3, rv.capacity, &p.recorded[k],
                      p.ou[k] + t * p.du[k], p.ov[k] + t * p.dv[k], 1.0 + t * p.dw[k])
 
 
 cdef inline int pool_pass(
-    const mapval* m, const VolumeMap* g, const HeightMap* hm, const parallax_finish_ctx* ctx, Pool* p,
-    int n, int finish, const Out* out, real dummy,
+    const mapval* m, const VolumeMap* g, const parallax_finish_ctx* ctx, Pool* p, int n, int finish,
+    const RayView* rv, const Reals* x,
 ) noexcept nogil:
     """One finish step for the ``n`` pooled rays; finished ones are answered and leave the pool.
     Returns how many remain (packed at the front)."""
@@ -519,9 +505,9 @@ cdef inline int pool_pass(
     cdef double dist[POOL]
     cdef int k, kept
     cdef Ray ray
-    if out.path != NULL:
+    if rv.path != NULL:
         for k in range(n):
-            record_pool(out, p, k)
+            record_pool(rv, p, k)
     if g.trilinear:
         textbook_reads(m, g, p, ctx.e_scale, n, dist)
     finish_pass(ctx, m, mapval is not float, n, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc,
@@ -535,13 +521,13 @@ cdef inline int pool_pass(
     for k in range(n - 1, -1, -1):
         if done[k] != 0.0 or p.steps[k] >= finish:
             if done[k] != 1.0:  # the crossing, or the budget ran out after an advance
-                record_pool(out, p, k)
+                record_pool(rv, p, k)
             ray.u0 = p.ou[k]
             ray.v0 = p.ov[k]
             ray.du = p.du[k]
             ray.dv = p.dv[k]
             ray.dw = p.dw[k]
-            retire(out, hm, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], p.steps[k], &p.recorded[k], dummy)
+            retire(rv, x, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], p.steps[k], &p.recorded[k])
             kept = kept - 1
             if k != kept:
                 p.ou[k] = p.ou[kept]
@@ -560,9 +546,8 @@ cdef inline int pool_pass(
 
 
 cdef void trace_chunk(
-    const real* uv0, const real* view, const Out* out, const HeightMap* hm, const mapval* base,
-    const VolumeMap* g, const Selector* sel, const parallax_finish_ctx* ctx, double depth,
-    int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
+    const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g, const Selector* sel,
+    const parallax_finish_ctx* ctx, int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
 ) noexcept nogil:
     """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: at most ``map_steps`` map steps
     (step-major over the tile's state: a branch-free body over contiguous data that the compiler
@@ -573,13 +558,12 @@ cdef void trace_chunk(
     cdef Ray ray
     cdef int r, count, n = 0, recorded
     cdef Py_ssize_t i, first
-    cdef real dummy = 0
-    cdef bint vector_steps = g.repeat and g.small and out.path == NULL
+    cdef bint vector_steps = g.repeat and g.small and rv.path == NULL
     first = start
     while first < stop:
         count = TILE if first + TILE <= stop else <int>(stop - first)
         for r in range(count):
-            ray = start_ray(sel, uv0, view, first + r, depth)
+            ray = start_ray(sel, x.uv0, x.view, first + r, rv.depth)
             s.desc[r] = ray.dw < 0.0
             s.ou[r] = ray.u0
             s.ov[r] = ray.v0
@@ -600,10 +584,10 @@ cdef void trace_chunk(
                                      s.fetches, s.dstep, count, map_steps)
             else:
                 steps_general(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live, s.fetches,
-                              count, map_steps, sel.scales[0], out.path, out.capacity, first)
+                              count, map_steps, sel.scales[0], rv.path, rv.capacity, first)
         for r in range(count):
             i = first + r
-            recorded = <int>s.fetches[r] if out.path != NULL else 0
+            recorded = <int>s.fetches[r] if rv.path != NULL else 0
             if s.desc[r] and finish > 0:
                 p.ou[n] = s.ou[r]
                 p.ov[n] = s.ov[r]
@@ -624,75 +608,54 @@ cdef void trace_chunk(
                 ray.du = s.du[r]
                 ray.dv = s.dv[r]
                 ray.dw = s.dw[r]
-                if s.desc[r] and out.path != NULL:  # no finish: the answer is where the map left it
-                    record_point(out.path + i * out.capacity * 3, out.capacity, &recorded,
+                if s.desc[r] and rv.path != NULL:  # no finish: the answer is where the map left it
+                    record_point(rv.path + i * rv.capacity * 3, rv.capacity, &recorded,
                                  ray.u0 + s.tt[r] * ray.du, ray.v0 + s.tt[r] * ray.dv, 1.0 + s.tt[r] * ray.dw)
-                retire(out, hm, &ray, i, s.tt[r], s.desc[r], <int>s.fetches[r], 0, &recorded, dummy)
+                retire(rv, x, &ray, i, s.tt[r], s.desc[r], <int>s.fetches[r], 0, &recorded)
         while n >= TILE:
-            n = pool_pass(base, g, hm, ctx, &p, n, finish, out, dummy)
+            n = pool_pass(base, g, ctx, &p, n, finish, rv, x)
         first = first + count
     while n > 0:
-        n = pool_pass(base, g, hm, ctx, &p, n, finish, out, dummy)
+        n = pool_pass(base, g, ctx, &p, n, finish, rv, x)
 
 
-def distance_trace(
-    const real[:, ::1] uv0,
-    const real[:, ::1] view,
-    real[:, ::1] uv_out,
-    real[::1] w_out,
-    real[::1] t_out,
-    unsigned char[::1] hit_out,
-    int[::1] iterations_out,
-    int[::1] height_fetches_out,
-    int[::1] map_fetches_out,
-    const float[:, ::1] heights,
-    bint repeat,
-    double depth,
-    double texel_scale,
-    const mapval[:, :, :, ::1] maps,
-    const double[::1] scales,
-    const double[:, ::1] axes,
-    const double[::1] cos_half,
-    bint trilinear,
-    int iterations,
-    int finish,
-    bint adaptive,
-    double tolerance,
-    double[:, :, ::1] path,
-    int[::1] path_len,
-    int num_threads,
-):
-    """Trace every ray (see the module docstring); fills the output arrays in place.
+cdef void distance_rays(const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g,
+                        const Selector* sel, const parallax_finish_ctx* ctx, int map_steps, int finish) noexcept:
+    """Every ray of ``rv``, in chunks of 8 tiles per thread task (long enough for the finish pool to
+    stay full), on ``rv.num_threads`` threads."""
+    cdef Py_ssize_t n = rv.n, chunk = 8 * TILE, nchunks = (rv.n + chunk - 1) // chunk, c
+    for c in prange(nchunks, nogil=True, num_threads=rv.num_threads, schedule="dynamic"):
+        trace_chunk(rv, x, base, g, sel, ctx, map_steps, finish, c * chunk,
+                    n if (c + 1) * chunk > n else (c + 1) * chunk)
+
+
+def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const double[::1] scales,
+                   const double[:, ::1] axes, const double[::1] cos_half, bint trilinear, int iterations,
+                   int finish, bint adaptive, double tolerance, int num_threads):
+    """Trace every ray of ``rays`` (a ``RayBuffers``; the entry contract: ``_ray_common.pxd``), see
+    the module docstring; ``maps`` .. ``trilinear``: ``_distance_common.KernelMaps``.
 
     ``fixed``: at most ``iterations`` map steps, then at most ``finish`` finish steps;
     ``adaptive``: at most ``iterations`` finish steps (``finish`` is ignored).
     """
-    cdef Py_ssize_t n = uv0.shape[0]
-    check_rays("distance_trace", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
-               w_out.shape[0], t_out.shape[0], hit_out.shape[0], iterations_out.shape[0],
-               height_fetches_out.shape[0], heights.shape[0], heights.shape[1], depth,
-               path.shape[0] if path is not None else -1, path.shape[2] if path is not None else -1,
-               path_len.shape[0] if path_len is not None else -1)
-    if map_fetches_out.shape[0] != n:
-        raise ValueError("distance_trace: the ray arrays must all hold the same rays")
+    cdef KernelRays k = kernel_rays("distance_trace", rays, heightfield, num_threads)
+    cdef double texel_scale = float(heightfield.texel_scale)
     if maps.shape[1] < 1 or maps.shape[2] < 1 or maps.shape[3] < 1:
         raise ValueError("distance_trace: the maps are empty")
     if not (texel_scale >= 1.0 and texel_scale < 1e300 and tolerance > 0.0):
         raise ValueError(f"distance_trace: texel_scale must be finite and >= 1, tolerance > 0, got "
                          f"{texel_scale!r}, {tolerance!r}")
-    cdef HeightMap hm = height_map(heights, repeat)
     cdef int M = maps.shape[0]
     if M < 1 or scales.shape[0] != M or axes.shape[0] != M or axes.shape[1] != 3 or cos_half.shape[0] != M:
         raise ValueError("distance_trace: maps (M, D, H, W) need M scales, M axes (M, 3) and M cosines")
     if iterations < 0 or finish < 0:
         raise ValueError("distance_trace: iterations and finish must be >= 0")
-    if n == 0:
-        return
+    cdef const HeightMap* hm = &k.view.hm
     cdef VolumeMap g
     g.D = maps.shape[1]
     g.H = maps.shape[2]
     g.W = maps.shape[3]
-    g.repeat = repeat
+    g.repeat = hm.repeat
     g.trilinear = trilinear
     cdef Selector sel
     sel.axes = &axes[0, 0]
@@ -710,24 +673,11 @@ def distance_trace(
     ctx.mh = g.H
     ctx.md = g.D
     ctx.e_scale = scales[0]
-    ctx.tol_w = tolerance / (depth * texel_scale)  # the tolerance in w units
+    ctx.tol_w = tolerance / (k.view.depth * texel_scale)  # the tolerance in w units
     ctx.min_advance = 1e-7 / texel_scale
-    cdef Out out
-    out.uv = &uv_out[0, 0]
-    out.w = &w_out[0]
-    out.t = &t_out[0]
-    out.hit = &hit_out[0]
-    out.iterations = &iterations_out[0]
-    out.height_fetches = &height_fetches_out[0]
-    out.map_fetches = &map_fetches_out[0]
-    out.path = &path[0, 0, 0] if path is not None else NULL
-    out.capacity = path.shape[1] if path is not None else 0
-    out.path_len = &path_len[0] if path is not None else NULL
-    cdef const mapval* base = &maps[0, 0, 0, 0]
     cdef int map_steps = 0 if adaptive else iterations
     cdef int finish_steps = iterations if adaptive else finish
-    # chunks of 8 tiles per thread task: long enough for the finish pool to stay full
-    cdef Py_ssize_t chunk = 8 * TILE, nchunks = (n + chunk - 1) // chunk, c
-    for c in prange(nchunks, nogil=True, num_threads=num_threads, schedule="dynamic"):
-        trace_chunk(&uv0[0, 0], &view[0, 0], &out, &hm, base, &g, &sel, &ctx, depth, map_steps,
-                    finish_steps, c * chunk, n if (c + 1) * chunk > n else (c + 1) * chunk)
+    if k.view.f64:
+        distance_rays(&k.view, &k.view.r64, &maps[0, 0, 0, 0], &g, &sel, &ctx, map_steps, finish_steps)
+    else:
+        distance_rays(&k.view, &k.view.r32, &maps[0, 0, 0, 0], &g, &sel, &ctx, map_steps, finish_steps)

@@ -11,8 +11,9 @@ corners.  Along the ray, ``x = xs + ax * tau``, ``y = ys + ay * tau``, ``w = ws 
 from libc.math cimport floor, fabs, sqrt, copysign, INFINITY
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, bilinear_height, texel, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
+from parallax._sampling cimport HeightMap, bilinear_height, texel
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
+                                           record_point)
 
 cdef enum:
     MAX_LEVELS = 32
@@ -338,73 +339,63 @@ cdef inline RayResult trace_one(
     return r
 
 
-def exact_kernel(
-    const real[:, ::1] uv0,
-    const real[:, ::1] view,
-    real[:, ::1] uv_out,
-    real[::1] w_out,
-    real[::1] t_out,
-    unsigned char[::1] hit,
-    int[::1] iterations,
-    int[::1] height_fetches,
-    const float[:, ::1] heights,
-    bint repeat,
-    double depth,
-    double hmin,
-    double hmax,
-    const float[::1] pyramid,
-    const long long[::1] level_offset,
-    const long long[::1] level_nx,
-    const long long[::1] level_ny,
-    long long max_cells,
-    double[:, :, ::1] path,
-    int[::1] path_len,
-    int num_threads,
-):
-    cdef Py_ssize_t n = uv0.shape[0]
+cdef inline void store_result(real* uv_out, real* w_out, real* t_out, const RayView* v, Py_ssize_t i,
+                              const RayResult* r) noexcept nogil:
+    """Ray ``i``'s answer into the output arrays."""
+    uv_out[2 * i] = <real>r.u
+    uv_out[2 * i + 1] = <real>r.v
+    w_out[i] = <real>r.w
+    t_out[i] = <real>r.t
+    v.hit[i] = <unsigned char>r.hit
+    v.iterations[i] = r.iterations
+    v.height_fetches[i] = r.fetches
+    if v.path != NULL:
+        v.path_len[i] = r.recorded if r.recorded < v.capacity else v.capacity
+
+
+cdef void exact_rays(const RayView* v, const Reals* x, const Pyramid* pyr, double hmin, double hmax,
+                     long long max_cells) noexcept:
+    """Every ray of ``v``, one ray per step, on ``v.num_threads`` threads."""
     cdef Py_ssize_t i
-    cdef int k
-    check_rays("exact_kernel", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
-               w_out.shape[0], t_out.shape[0], hit.shape[0], iterations.shape[0], height_fetches.shape[0],
-               heights.shape[0], heights.shape[1], depth, path.shape[0] if path is not None else -1,
-               path.shape[2] if path is not None else -1, path_len.shape[0] if path_len is not None else -1)
+    cdef RayResult r
+    cdef double* ray_path
+    for i in prange(v.n, nogil=True, num_threads=v.num_threads, schedule="dynamic", chunksize=256):
+        ray_path = NULL
+        if v.path != NULL:
+            ray_path = v.path + i * v.capacity * 3
+        r = trace_one(&v.hm, pyr, hmin, hmax, x.uv0[2 * i], x.uv0[2 * i + 1], x.view[3 * i], x.view[3 * i + 1],
+                      x.view[3 * i + 2], v.depth, max_cells, ray_path, v.capacity)
+        store_result(x.uv, x.w, x.t, v, i, &r)
+
+
+def exact_kernel(rays, heightfield, *, double hmin, double hmax, const float[::1] pyramid,
+                 const long long[::1] level_offset, const long long[::1] level_nx, const long long[::1] level_ny,
+                 long long max_cells, int num_threads):
+    """The exact first hit of every ray of ``rays`` (a ``RayBuffers``; the entry contract:
+    ``_ray_common.pxd``).  ``hmin``, ``hmax``: the height range; ``pyramid`` with ``level_*``:
+    the maximum pyramid (``exact.max_pyramid``, read with ``repeat`` addressing only);
+    ``max_cells``: ``exact.py``'s parameter."""
+    cdef KernelRays k = kernel_rays("exact_kernel", rays, heightfield, num_threads)
+    cdef int level
     if not (0.0 <= hmin <= hmax <= 1.0) or max_cells < 0:
         raise ValueError(f"exact_kernel: need 0 <= hmin <= hmax <= 1 and max_cells >= 0, got {hmin}, {hmax}, {max_cells}")
-    cdef HeightMap m = height_map(heights, repeat)
     cdef Pyramid pyr
     pyr.levels = 0
     pyr.data = NULL
-    if repeat:
+    if k.view.hm.repeat:
         if level_offset.shape[0] < 1 or level_offset.shape[0] > MAX_LEVELS:
             raise ValueError(f"exact_kernel: the pyramid needs 1..{MAX_LEVELS} levels")
         pyr.data = &pyramid[0]
         pyr.levels = <int>level_offset.shape[0]
-        for k in range(pyr.levels):
-            if (level_nx.shape[0] <= k or level_ny.shape[0] <= k or level_offset[k] < 0 or level_nx[k] < 1
-                    or level_ny[k] < 1 or level_offset[k] + level_nx[k] * level_ny[k] > pyramid.shape[0]):
+        for level in range(pyr.levels):
+            if (level_nx.shape[0] <= level or level_ny.shape[0] <= level or level_offset[level] < 0
+                    or level_nx[level] < 1 or level_ny[level] < 1
+                    or level_offset[level] + level_nx[level] * level_ny[level] > pyramid.shape[0]):
                 raise ValueError("exact_kernel: a pyramid level lies outside the pyramid array")
-            pyr.offset[k] = level_offset[k]
-            pyr.nx[k] = level_nx[k]
-            pyr.ny[k] = level_ny[k]
-    cdef int capacity = 0
-    cdef double* path_base = NULL
-    if path is not None and n > 0:
-        capacity = <int>path.shape[1]
-        path_base = &path[0, 0, 0]
-    cdef RayResult r
-    cdef double* ray_path
-    for i in prange(n, nogil=True, num_threads=num_threads, schedule="dynamic", chunksize=256):
-        ray_path = NULL
-        if path_base != NULL:
-            ray_path = path_base + i * capacity * 3
-        r = trace_one(&m, &pyr, hmin, hmax, uv0[i, 0], uv0[i, 1], view[i, 0], view[i, 1], view[i, 2],
-                      depth, max_cells, ray_path, capacity)
-        uv_out[i, 0] = <real>r.u
-        uv_out[i, 1] = <real>r.v
-        w_out[i] = <real>r.w
-        t_out[i] = <real>r.t
-        hit[i] = <unsigned char>r.hit
-        iterations[i] = r.iterations
-        height_fetches[i] = r.fetches
-        if path_base != NULL:
-            path_len[i] = r.recorded if r.recorded < capacity else capacity
+            pyr.offset[level] = level_offset[level]
+            pyr.nx[level] = level_nx[level]
+            pyr.ny[level] = level_ny[level]
+    if k.view.f64:
+        exact_rays(&k.view, &k.view.r64, &pyr, hmin, hmax, max_cells)
+    else:
+        exact_rays(&k.view, &k.view.r32, &pyr, hmin, hmax, max_cells)

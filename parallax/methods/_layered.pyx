@@ -7,8 +7,9 @@ See ``parallax/methods/layered.py`` for the algorithm and the cost model; this f
 from libc.math cimport floor, fabs
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
+from parallax._sampling cimport HeightMap
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
+                                           record_point)
 from parallax.methods._tile_sampling cimport sample_tile
 
 # Refinement modes (the order of ``layered.REFINE_MODES``).
@@ -268,46 +269,27 @@ cdef void layered_tile(
             path_len[i] = recorded[r] if recorded[r] < capacity else capacity
 
 
-def layered_kernel(
-    const real[:, ::1] uv0,
-    const real[:, ::1] view,
-    real[:, ::1] uv_out,
-    real[::1] w_out,
-    real[::1] t_out,
-    unsigned char[::1] hit,
-    int[::1] iterations,
-    int[::1] height_fetches,
-    const float[:, ::1] heights,
-    bint repeat,
-    double depth,
-    int min_layers,
-    int max_layers,
-    int refine,
-    int binary_steps,
-    double[:, :, ::1] path,
-    int[::1] path_len,
-    int num_threads,
-):
-    cdef Py_ssize_t n = uv0.shape[0]
-    cdef Py_ssize_t tile, tiles = (n + TILE - 1) // TILE
-    check_rays("layered_kernel", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
-               w_out.shape[0], t_out.shape[0], hit.shape[0], iterations.shape[0], height_fetches.shape[0],
-               heights.shape[0], heights.shape[1], depth, path.shape[0] if path is not None else -1,
-               path.shape[2] if path is not None else -1, path_len.shape[0] if path_len is not None else -1)
+cdef void layered_rays(const RayView* v, const Reals* x, int min_layers, int max_layers, int refine,
+                       int binary_steps) noexcept:
+    """Every ray of ``v``, a tile of ``TILE`` per task, on ``v.num_threads`` threads."""
+    cdef Py_ssize_t tile, n = v.n, tiles = (v.n + TILE - 1) // TILE
+    for tile in prange(tiles, nogil=True, num_threads=v.num_threads, schedule="dynamic"):
+        layered_tile(x.uv0, x.view, x.uv, x.w, x.t, v.hit, v.iterations, v.height_fetches, &v.hm, v.depth,
+                     min_layers, max_layers, refine, binary_steps, v.path, v.capacity, v.path_len, tile * TILE,
+                     <int>(TILE if n - tile * TILE > TILE else n - tile * TILE))
+
+
+def layered_kernel(rays, heightfield, *, int min_layers, int max_layers, int refine, int binary_steps,
+                   int num_threads):
+    """The layered march for every ray of ``rays`` (a ``RayBuffers``; the entry contract:
+    ``_ray_common.pxd``).  ``refine``: the index of the mode in ``layered.REFINE_MODES``; the rest
+    are ``layered.py``'s parameters."""
+    cdef KernelRays k = kernel_rays("layered_kernel", rays, heightfield, num_threads)
     if not (1 <= min_layers <= max_layers <= MAX_KERNEL_LAYERS) or not (0 <= binary_steps <= 64) or not (0 <= refine <= 2):
         raise ValueError(f"layered_kernel: need 1 <= min_layers <= max_layers <= {MAX_KERNEL_LAYERS}, "
                          f"0 <= binary_steps <= 64 and refine in 0..2, got {min_layers}, {max_layers}, "
                          f"{binary_steps}, {refine}")
-    cdef HeightMap m = height_map(heights, repeat)
-    cdef int capacity = 0
-    cdef double* path_base = NULL
-    if path is not None and n > 0:
-        capacity = <int>path.shape[1]
-        path_base = &path[0, 0, 0]
-    if n == 0:
-        return
-    for tile in prange(tiles, nogil=True, num_threads=num_threads, schedule="dynamic"):
-        layered_tile(&uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit[0], &iterations[0],
-                     &height_fetches[0], &m, depth, min_layers, max_layers, refine, binary_steps, path_base,
-                     capacity, &path_len[0] if path_base != NULL else NULL, tile * TILE,
-                     <int>(TILE if n - tile * TILE > TILE else n - tile * TILE))
+    if k.view.f64:
+        layered_rays(&k.view, &k.view.r64, min_layers, max_layers, refine, binary_steps)
+    else:
+        layered_rays(&k.view, &k.view.r32, min_layers, max_layers, refine, binary_steps)

@@ -6,8 +6,9 @@ See ``parallax/methods/offset.py`` for the formulas; this file only evaluates th
 
 from cython.parallel cimport prange
 
-from parallax._sampling cimport HeightMap, height_map
-from parallax.methods._ray_common cimport real, Vec3, unit_view, record_point, check_rays
+from parallax._sampling cimport HeightMap
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
+                                           record_point)
 from parallax.methods._tile_sampling cimport sample_tile
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
@@ -77,43 +78,22 @@ cdef void offset_block(
             path_len[i] = recorded if recorded < capacity else capacity
 
 
-def offset_kernel(
-    const real[:, ::1] uv0,
-    const real[:, ::1] view,
-    real[:, ::1] uv_out,
-    real[::1] w_out,
-    real[::1] t_out,
-    unsigned char[::1] hit,
-    int[::1] iterations,
-    int[::1] height_fetches,
-    const float[:, ::1] heights,
-    bint repeat,
-    double depth,
-    bint limit,
-    bint scale_bias,
-    double[:, :, ::1] path,
-    int[::1] path_len,
-    int num_threads,
-):
-    """Offset parallax for every ray, in blocks of 256 (the entry heights of a block are one call
-    of the vectorised block sampler)."""
-    cdef Py_ssize_t n = uv0.shape[0]
-    cdef Py_ssize_t b, blocks = (n + BLOCK - 1) // BLOCK
-    check_rays("offset_kernel", n, uv0.shape[1], view.shape[0], view.shape[1], uv_out.shape[0], uv_out.shape[1],
-               w_out.shape[0], t_out.shape[0], hit.shape[0], iterations.shape[0], height_fetches.shape[0],
-               heights.shape[0], heights.shape[1], depth, path.shape[0] if path is not None else -1,
-               path.shape[2] if path is not None else -1, path_len.shape[0] if path_len is not None else -1)
-    cdef HeightMap m = height_map(heights, repeat)
-    cdef int capacity = 0
-    cdef double* path_base = NULL
-    if path is not None and n > 0:
-        capacity = <int>path.shape[1]
-        path_base = &path[0, 0, 0]
-    if n == 0:
-        return
-    cdef double reference = 0.5 if scale_bias else 1.0
-    for b in prange(blocks, nogil=True, num_threads=num_threads, schedule="static"):
-        offset_block(&uv0[0, 0], &view[0, 0], &uv_out[0, 0], &w_out[0], &t_out[0], &hit[0], &iterations[0],
-                     &height_fetches[0], &m, depth, limit, reference, path_base, capacity,
-                     &path_len[0] if path_base != NULL else NULL, b * BLOCK,
+cdef void offset_rays(const RayView* v, const Reals* x, bint limit, double reference) noexcept:
+    """Every ray of ``v``, in blocks of ``BLOCK``, on ``v.num_threads`` threads."""
+    cdef Py_ssize_t b, n = v.n, blocks = (v.n + BLOCK - 1) // BLOCK
+    for b in prange(blocks, nogil=True, num_threads=v.num_threads, schedule="static"):
+        offset_block(x.uv0, x.view, x.uv, x.w, x.t, v.hit, v.iterations, v.height_fetches, &v.hm, v.depth, limit,
+                     reference, v.path, v.capacity, v.path_len, b * BLOCK,
                      <int>(BLOCK if n - b * BLOCK > BLOCK else n - b * BLOCK))
+
+
+def offset_kernel(rays, heightfield, *, bint limit, bint scale_bias, int num_threads):
+    """Offset parallax for every ray of ``rays`` (a ``RayBuffers``; the entry contract:
+    ``_ray_common.pxd``), in blocks of 256 (the entry heights of a block are one call of the
+    vectorised block sampler).  ``limit``, ``scale_bias``: ``offset.py``'s parameters."""
+    cdef KernelRays k = kernel_rays("offset_kernel", rays, heightfield, num_threads)
+    cdef double reference = 0.5 if scale_bias else 1.0
+    if k.view.f64:
+        offset_rays(&k.view, &k.view.r64, limit, reference)
+    else:
+        offset_rays(&k.view, &k.view.r32, limit, reference)

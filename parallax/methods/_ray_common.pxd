@@ -1,9 +1,46 @@
 # cython: language_level=3
-"""Inline helpers shared by the ray-marching kernels of ``parallax.methods`` (C only, nogil).
+"""The entry contract of the ray kernels of ``parallax.methods``, and the inline helpers they share.
 
-``real`` is the one fused float type of the ray arrays (``RayBuffers``: float32 from ``resolve``,
-float64 from ``trace``); every kernel computes in double internally.
+Entry contract.  Every kernel is called the same way, by its method's ``run``::
+
+    offset_kernel(rays, heightfield, limit=p.limit, scale_bias=p.scale_bias, num_threads=num_threads)
+
+``rays`` is the call's ``RayBuffers`` (``parallax/method.py``), ``heightfield`` its height field
+(anything with ``heights``, ``addressing`` and ``depth``: a ``HeightField``); the method's options
+follow, keyword-only and without defaults (``run`` states each one, and no two can be swapped).
+The kernel's first line hands both to ``kernel_rays`` (``_ray_common.pyx``), the one function that
+reads, checks and unpacks them:
+
+* ``uv0``, ``view``, ``uv``, ``w``, ``t`` all float32 (``resolve``) or all float64 (``trace``),
+  ``hit`` uint8, ``iterations``, ``height_fetches``, ``map_fetches`` and ``path_len`` int32,
+  ``path`` float64, the heights float32: NumPy arrays, C-contiguous, aligned, native byte order,
+  the outputs writable;
+* ``uv0`` and ``uv`` (N, 2), ``view`` (N, 3), the others (N,); ``path`` (N, K, 3) with
+  ``path_len`` (N,), or both ``None`` (no recording);
+* 1 to 2^31 - 1 texels, ``repeat`` or ``clamp`` addressing, a depth the ray slopes
+  ``V.z / depth`` survive (``0 < depth <= 1e300``), ``num_threads >= 1``.
+
+A broken rule is a ``ValueError`` (a ``TypeError`` for what is not an array or not a
+``RayBuffers``) that names the kernel and the array.  ``kernel_rays`` returns a ``KernelRays``:
+a ``RayView`` of C pointers to all of it (and references to the arrays, kept while it lives).  The
+kernel checks its own options and data (a pyramid, maps), then calls its loop function once, with
+the float arrays of the call's type::
+
+    cdef KernelRays k = kernel_rays("offset_kernel", rays, heightfield, num_threads)
+    if k.view.f64:
+        offset_rays(&k.view, &k.view.r64, limit, reference)
+    else:
+        offset_rays(&k.view, &k.view.r32, limit, reference)
+
+``offset_rays(const RayView* v, const Reals* x, ...)`` is fused over ``Reals``: ``x.uv0``,
+``x.view``, ``x.uv``, ``x.w``, ``x.t`` have the call's float type (a tile function fused over
+``real`` and called with them is specialised to it), ``v`` holds the rest.  It runs the kernel's
+``prange`` on ``v.num_threads`` threads; nothing below it touches a Python object.
+
+``real`` is the one fused float type of the ray arrays; every kernel computes in double internally.
 """
+
+from parallax._sampling cimport HeightMap
 
 from libc.math cimport sqrt, fabs
 
@@ -61,22 +98,52 @@ cdef inline void record_point(double* path, int capacity, int* k, double u, doub
     k[0] += 1
 
 
-cdef inline int check_rays(str kernel, Py_ssize_t n, Py_ssize_t uv0_cols, Py_ssize_t view_rows,
-                           Py_ssize_t view_cols, Py_ssize_t uv_rows, Py_ssize_t uv_cols, Py_ssize_t w_rows,
-                           Py_ssize_t t_rows, Py_ssize_t hit_rows, Py_ssize_t it_rows, Py_ssize_t hf_rows,
-                           Py_ssize_t heights_rows, Py_ssize_t heights_cols, double depth,
-                           Py_ssize_t path_rows, Py_ssize_t path_cols, Py_ssize_t path_len_rows) except -1:
-    """The checks every kernel wrapper makes before its ``nogil`` loop (the loops index without
-    bounds checks): one length for every ray array, (N, 2) uv, (N, 3) views, a non-empty height
-    map, a depth the ray slopes ``V.z / depth`` survive, and (``path_rows >= 0``) a recording
-    buffer of (N, K, 3) with N path lengths.  Raises ``ValueError`` naming the kernel."""
-    if (uv0_cols != 2 or view_cols != 3 or uv_cols != 2 or view_rows != n or uv_rows != n or w_rows != n
-            or t_rows != n or hit_rows != n or it_rows != n or hf_rows != n):
-        raise ValueError(f"{kernel}: the ray arrays must all hold the same {n} rays, uv (N, 2) and view (N, 3)")
-    if heights_rows < 1 or heights_cols < 1 or heights_rows * heights_cols > 2147483647:
-        raise ValueError(f"{kernel}: the height map must have 1 to 2^31 - 1 texels, got {heights_cols}x{heights_rows}")
-    if not (depth > 0.0 and depth <= 1e300):
-        raise ValueError(f"{kernel}: depth must be positive and finite, got {depth!r} (a flat relief runs no kernel)")
-    if path_rows >= 0 and (path_rows != n or path_cols != 3 or path_len_rows != n):
-        raise ValueError(f"{kernel}: the recording buffers must be (N, K, 3) and (N,) for the {n} rays")
-    return 0
+cdef struct Reals32:
+    # The float arrays of the rays, float32 (``resolve``): in (N, 2), (N, 3); out (N, 2), (N,), (N,).
+    const float* uv0
+    const float* view
+    float* uv
+    float* w
+    float* t
+
+
+cdef struct Reals64:
+    # The same, float64 (``trace``).
+    const double* uv0
+    const double* view
+    double* uv
+    double* w
+    double* t
+
+
+ctypedef fused Reals:
+    Reals32
+    Reals64
+
+
+cdef struct RayView:
+    # One kernel call's rays and height field as C pointers (built by ``kernel_rays``; valid while
+    # its ``KernelRays`` lives).  Ray i's uv is ``uv[2 * i]``, ``uv[2 * i + 1]``, its view
+    # ``view[3 * i] ..``, its recorded path ``path + 3 * capacity * i``.
+    Py_ssize_t n            # rays
+    bint f64                # the float arrays are ``r64`` (float64) or ``r32`` (float32)
+    Reals32 r32
+    Reals64 r64
+    unsigned char* hit
+    int* iterations
+    int* height_fetches
+    int* map_fetches
+    double* path            # (n, capacity, 3); NULL without recording (or without rays)
+    int capacity
+    int* path_len           # (n,); NULL exactly when ``path`` is
+    HeightMap hm            # the height field's texels and addressing
+    double depth            # > 0 and <= 1e300
+    int num_threads         # >= 1
+
+
+cdef class KernelRays:
+    cdef RayView view
+    cdef tuple held         # the arrays behind ``view``'s pointers
+
+
+cdef KernelRays kernel_rays(str kernel, object rays, object heightfield, int num_threads)

@@ -140,26 +140,6 @@ class ExactParallax(ParallaxMethod):
         return min(self.params.max_cells, RECORD_LIMIT) + 2
 
     def run(self, prepared: _Prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
-        exact_kernel(
-            rays.uv0,
-            rays.view,
-            rays.uv,
-            rays.w,
-            rays.t,
-            rays.hit,
-            rays.iterations,
-            rays.height_fetches,
-            heightfield.heights,
-            heightfield.addressing == "repeat",
-            float(heightfield.depth),
-            prepared.hmin,
-            prepared.hmax,
-            prepared.pyramid,
-            prepared.offsets,
-            prepared.nx,
-            prepared.ny,
-            int(self.params.max_cells),
-            rays.path,
-            rays.path_len,
-            int(num_threads),
-        )
+        exact_kernel(rays, heightfield, hmin=prepared.hmin, hmax=prepared.hmax, pyramid=prepared.pyramid,
+                     level_offset=prepared.offsets, level_nx=prepared.nx, level_ny=prepared.ny,
+                     max_cells=self.params.max_cells, num_threads=num_threads)

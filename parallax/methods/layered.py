@@ -114,23 +114,5 @@ class LayeredParallax(ParallaxMethod):
 
     def run(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
         p = self.params
-        layered_kernel(
-            rays.uv0,
-            rays.view,
-            rays.uv,
-            rays.w,
-            rays.t,
-            rays.hit,
-            rays.iterations,
-            rays.height_fetches,
-            heightfield.heights,
-            heightfield.addressing == "repeat",
-            float(heightfield.depth),
-            int(p.min_layers),
-            int(p.max_layers),
-            REFINE_MODES.index(p.refine),
-            int(p.binary_steps),
-            rays.path,
-            rays.path_len,
-            int(num_threads),
-        )
+        layered_kernel(rays, heightfield, min_layers=p.min_layers, max_layers=p.max_layers,
+                       refine=REFINE_MODES.index(p.refine), binary_steps=p.binary_steps, num_threads=num_threads)

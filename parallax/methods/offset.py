@@ -90,21 +90,5 @@ class OffsetParallax(ParallaxMethod):
         return 2
 
     def run(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> None:
-        offset_kernel(
-            rays.uv0,
-            rays.view,
-            rays.uv,
-            rays.w,
-            rays.t,
-            rays.hit,
-            rays.iterations,
-            rays.height_fetches,
-            heightfield.heights,
-            heightfield.addressing == "repeat",
-            float(heightfield.depth),
-            bool(self.params.limit),
-            bool(self.params.scale_bias),
-            rays.path,
-            rays.path_len,
-            int(num_threads),
-        )
+        offset_kernel(rays, heightfield, limit=self.params.limit, scale_bias=self.params.scale_bias,
+                      num_threads=num_threads)
