@@ -60,53 +60,30 @@ def _kernel_ms(method, hf, uv32, view32, repeat):
     return 1000.0 * float(np.median(times))
 
 
-@pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
-def test_distance_methods_on_the_bench_view(benchmark, request, name):
-    smoke = request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable")
-    rel, invert = HEIGHT_MAPS[name]
-    heights = load_height_image(TEXTURES / rel, invert=invert)
-    if smoke:
-        heights = _downsample(heights, 64)
-    hf = parallax.HeightField(heights, DEPTH, name=name)
-    uv0, view = bench_rays(4_000 if smoke else None)
-    uv32, view32 = uv0.astype(np.float32), view.astype(np.float32)
-    repeat = 1 if smoke else 7
+def _measure(method, hf, uv0, view, ex, repeat) -> dict:
+    """Accuracy against ``exact`` (``ex``), cost per ray and kernel time of one method on the rays."""
     ts = hf.texel_scale
     scale = np.array([ts, ts, ts * hf.depth])
-    ex = parallax.get("exact").trace(hf, uv0, view, num_threads=THREADS)
-
-    def measure(method):
-        res = method.trace(hf, uv0, view, num_threads=THREADS)  # bakes (or loads) the maps first
-        err = np.linalg.norm((res.point() - ex.point()) * scale, axis=1)
-        return {
-            "iterations": float(res.iterations.mean()),
-            "map_fetches": float(res.map_fetches.mean()),
-            "height_fetches": float(res.height_fetches.mean()),
-            "fetches": float(res.fetches.mean()),
-            "error": float(err.mean()),
-            "error_p95": float(np.percentile(err, 95)),
-            "overshoot": int(np.sum((res.t - ex.t) * ts > 0.5)),
-            "kernel_ms": _kernel_ms(method, hf, uv32, view32, repeat),
-        }
-
-    adaptive = dict(stop="adaptive", iterations=256, tolerance=0.25)
-    donnelly = parallax.get("donnelly")
-    runs = {
-        "donnelly": measure(donnelly),
-        "refined bins": measure(parallax.get("refined")),
-        "donnelly adaptive": measure(parallax.get("donnelly", **adaptive)),
-        "refined bins adaptive": measure(bins := parallax.get("refined", **adaptive)),
-        "refined paper adaptive": measure(paper := parallax.get("refined", omega="hemisphere", **adaptive)),
+    res = method.trace(hf, uv0, view, num_threads=THREADS)  # bakes (or loads) the maps first
+    err = np.linalg.norm((res.point() - ex.point()) * scale, axis=1)
+    return {
+        "iterations": float(res.iterations.mean()),
+        "map_fetches": float(res.map_fetches.mean()),
+        "height_fetches": float(res.height_fetches.mean()),
+        "fetches": float(res.fetches.mean()),
+        "error": float(err.mean()),
+        "error_p95": float(np.percentile(err, 95)),
+        "overshoot": int(np.sum((res.t - ex.t) * ts > 0.5)),
+        "kernel_ms": _kernel_ms(method, hf, uv0.astype(np.float32), view.astype(np.float32), repeat),
     }
-    textbook = parallax.get("donnelly", safe=False, map_size=[256, 256, 16], finish=0).trace(hf, uv0, view, num_threads=THREADS)
+
+
+def _maps_info(hf, view, donnelly, bins, paper) -> dict:
+    """Size, memory and bake time of the maps the rays read: E, the bins that cover them, the paper's."""
     chosen = bins.bins_for(view)
     bin_maps = [bins.bin_map(hf, b.axis, b.half_angle) for b in chosen]
-    e_map = donnelly.euclidean_map(hf)
-    paper_map = paper.refined_map(hf)
-    d, rb, rp = runs["donnelly adaptive"], runs["refined bins adaptive"], runs["refined paper adaptive"]
-    info = {
-        "height_map": name,
-        "rays": len(uv0),
+    e_map, paper_map = donnelly.euclidean_map(hf), paper.refined_map(hf)
+    return {
         "map_size": list(e_map.shape[::-1]),
         "euclidean_MiB": e_map.nbytes / 2**20,
         "euclidean_bake_s": e_map.bake_seconds,
@@ -116,17 +93,11 @@ def test_distance_methods_on_the_bench_view(benchmark, request, name):
         "bins_mean_over_euclidean": float(np.mean([m.extra["mean_over_euclidean"] for m in bin_maps])) if bin_maps else 1.0,
         "paper_bake_s": paper_map.bake_seconds,
         "paper_mean_over_euclidean": paper_map.extra["mean_over_euclidean"],
-        "bins_over_donnelly_iterations": rb["iterations"] / d["iterations"],
-        "bins_over_donnelly_fetches": rb["fetches"] / d["fetches"],
-        "bins_over_donnelly_kernel_time": rb["kernel_ms"] / d["kernel_ms"],
-        "paper_over_donnelly_iterations": rp["iterations"] / d["iterations"],
-        "textbook_overshoot": int(np.sum((textbook.t - ex.t) * ts > 0.5)),
-        "runs": runs,
     }
-    benchmark.group = "rays/distance-targets"
-    benchmark.extra_info.update(info)
-    benchmark.pedantic(lambda: None, rounds=1, iterations=1)  # the figures are measured above
-    lines = [f"\n{name} ({len(uv0)} rays, map {info['map_size']}, E {info['euclidean_MiB']:.1f} MiB baked in "
+
+
+def _report(name, rays, info, runs) -> str:
+    lines = [f"\n{name} ({rays} rays, map {info['map_size']}, E {info['euclidean_MiB']:.1f} MiB baked in "
              f"{info['euclidean_bake_s']:.2f} s; {info['bins']} bins {info['bins_MiB']:.1f} MiB baked in "
              f"{info['bins_bake_s']:.1f} s, mean R/E {info['bins_mean_over_euclidean']:.2f}; paper's map R/E "
              f"{info['paper_mean_over_euclidean']:.3f}, baked in {info['paper_bake_s']:.1f} s)"]
@@ -138,7 +109,46 @@ def test_distance_methods_on_the_bench_view(benchmark, request, name):
                  f"{info['bins_over_donnelly_fetches']:.3f}, kernel time {info['bins_over_donnelly_kernel_time']:.3f}; "
                  f"paper / donnelly iterations {info['paper_over_donnelly_iterations']:.3f}; textbook map overshoots "
                  f"on {info['textbook_overshoot']} rays")
-    print("\n".join(lines))
+    return "\n".join(lines)
+
+
+@pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
+def test_distance_methods_on_the_bench_view(benchmark, request, name):
+    smoke = request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable")
+    rel, invert = HEIGHT_MAPS[name]
+    heights = load_height_image(TEXTURES / rel, invert=invert)
+    if smoke:
+        heights = _downsample(heights, 64)
+    hf = parallax.HeightField(heights, DEPTH, name=name)
+    uv0, view = bench_rays(4_000 if smoke else None)
+    repeat = 1 if smoke else 7
+    ex = parallax.get("exact").trace(hf, uv0, view, num_threads=THREADS)
+    adaptive = dict(stop="adaptive", iterations=256, tolerance=0.25)
+    donnelly = parallax.get("donnelly")
+    bins = parallax.get("refined", **adaptive)
+    paper = parallax.get("refined", omega="hemisphere", **adaptive)
+    runs = {key: _measure(method, hf, uv0, view, ex, repeat) for key, method in (
+        ("donnelly", donnelly), ("refined bins", parallax.get("refined")),
+        ("donnelly adaptive", parallax.get("donnelly", **adaptive)), ("refined bins adaptive", bins),
+        ("refined paper adaptive", paper))}
+    textbook = parallax.get("donnelly", safe=False, map_size=[256, 256, 16], finish=0).trace(hf, uv0, view,
+                                                                                          num_threads=THREADS)
+    d, rb, rp = runs["donnelly adaptive"], runs["refined bins adaptive"], runs["refined paper adaptive"]
+    info = {
+        "height_map": name,
+        "rays": len(uv0),
+        **_maps_info(hf, view, donnelly, bins, paper),
+        "bins_over_donnelly_iterations": rb["iterations"] / d["iterations"],
+        "bins_over_donnelly_fetches": rb["fetches"] / d["fetches"],
+        "bins_over_donnelly_kernel_time": rb["kernel_ms"] / d["kernel_ms"],
+        "paper_over_donnelly_iterations": rp["iterations"] / d["iterations"],
+        "textbook_overshoot": int(np.sum((textbook.t - ex.t) * hf.texel_scale > 0.5)),
+        "runs": runs,
+    }
+    benchmark.group = "rays/distance-targets"
+    benchmark.extra_info.update(info)
+    benchmark.pedantic(lambda: None, rounds=1, iterations=1)  # the figures are measured above
+    print(_report(name, len(uv0), info, runs))
     for key, r in runs.items():
         assert r["overshoot"] == 0, key  # every safe map, both modes, finish included
         assert math.isfinite(r["error"])

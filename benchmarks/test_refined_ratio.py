@@ -49,6 +49,31 @@ def _downsample(h, n):
     return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
+def _stats(r, ex, hf) -> dict:
+    """Cost and accuracy of one trace against ``exact``'s (``ex``)."""
+    err, over = hit_errors(r, ex, hf.texel_scale, hf.depth)
+    return {
+        "iterations": float(r.iterations.mean()),
+        "iterations_max": int(r.iterations.max()),
+        "fetches": float(r.fetches.mean()),
+        "hit_error": float(err.mean()),
+        "overshoot_rate": float(over.mean()),
+    }
+
+
+def _report(name, rays_n, info, stats) -> str:
+    lines = [f"\n{name} ({rays_n} rays, maps {info['map_size']} {info['storage']}, E {info['euclidean_mib']:.2f} MiB; "
+             f"{info['bins']} bins, {info['bins_mib']:.2f} MiB, mean bin/E {info['bins_mean_over_euclidean']:.3f}; "
+             f"paper's map/E {info['hemisphere_mean_over_euclidean']:.3f})"]
+    for key, s in stats.items():
+        lines.append(f"  {key:10s} iterations {s['iterations']:7.3f} (max {s['iterations_max']:4d})  fetches "
+                     f"{s['fetches']:7.3f}  hit error {s['hit_error']:6.3f} texel  overshoot {100 * s['overshoot_rate']:.2f} %")
+    lines.append(f"  over donnelly: refined iterations {info['refined_over_donnelly_iterations']:.3f}, fetches "
+                 f"{info['refined_over_donnelly_fetches']:.3f}; hemisphere iterations "
+                 f"{info['hemisphere_over_donnelly_iterations']:.3f}, fetches {info['hemisphere_over_donnelly_fetches']:.3f}")
+    return "\n".join(lines)
+
+
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
 def test_refined_over_donnelly(benchmark, request, name):
     smoke = (request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
@@ -79,16 +104,7 @@ def test_refined_over_donnelly(benchmark, request, name):
                                rounds=1 if smoke else 3, iterations=1)
     np.testing.assert_array_equal(timed.iterations, res["refined"].iterations)  # deterministic
 
-    stats = {}
-    for key, r in res.items():
-        err, over = hit_errors(r, ex, hf.texel_scale, hf.depth)
-        stats[key] = {
-            "iterations": float(r.iterations.mean()),
-            "iterations_max": int(r.iterations.max()),
-            "fetches": float(r.fetches.mean()),
-            "hit_error": float(err.mean()),
-            "overshoot_rate": float(over.mean()),
-        }
+    stats = {key: _stats(r, ex, hf) for key, r in res.items()}
     d = stats["donnelly"]
     info = {
         "height_map": name,
@@ -112,15 +128,7 @@ def test_refined_over_donnelly(benchmark, request, name):
         **{f"{key}_{k}": v for key, s in stats.items() for k, v in s.items()},
     }
     benchmark.extra_info.update(info)
-    print(f"\n{name} ({rays_n} rays, maps {info['map_size']} {info['storage']}, E {info['euclidean_mib']:.2f} MiB; "
-          f"{info['bins']} bins, {info['bins_mib']:.2f} MiB, mean bin/E {info['bins_mean_over_euclidean']:.3f}; "
-          f"paper's map/E {info['hemisphere_mean_over_euclidean']:.3f})")
-    for key, s in stats.items():
-        print(f"  {key:10s} iterations {s['iterations']:7.3f} (max {s['iterations_max']:4d})  fetches "
-              f"{s['fetches']:7.3f}  hit error {s['hit_error']:6.3f} texel  overshoot {100 * s['overshoot_rate']:.2f} %")
-    print(f"  over donnelly: refined iterations {info['refined_over_donnelly_iterations']:.3f}, fetches "
-          f"{info['refined_over_donnelly_fetches']:.3f}; hemisphere iterations "
-          f"{info['hemisphere_over_donnelly_iterations']:.3f}, fetches {info['hemisphere_over_donnelly_fetches']:.3f}")
+    print(_report(name, rays_n, info, stats))
     assert bins and len(bins) <= refined.params.max_bins  # descending bench rays: at least one bin
     for key, s in stats.items():
         assert s["overshoot_rate"] == 0.0, key  # safe maps never step past the first hit
