@@ -253,8 +253,6 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
             v = uv[2 * k + 1]
             u = u - floor(u)
             v = v - floor(v)
-            u = u if u >= 0.0 else 0.0  # NaN (a non-finite uv) to 0: no index leaves the level
-            v = v if v >= 0.0 else 0.0
             x = u * W - 0.5
             y = v * H - 0.5
             x0 = floor(x)
@@ -263,10 +261,14 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
             wy[k] = <float>(y - y0)
             i0 = <int>x0
             j0 = <int>y0
+            # After the wrap the left / top index is -1 .. W - 1 and -1 wraps to W - 1; only a
+            # non-finite uv gives anything else (inf - floor(inf) is NaN, which converts to INT_MIN
+            # on x86 and 0 on ARM), and the same select sends every negative index to W - 1: no
+            # index leaves the level, at no cost over the plain wrap.
+            i0 = W - 1 if i0 < 0 else i0
+            j0 = H - 1 if j0 < 0 else j0
             i1 = i0 + 1
             j1 = j0 + 1
-            i0 = i0 + W if i0 < 0 else i0
-            j0 = j0 + H if j0 < 0 else j0
             i1 = i1 - W if i1 >= W else i1
             j1 = j1 - H if j1 >= H else j1
             o00[k] = (j0 * W + i0) * 4

@@ -260,16 +260,10 @@ cdef inline void steps_repeat_trilinear(
             w = 1.0 + t * dw[r]
             u = u - floor(u)
             v = v - floor(v)
-            # clamp with compares, not fmin/fmax (their NaN rules block vectorising); ``not (x >= 0)``
-            # also sends NaN (a non-finite point) to 0, so no index leaves the map
-            if not (u >= 0.0):
-                u = 0.0
-            if not (v >= 0.0):
-                v = 0.0
             x = u * Wd - 0.5
             y = v * Hd - 0.5
-            z = w * Dd - 0.5
-            if not (z >= 0.0):
+            z = w * Dd - 0.5  # clamp with compares, not fmin/fmax (their NaN rules block vectorising)
+            if not (z >= 0.0):  # NaN (a non-finite point) fails it too
                 z = 0.0
             if z > Dm1:
                 z = Dm1
@@ -282,8 +276,11 @@ cdef inline void steps_repeat_trilinear(
             i0 = <int>x0
             j0 = <int>y0
             k0 = <int>z0
-            i0 = i0 + W * (i0 < 0)
-            j0 = j0 + H * (j0 < 0)
+            # after the wrap the left / top index is -1 .. W - 1 and -1 wraps to W - 1; only a
+            # non-finite point gives anything else (NaN converts to INT_MIN on x86, 0 on ARM), and
+            # the same select sends every negative index to W - 1: no index leaves the map
+            i0 = W - 1 if i0 < 0 else i0
+            j0 = H - 1 if j0 < 0 else j0
             i1 = i0 + 1
             i1 = i1 - W * (i1 >= W)
             j1 = j0 + 1

@@ -8,7 +8,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
 from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           record_point)
+                                           plain_unit_view, record_point)
 from parallax.methods._tile_sampling cimport sample_tile
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
@@ -41,13 +41,18 @@ cdef void offset_block(
         i = start + r
         u0[r] = uv0[2 * i]
         v0[r] = uv0[2 * i + 1]
-        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+        d = plain_unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])  # (this loop vectorises)
         dx[r] = d.x
         dy[r] = d.y
         dz[r] = d.z
     sample_tile(count, u0, v0, h0, m.texels, m.width, m.height, m.repeat)
     for r in range(count):
         i = start + r
+        if dz[r] != dz[r]:  # marked by plain_unit_view: a tiny, huge or non-finite view
+            d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+            dx[r] = d.x
+            dy[r] = d.y
+            dz[r] = d.z
         iterations[i] = 1
         height_fetches[i] = 1
         recorded = 0

@@ -42,7 +42,7 @@ the float arrays of the call's type::
 
 from parallax._sampling cimport HeightMap
 
-from libc.math cimport sqrt, fabs
+from libc.math cimport sqrt, fabs, NAN
 
 ctypedef fused real:
     float
@@ -51,6 +51,27 @@ ctypedef fused real:
 
 cdef struct Vec3:
     double x, y, z
+
+
+cdef inline Vec3 plain_unit_view(double vx, double vy, double vz) noexcept nogil:
+    """``unit_view``'s unscaled path alone, for a loop that vectorises (the full function's scaled
+    branch, if-converted, would cost every lane three divisions: the offset kernel's set-up loop ran
+    25 % slower): the same bits wherever that path applies (squared norm in [1e-280, 1e280]: every
+    float32 view and every ordinary float64 one) and ``z = NaN`` elsewhere, the mark for the caller
+    to redo that view with ``unit_view`` in a loop of its own."""
+    cdef Vec3 d
+    cdef double n2 = vx * vx + vy * vy + vz * vz
+    cdef double inv
+    if not (n2 >= 1e-280 and n2 <= 1e280):
+        d.x = 0.0
+        d.y = 0.0
+        d.z = NAN
+        return d
+    inv = 1.0 / sqrt(n2)
+    d.x = vx * inv
+    d.y = vy * inv
+    d.z = vz * inv
+    return d
 
 
 cdef inline Vec3 unit_view(double vx, double vy, double vz) noexcept nogil:

@@ -422,7 +422,7 @@ KERNEL_SCRIPT = textwrap.dedent(f"""
             d = np.full_like(uv, 1e-3)
             out = tex.sample(uv, f, duv_dx=d, duv_dy=d)
             assert out.shape == (len(uv), 3)
-            assert np.isfinite(out).all()
+            assert np.isfinite(out[np.isfinite(uv).all(axis=1)]).all(), f  # NaN in, NaN out: but no crash
     print("survived")
 """)
 
