@@ -91,9 +91,12 @@ import math
 import time
 
 import numpy as np
+from tqdm import tqdm
+
+from raster import limits
+from raster.threads import resolve_threads
 
 from .distance_map import STORAGES, DistanceMap, quantise
-from raster import limits
 
 from .euclidean import box_distances, check_relief, domain_voxels, edt_pad, map_grid, volume_bounds
 from ._refined_bake import sweep_directions
@@ -171,10 +174,6 @@ def bake_refined(
 
     ``progress=None`` shows a tqdm bar only on a terminal.  Identical results for any thread count.
     """
-    from tqdm import tqdm
-
-    from raster.threads import resolve_threads
-
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
     if not (0.0 <= max_angle < 90.0):
@@ -187,79 +186,24 @@ def bake_refined(
     threads = resolve_threads(num_threads)
     start = time.perf_counter()
     grid = map_grid(heightfield, map_size)
-    W, H, D = grid.W, grid.H, grid.D
-    du, dv, dz = grid.du, grid.dv, grid.dz
-    q, rho = direction_samples(directions, max_angle)
-    qn = np.hypot(q[:, 0], q[:, 1])
+    lines = _direction_lines(grid, directions, max_angle, heightfield.addressing)
+    sweep = lines["sweep"]
+    floors = None if sweep == "euclidean" else _line_bounds(heightfield, grid, lines, safe)
+    out = np.full((grid.D, grid.H, grid.W), np.inf, dtype=np.float32)
+    if floors is not None:
+        _sweep_lines(out, floors, lines, grid, threads, progress)
     Q = math.tan(math.radians(max_angle))
-    drop = (D - 1 - np.arange(D)) * dz  # vertical drop from the top layer to layer k
-    dx = np.rint(drop[None, :] * q[:, 0:1] / du).astype(np.int64)
-    dy = np.rint(drop[None, :] * q[:, 1:2] / dv).astype(np.int64)
-    pad = int(max(np.abs(dx).max(), np.abs(dy).max()))
-    sweep = sweep_mode(grid, pad, heightfield.addressing)
-    if sweep == "wrapped":  # lines on the torus: offsets modulo the tile, no band for them
-        pad = 0
-        dx, dy = dx % W, dy % H
-    dx, dy = dx.astype(np.int32), dy.astype(np.int32)
-
-    step = dz * np.sqrt(1.0 + qn**2)  # line length per layer
-    if sweep == "euclidean":
-        pass  # no sweep: every voxel keeps the Euclidean floor below
-    elif safe:
-        # the bounds rounded toward zero to float32 (rounding must not raise a bound)
-        b = volume_bounds(heightfield, grid, pad, safe=True, lower_float32=True)
-        L, F = b.pop("E_lb"), b.pop("F_lb")
-        hh = 0.5 * math.hypot(du, dv)
-        ang = rho / np.sqrt(1.0 + np.maximum(qn - rho, 0.0) ** 2)
-        grow = step * ang
-        a_reach = np.full(directions, grid.diag + 2.0 * hh)
-        a_hit = a_reach + 0.5 * step + 0.5 * grow
-        reach_self, slack = 0, 0.5
-    else:
-        b = volume_bounds(heightfield, grid, pad, safe=False)
-        solid = b.pop("solid_centres")
-        L = np.ascontiguousarray(np.where(solid, 0.0, 1.0), dtype=np.float32)
-        F = np.ascontiguousarray(np.where(solid, 1.0, 0.0), dtype=np.float32)
-        a_reach = a_hit = grow = np.zeros(directions)
-        reach_self, slack = 1, 0.0
-        solid_tile = solid[:, pad : pad + H, pad : pad + W].copy()
-        e_tile = b.pop("E_centres")[:, pad : pad + H, pad : pad + W].copy()
-        del solid
-
-    out = np.full((D, H, W), np.inf, dtype=np.float32)
-    if sweep != "euclidean":
-        chunk = max(1, directions // 32)
-        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (grow, a_reach, a_hit, step)]
-        with tqdm(total=directions, desc=f"refined map {W}x{H}x{D}", unit="dir", disable=None if progress is None else not progress, leave=False) as bar:
-            for s0 in range(0, directions, chunk):
-                s1 = min(directions, s0 + chunk)
-                sweep_directions(L, F, out, dx, dy, *args, s0, s1, pad, reach_self, slack, threads,
-                                 sweep == "wrapped")
-                bar.update(s1 - s0)
-        del L, F
     value_range = float(heightfield.depth) * math.sqrt(1.0 + Q * Q)
+    reached = float(np.isfinite(out).mean())
     out = out.astype(np.float64)
-    if safe:
-        e_safe = box_distances(heightfield, grid, threads)
-        dist = np.where(np.isfinite(out), np.maximum(out, e_safe), e_safe)
-    else:
-        if sweep == "euclidean":
-            e_tile = volume_bounds(heightfield, grid, 0, safe=False)["E_centres"]
-            dist = e_tile.copy()  # the textbook floor: no direction was swept
-        else:
-            dist = np.where(np.isfinite(out), out, value_range)
-            dist[solid_tile] = 0.0
-            # R >= E holds for the continuous definition; on digital lines the rounding of the
-            # line's offsets can make a drop look shorter than the distance between the centres,
-            # so restore it.
-            dist = np.maximum(dist, e_tile)
+    dist, e_floor = _refined_distances(heightfield, grid, out, safe, sweep, value_range, floors, threads)
+    del out
     values, scale = quantise(dist, storage, value_range)
-    e_floor = e_safe if safe else e_tile
     free = e_floor > 0
     return DistanceMap(
         values=values,
         kind="refined",
-        params=refined_params((W, H, D), storage, safe, directions, max_angle),
+        params=refined_params((grid.W, grid.H, grid.D), storage, safe, directions, max_angle),
         scale=scale,
         bake_seconds=time.perf_counter() - start,
         heightfield_digest=heightfield.digest(),
@@ -267,9 +211,87 @@ def bake_refined(
             "read": "nearest" if safe else "trilinear",
             "max_slope": Q,
             # diagnostics: voxels some direction reaches; free voxels where R exceeds E, and by how much
-            "reached_fraction": float(np.isfinite(out).mean()),
+            "reached_fraction": reached,
             "above_euclidean_fraction": float((dist[free] > e_floor[free]).mean()) if free.any() else 0.0,
             "mean_over_euclidean": float(dist[free].mean() / e_floor[free].mean()) if free.any() else 1.0,
             **({} if sweep == "padded" else {"sweep": sweep}),
         },
     )
+
+
+def _direction_lines(grid, directions: int, max_angle: float, addressing: str) -> dict:
+    """The sampled directions and their digital lines: per direction and layer, the offsets
+    ``dx, dy`` (voxels) of the line through the top layer, the band ``pad`` they need, the sweep
+    mode (:func:`sweep_mode`), and the line length per layer ``step``."""
+    W, H, D = grid.W, grid.H, grid.D
+    q, rho = direction_samples(directions, max_angle)
+    qn = np.hypot(q[:, 0], q[:, 1])
+    drop = (D - 1 - np.arange(D)) * grid.dz  # vertical drop from the top layer to layer k
+    dx = np.rint(drop[None, :] * q[:, 0:1] / grid.du).astype(np.int64)
+    dy = np.rint(drop[None, :] * q[:, 1:2] / grid.dv).astype(np.int64)
+    pad = int(max(np.abs(dx).max(), np.abs(dy).max()))
+    sweep = sweep_mode(grid, pad, addressing)
+    if sweep == "wrapped":  # lines on the torus: offsets modulo the tile, no band for them
+        pad = 0
+        dx, dy = dx % W, dy % H
+    return {"directions": directions, "rho": rho, "qn": qn, "dx": dx.astype(np.int32), "dy": dy.astype(np.int32),
+            "pad": pad, "sweep": sweep, "step": grid.dz * np.sqrt(1.0 + qn**2)}
+
+
+def _line_bounds(heightfield, grid, lines: dict, safe: bool) -> dict:
+    """What the sweep starts from: the bounds ``L`` (distance) and ``F`` (free length) per voxel of
+    the padded domain, and the per-direction margins of the safe construction (zero for the
+    textbook one, which also keeps its solid centres and centre distances for the finish)."""
+    pad, directions, step = lines["pad"], lines["directions"], lines["step"]
+    W, H = grid.W, grid.H
+    if safe:
+        # the bounds rounded toward zero to float32 (rounding must not raise a bound)
+        b = volume_bounds(heightfield, grid, pad, safe=True, lower_float32=True)
+        hh = 0.5 * math.hypot(grid.du, grid.dv)
+        ang = lines["rho"] / np.sqrt(1.0 + np.maximum(lines["qn"] - lines["rho"], 0.0) ** 2)
+        grow = step * ang
+        a_reach = np.full(directions, grid.diag + 2.0 * hh)
+        return {"L": b.pop("E_lb"), "F": b.pop("F_lb"), "grow": grow, "a_reach": a_reach,
+                "a_hit": a_reach + 0.5 * step + 0.5 * grow, "reach_self": 0, "slack": 0.5}
+    b = volume_bounds(heightfield, grid, pad, safe=False)
+    solid = b.pop("solid_centres")
+    zeros = np.zeros(directions)
+    return {"L": np.ascontiguousarray(np.where(solid, 0.0, 1.0), dtype=np.float32),
+            "F": np.ascontiguousarray(np.where(solid, 1.0, 0.0), dtype=np.float32),
+            "grow": zeros, "a_reach": zeros, "a_hit": zeros, "reach_self": 1, "slack": 0.0,
+            "solid_tile": solid[:, pad : pad + H, pad : pad + W].copy(),
+            "e_tile": b.pop("E_centres")[:, pad : pad + H, pad : pad + W].copy()}
+
+
+def _sweep_lines(out, floors: dict, lines: dict, grid, threads: int, progress) -> None:
+    """Sweep every direction's lines over the bounds into ``out`` (float32, inf where no line
+    reaches), a chunk of directions at a time behind a progress bar."""
+    directions = lines["directions"]
+    chunk = max(1, directions // 32)
+    args = [np.ascontiguousarray(floors[k], dtype=np.float64) for k in ("grow", "a_reach", "a_hit")]
+    args.append(np.ascontiguousarray(lines["step"], dtype=np.float64))
+    L, F = floors.pop("L"), floors.pop("F")
+    with tqdm(total=directions, desc=f"refined map {grid.W}x{grid.H}x{grid.D}", unit="dir",
+              disable=None if progress is None else not progress, leave=False) as bar:
+        for s0 in range(0, directions, chunk):
+            s1 = min(directions, s0 + chunk)
+            sweep_directions(L, F, out, lines["dx"], lines["dy"], *args, s0, s1, lines["pad"], floors["reach_self"],
+                             floors["slack"], threads, lines["sweep"] == "wrapped")
+            bar.update(s1 - s0)
+
+
+def _refined_distances(heightfield, grid, out, safe: bool, sweep: str, value_range: float, floors, threads):
+    """``(R, E)``: the swept distances with their floor (``R >= E``), and that floor: the safe
+    map's exact box distances, or the textbook map's distances between centres."""
+    if safe:
+        e_safe = box_distances(heightfield, grid, threads)
+        return np.where(np.isfinite(out), np.maximum(out, e_safe), e_safe), e_safe
+    if sweep == "euclidean":
+        e_tile = volume_bounds(heightfield, grid, 0, safe=False)["E_centres"]
+        return e_tile.copy(), e_tile  # the textbook floor: no direction was swept
+    e_tile = floors["e_tile"]
+    dist = np.where(np.isfinite(out), out, value_range)
+    dist[floors["solid_tile"]] = 0.0
+    # R >= E holds for the continuous definition; on digital lines the rounding of the line's
+    # offsets can make a drop look shorter than the distance between the centres, so restore it.
+    return np.maximum(dist, e_tile), e_tile
