@@ -274,6 +274,49 @@ def _crop_edt(background: np.ndarray, sampling, crop, layer):
         layer(k, np.sqrt(acc))
 
 
+def _edt_band(heightfield, grid: MapGrid, pad: int) -> tuple[int, bool]:
+    """``(band, capped)``: the EDT's band of columns around the cropped domain (see
+    :func:`volume_bounds`) and whether it had to narrow below :func:`edt_pad` (values capped)."""
+    e = edt_pad(grid)
+    capped = domain_voxels(grid, pad + e) > limits.MAX_BAKE_DOMAIN_VOXELS
+    if capped and heightfield.addressing == "repeat":
+        # A repeating solid has a copy of every point within half a tile of any voxel: a band of
+        # half a tile gives the exact distances (no cap), however deep the relief.
+        e = min(e, max(-(-grid.W // 2), -(-grid.H // 2)) + 1)
+        capped = domain_voxels(grid, pad + e) > limits.MAX_BAKE_DOMAIN_VOXELS
+    if capped:
+        if domain_voxels(grid, pad + 1) > limits.MAX_BAKE_DOMAIN_VOXELS:
+            raise ValueError(limits.limit_error(
+                f"the bake's working domain ({grid.W}x{grid.H}x{grid.D} voxels with a band of {pad + 1})",
+                domain_voxels(grid, pad + 1), "MAX_BAKE_DOMAIN_VOXELS", limits.MAX_BAKE_DOMAIN_VOXELS))
+        lo, hi = 1, e  # the widest band that fits: domain(pad + lo) fits, domain(pad + hi) does not
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if domain_voxels(grid, pad + mid) <= limits.MAX_BAKE_DOMAIN_VOXELS else (lo, mid)
+        e = lo
+    return e, capped
+
+
+def _bound_layers(arr, offset: float, cap: float | None, lower_float32: bool):
+    """The writer of one bound's layers into ``arr``: each layer's distances capped at ``cap`` (a
+    narrowed band), minus ``offset`` (at least 0), and for ``lower_float32`` rounded toward zero."""
+
+    def layer(i, dist):
+        if cap is not None:
+            np.minimum(dist, cap, out=dist)
+        if offset:
+            dist = np.maximum(dist - offset, 0.0)
+        if lower_float32:
+            low = dist.astype(np.float32)
+            over = low.astype(np.float64) > dist  # float32 rounding must not raise a bound
+            low[over] = np.nextafter(low[over], np.float32(-1))
+            arr[i] = low
+        else:
+            arr[i] = dist
+
+    return layer
+
+
 def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True, lower_float32: bool = False) -> dict:
     """Distance bounds at the centres of the voxels ``i in [-pad, W + pad)`` (likewise ``j``),
     all ``k``; arrays ``(D, H + 2 pad, W + 2 pad)`` float64 (``lower_float32``: float32 rounded
@@ -294,23 +337,7 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True, l
     computation's (``out["band_capped"]`` says so).  A ``pad`` that leaves no room for a band of
     one column is refused (``ValueError``).
     """
-    e = edt_pad(grid)
-    capped = domain_voxels(grid, pad + e) > limits.MAX_BAKE_DOMAIN_VOXELS
-    if capped and heightfield.addressing == "repeat":
-        # A repeating solid has a copy of every point within half a tile of any voxel: a band of
-        # half a tile gives the exact distances (no cap), however deep the relief.
-        e = min(e, max(-(-grid.W // 2), -(-grid.H // 2)) + 1)
-        capped = domain_voxels(grid, pad + e) > limits.MAX_BAKE_DOMAIN_VOXELS
-    if capped:
-        if domain_voxels(grid, pad + 1) > limits.MAX_BAKE_DOMAIN_VOXELS:
-            raise ValueError(limits.limit_error(
-                f"the bake's working domain ({grid.W}x{grid.H}x{grid.D} voxels with a band of {pad + 1})",
-                domain_voxels(grid, pad + 1), "MAX_BAKE_DOMAIN_VOXELS", limits.MAX_BAKE_DOMAIN_VOXELS))
-        lo, hi = 1, e  # the widest band that fits: domain(pad + lo) fits, domain(pad + hi) does not
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            lo, hi = (mid, hi) if domain_voxels(grid, pad + mid) <= limits.MAX_BAKE_DOMAIN_VOXELS else (lo, mid)
-        e = lo
+    e, capped = _edt_band(heightfield, grid, pad)
     cap = e * min(grid.du, grid.dv) if capped else math.inf  # the nearest cell outside the band
     p = pad + e
     D = grid.D
@@ -321,23 +348,8 @@ def volume_bounds(heightfield, grid: MapGrid, pad: int = 0, safe: bool = True, l
     out = {"band_capped": capped}
 
     def keep(name, offset):
-        arr = np.empty(shape, dtype=np.float32 if lower_float32 else np.float64)
-        out[name] = arr
-
-        def layer(i, dist):
-            if capped:
-                np.minimum(dist, cap, out=dist)
-            if offset:
-                dist = np.maximum(dist - offset, 0.0)
-            if lower_float32:
-                low = dist.astype(np.float32)
-                over = low.astype(np.float64) > dist  # float32 rounding must not raise a bound
-                low[over] = np.nextafter(low[over], np.float32(-1))
-                arr[i] = low
-            else:
-                arr[i] = dist
-
-        return layer
+        out[name] = np.empty(shape, dtype=np.float32 if lower_float32 else np.float64)
+        return _bound_layers(out[name], offset, cap if capped else None, lower_float32)
 
     if safe:
         hmax, hmin = column_extrema(heightfield, grid.W, grid.H, p)
