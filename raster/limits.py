@@ -14,7 +14,8 @@ from __future__ import annotations
 
 __all__ = [
     "MEMORY_BUDGET_BYTES", "MAX_FRAME_SAMPLES", "MAX_IMAGE_PIXELS", "MAX_SCENE_BYTES", "MAX_SCENE_NESTING",
-    "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_BAKE_VOXELS",
+    "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_STEPS", "MAX_BINS",
+    "MAX_BAKE_VOXELS",
     "MAX_BAKE_DOMAIN_VOXELS", "MAX_BAKE_PATCHES",
     "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "MAX_COLOUR", "MAX_INTENSITY",
     "MAX_SHININESS", "MAX_COORDINATE", "MIN_NEAR", "MIN_FOV_DEGREES", "limit_error",
@@ -55,8 +56,19 @@ MAX_OBJ_BYTES = 64 << 20
 #: take seconds, not minutes.
 MAX_LAYERS = 1024
 
-#: Direction samples of the paper's hemisphere refined bake (its time grows linearly with them).
-MAX_DIRECTIONS = 1024
+#: Direction samples of the paper's hemisphere refined bake (its time grows linearly with them:
+#: about 18 s per 64 directions on a 512 x 512 x 41 map and 2 cores, so 256 stay near 1.5 minutes,
+#: and near 4 minutes at MAX_BAKE_VOXELS).
+MAX_DIRECTIONS = 256
+
+#: Steps one ray may take in a distance-map method: map steps (``iterations``) and finish steps
+#: (``finish``, or ``iterations`` in adaptive mode).  A ray stops long before on any relief (the
+#: adaptive sweeps use 256); the cap bounds a frame's time at about 709k x 4096 steps.
+MAX_STEPS = 4096
+
+#: Direction bins one batch of rays may use (``refined``'s ``max_bins``): each bin is a map of up
+#: to MAX_BAKE_VOXELS bytes (uint8), so 32 bins stay within 1 GiB.
+MAX_BINS = 32
 
 #: Voxels of one baked distance map (2^25: 1024 x 1024 x 32).  A bake holds about 12 bytes per voxel
 #: of float32 working arrays, 400 MiB at the cap; a refined map keeps up to 32 uint8 bins beside it.

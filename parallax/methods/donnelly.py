@@ -51,6 +51,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from raster import limits
+
 from ..heightfield import HeightField
 from ..method import SweepPoint
 from ..registry import register
@@ -93,8 +95,8 @@ class DonnellyParallax(DistanceMapMethod):
         """See the module docstring's parameter table."""
 
         map_size: tuple | str = field(default="auto", metadata={"validate": normalise_map_size})
-        iterations: int = field(default=16, metadata={"min": 1, "max": 100_000})
-        finish: int = field(default=32, metadata={"min": 0, "max": 100_000})
+        iterations: int = field(default=16, metadata={"min": 1, "limit": ("MAX_STEPS", limits.MAX_STEPS)})
+        finish: int = field(default=32, metadata={"min": 0, "limit": ("MAX_STEPS", limits.MAX_STEPS)})
         stop: str = field(default="fixed", metadata={"choices": STOP_MODES})
         tolerance: float = field(default=0.25, metadata={"gt": 0.0})
         storage: str = field(default="uint8", metadata={"choices": STORAGES})

@@ -40,7 +40,7 @@ name            type             default        meaning
 ``max_bins``    int              32             ``"auto"``: the most bins one batch of rays may use
                                                 (the most populous are kept)
 ``directions``  int              64             ``"hemisphere"``: direction samples of ``Omega``
-                                                (at most ``raster.limits.MAX_DIRECTIONS``, 1024)
+                                                (at most ``raster.limits.MAX_DIRECTIONS``, 256)
 ``max_angle``   float            70.0           ``"hemisphere"``: degrees from the normal that
                                                 ``Omega`` spans, in [0, 89]
 ==============  ===============  =============  ====================================================
@@ -129,7 +129,7 @@ class RefinedParallax(DistanceMapMethod):
         omega: str = field(default="auto", metadata={"choices": OMEGAS})
         bin_angle: float = field(default=10.0, metadata={"gt": 0.0, "max": 45.0})
         axis: tuple = field(default=(0.0, 0.0, -1.0), metadata={"validate": normalise_axis})
-        max_bins: int = field(default=32, metadata={"min": 1, "max": 256})
+        max_bins: int = field(default=32, metadata={"min": 1, "limit": ("MAX_BINS", limits.MAX_BINS)})
         directions: int = field(default=64, metadata={"min": 1, "limit": ("MAX_DIRECTIONS", limits.MAX_DIRECTIONS)})
         max_angle: float = field(default=70.0, metadata={"min": 0.0, "max": 89.0})
 

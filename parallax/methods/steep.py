@@ -79,8 +79,10 @@ class SteepParallax(ParallaxMethod):
         scale = np.abs(view).max(axis=1, keepdims=True)  # normalise without under- or overflow
         view = np.divide(view, scale, out=np.zeros_like(view), where=scale > 0)
         view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-300)
-        descent = -view[:, 2]
-        down = descent > 0
+        down = -view[:, 2] > 0
+        # As in layered's kernel, a descent below 1e-290 per unit length counts as 1e-290, so that
+        # depth / (-V.z) stays finite (such a ray never gets anywhere).
+        descent = np.maximum(-view[:, 2], 1e-290)
         # uv travelled per unit of height lost: depth * V.xy / (-V.z) (0 for rays that do not descend).
         slope = np.zeros_like(uv0)
         slope[down] = heightfield.depth * view[down, :2] / descent[down, None]
@@ -90,7 +92,9 @@ class SteepParallax(ParallaxMethod):
         for k in range(n + 1):
             w_k = 1.0 - k / n
             uv_k = uv0[active] + (1.0 - w_k) * slope[active]
-            h = heightfield.sample(uv_k)
+            # Beyond 1e15 texture units a float64 coordinate has no texel left to resolve; clipping
+            # there keeps the sampler's integer conversion in range for the slowest descents.
+            h = heightfield.sample(np.clip(uv_k, -1e15, 1e15))
             idx = np.flatnonzero(active)
             rays.iterations[idx] += 1
             rays.height_fetches[idx] += 1

@@ -175,7 +175,10 @@ def test_the_resolution_policy():
     wide, between 4 and 64."""
     big = HeightField(np.zeros((1024, 1024)), 0.08)
     assert resolve_map_size(big, "auto") == (512, 512, 41)  # 0.08 * 512 = 40.96
-    assert resolve_map_size(big, "match") == (1024, 1024, 64)  # 82 layers capped at 64
+    with pytest.raises(ValueError, match="MAX_BAKE_VOXELS"):  # 1024 x 1024 x 64 is over 2^25 voxels
+        resolve_map_size(big, "match")
+    half = HeightField(np.zeros((512, 512)), 0.08)
+    assert resolve_map_size(half, "match") == (512, 512, 41)  # one voxel per texel, 0.08 * 512 layers
     small = HeightField(np.zeros((48, 64)), 0.1)
     assert resolve_map_size(small, "auto") == (64, 48, 7)  # 0.1 * 64 = 6.4
     assert resolve_map_size(small.with_depth(0.001), "auto")[2] == 4

@@ -200,7 +200,7 @@ def test_layer_counts_are_capped_at_max_layers():
 
 def test_refined_directions_are_capped_at_max_directions():
     assert parallax.get("refined", directions=limits.MAX_DIRECTIONS)
-    with pytest.raises(ParameterError, match=r"parameter 'directions' is 1025, over the limit MAX_DIRECTIONS = 1024"):
+    with pytest.raises(ParameterError, match=rf"parameter 'directions' is {limits.MAX_DIRECTIONS + 1}, over the limit MAX_DIRECTIONS = {limits.MAX_DIRECTIONS}"):
         parallax.get("refined", directions=limits.MAX_DIRECTIONS + 1)
     with pytest.raises(ValueError, match="MAX_DIRECTIONS"):
         bake_refined(relief(), "auto", directions=limits.MAX_DIRECTIONS + 1, progress=False)

@@ -107,7 +107,7 @@ def test_sizes_storage_and_textbook(tmp_path, capsys, hf, size, expect):
 
 @pytest.mark.parametrize("args, needle", [
     (["--method", "donnelly", "--size", "big"], "--size"),
-    (["--method", "donnelly", "--size", "4096,4096,4096"], "2^28"),
+    (["--method", "donnelly", "--size", "4096,4096,4096"], "MAX_BAKE_VOXELS"),
     (["--method", "cone", "--axis", "0,0,1"], "z < 0"),
     (["--method", "cone", "--axis", "1,2"], "--axis"),
     (["--method", "cone", "--bin-angle", "60"], "--bin-angle"),

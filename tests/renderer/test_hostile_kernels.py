@@ -130,7 +130,7 @@ def test_a_layer_count_over_the_limit_is_refused_naming_it(tmp_path, small_scene
                         "--set", "materials.m.params.omega=\"hemisphere\"",
                         "--set", "materials.m.params.directions=5000"]], tmp_path)
     assert_refused(results[0], "materials.m", "'max_layers' is 5000, over the limit MAX_LAYERS = 1024")
-    assert_refused(results[1], "materials.m", "'directions' is 5000, over the limit MAX_DIRECTIONS = 1024")
+    assert_refused(results[1], "materials.m", "'directions' is 5000, over the limit MAX_DIRECTIONS = 256")
 
 
 # -- bakes -------------------------------------------------------------------------------------------------
@@ -152,7 +152,7 @@ def test_bakes_past_the_limits_are_refused_quickly_naming_them(tmp_path):
     assert_refused(results[2], "--size", "268435456, over the limit MAX_BAKE_VOXELS = 33554432")
     assert_refused(results[3], "map_size 'match' [1024, 1024, 52]", "MAX_BAKE_VOXELS")
     assert_refused(results[4], "depth 4.94066e-324 is flat")
-    assert_refused(results[5], "directions is 5000, over the limit MAX_DIRECTIONS = 1024")
+    assert_refused(results[5], "directions is 5000, over the limit MAX_DIRECTIONS = 256")
     assert not out.exists()
     assert elapsed < 60, f"refusals took {elapsed:.0f} s: something ran before the checks"
 
