@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from raster import limits
+from raster.io import read_image
+
 __all__ = ["HeightField", "ADDRESSING_MODES", "FLAT_RELIEF_TEXELS", "bilinear_sample"]
 
 ADDRESSING_MODES = ("repeat", "clamp")
@@ -173,8 +176,6 @@ def bilinear_sample(h: np.ndarray, addressing: str, uv) -> np.ndarray:
 
 
 def _check_depth(depth, label: str) -> float:
-    from raster import limits
-
     try:
         value = float(depth)
     except (TypeError, ValueError, OverflowError):
@@ -189,8 +190,6 @@ def _check_depth(depth, label: str) -> float:
 
 def load_height_image(path, invert: bool = False) -> np.ndarray:
     """Read an 8/16-bit grey or RGB(A)-equal image into float64 heights in ``[0, 1]``."""
-    from raster.io import read_image
-
     path = Path(path)
     img, scale = read_image(path, "height")
     if img.ndim == 3:

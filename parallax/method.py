@@ -45,6 +45,7 @@ import numpy as np
 
 from raster import limits
 from raster.counters import declare_counter
+from raster.threads import resolve_threads
 
 from .errors import ParameterError, did_you_mean
 from .heightfield import HeightField
@@ -242,8 +243,6 @@ class ParallaxMethod:
 
     def trace(self, heightfield: HeightField, uv0, view, record: bool = False, num_threads=None) -> TraceResult:
         """Trace rays entering at ``uv0`` (N, 2) along tangent-space ``view`` (N, 3); float64."""
-        from raster.threads import resolve_threads
-
         if not isinstance(heightfield, HeightField):
             raise TypeError(f"trace: expected a parallax.HeightField, got {type(heightfield).__name__}")
         uv0 = _rays_array(uv0, 2, "uv0")
@@ -280,8 +279,6 @@ class ParallaxMethod:
         Bumps ``parallax/iterations``, ``parallax/height_fetches``, ``parallax/map_fetches`` and
         ``parallax/misses`` in ``counters`` when given.
         """
-        from raster.threads import resolve_threads
-
         if not isinstance(heightfield, HeightField):
             raise TypeError(f"resolve: expected a parallax.HeightField, got {type(heightfield).__name__}")
         if fragments.uv is None or fragments.view is None:

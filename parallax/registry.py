@@ -15,6 +15,7 @@ User code adds a method with the same decorator the built-in ones use::
 from __future__ import annotations
 
 from .errors import UnknownMethodError, did_you_mean
+from .method import ParallaxMethod
 
 __all__ = ["register", "methods", "get", "method_class"]
 
@@ -27,8 +28,6 @@ def register(name: str, *, replace: bool = False):
     Registering a taken name is an error unless ``replace=True`` (so a typo cannot silently shadow a
     built-in method).
     """
-    from .method import ParallaxMethod
-
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"method name must be an identifier-like string, got {name!r}")
 

@@ -31,6 +31,8 @@ import time
 import tomllib
 from pathlib import Path
 
+from raster.io import atomic_write_text
+
 from . import tradeoff
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -333,8 +335,6 @@ def _load():
 
 
 def main(argv=None) -> int:
-    from raster.io import atomic_write_text
-
     ap = argparse.ArgumentParser(prog="python -m renderer.tradeoff_report", description=__doc__.splitlines()[0])
     ap.add_argument("--from-csv", action="store_true", help="only rebuild the Markdown from docs/tradeoff/*.csv")
     ap.add_argument("--scenes", default=None, help="comma-separated subset of the report scenes (file stems)")

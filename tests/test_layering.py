@@ -124,3 +124,39 @@ def test_no_import_cycles(package):
     # an edge to that __init__, and counts like any other.
     cycle = _cycle(sub)
     assert cycle is None, " -> ".join(cycle)
+
+
+#: Third-party modules that may be imported inside a function, where they are used: each costs a
+#: noticeable part of a second to import, which commands that never draw or decode should not pay.
+LAZY_IMPORTS = ("matplotlib", "imageio", "PIL", "scipy")
+
+
+def _local_imports(path: Path) -> list:
+    """``(line, module)`` of every import inside a function body of the file at ``path``."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.Import):
+                    found += [(sub.lineno, a.name) for a in sub.names]
+                elif isinstance(sub, ast.ImportFrom):
+                    found.append((sub.lineno, "." * sub.level + (sub.module or "")))
+    return sorted(set(found))  # an import in a nested function is seen from both functions
+
+
+def test_imports_sit_at_the_top_of_modules():
+    """Function-local imports hide import cycles; only the lazy third-party ones are allowed."""
+    hidden = []
+    for path in _modules().values():
+        if path.suffix != ".py":
+            continue
+        for line, module in _local_imports(path):
+            if module.split(".")[0] not in LAZY_IMPORTS:
+                hidden.append(f"{path.relative_to(ROOT)}:{line} imports {module} inside a function")
+    assert not hidden, "\n".join(hidden)
+
+
+def test_the_local_import_reader_sees_nested_imports(tmp_path):
+    path = tmp_path / "m.py"
+    path.write_text("import os\n\ndef f():\n    def g():\n        from . import x\n    import matplotlib\n")
+    assert sorted(_local_imports(path)) == [(5, "."), (6, "matplotlib")]

@@ -24,7 +24,10 @@ import zipfile
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.lib import format as npy
 
+from raster import limits
+from raster.io import atomic_write_bytes
 from raster.threads import resolve_threads
 
 from ._box_distance import quantise_sqrt_u8
@@ -43,10 +46,6 @@ def _check_archive(data: bytes) -> None:
     member's uncompressed size (zip directory) and the size its ``.npy`` header declares must stay
     within :data:`raster.limits.MAX_MAP_ARRAY_BYTES` (so a zip bomb or a header that claims a huge
     shape costs nothing).  Unreadable archives are left to ``np.load`` (it says why)."""
-    from numpy.lib import format as npy
-
-    from raster import limits
-
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
     except (zipfile.BadZipFile, OSError, ValueError):
@@ -205,8 +204,6 @@ class DistanceMap:
         ``"nearest"`` or ``"trilinear"``.  The checksum only proves that a file is the one written;
         this proves that what was written is a distance map.
         """
-        from raster import limits
-
         v = self.values
         if not isinstance(v, np.ndarray) or v.ndim != 3 or v.size == 0:
             raise ValueError(f"distance map values must be a non-empty (D, H, W) array, got shape {np.shape(v)}")
@@ -242,16 +239,12 @@ class DistanceMap:
 
     def save(self, path) -> None:
         """Write atomically (temporary file in the same folder, then ``os.replace``)."""
-        from raster.io import atomic_write_bytes
-
         atomic_write_bytes(path, self.to_bytes())
 
     @classmethod
     def load(cls, path) -> "DistanceMap":
         """Read and verify (:meth:`from_bytes`) a map file; a file over
         :data:`raster.limits.MAX_MAP_FILE_BYTES` is refused before it is read."""
-        from raster import limits
-
         with open(path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
             if size > limits.MAX_MAP_FILE_BYTES:
