@@ -15,6 +15,7 @@ renders each frame once at 160 x 90, with each method's ``smoke_params``.  Measu
     python -m pytest benchmarks/test_frame_bench.py --benchmark-enable --benchmark-only -s
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,17 +44,17 @@ def _pipeline(method, threads, smoke):
     return pipeline
 
 
-def _frames(pipeline, rounds):
-    pipeline.render()  # warm-up: loads or bakes the maps (the bakes have their own benchmark)
-    return [pipeline.render() for _ in range(rounds)]
+@dataclass
+class _Timed:
+    timings: dict
+    fragments: int
 
 
 def _summary(runs) -> dict:
     stages = {name: float(np.median([r.timings[name] for r in runs])) for name in runs[0].timings}
     frame = stages["total"]
     return {"stages_ms": stages, "frame_ms": frame, "overhead_ms": frame - stages.get("parallax", 0.0),
-            "fragments": int(runs[0].fragments.count),
-            "fragments_per_s": runs[0].fragments.count / (frame / 1e3)}
+            "fragments": int(runs[0].fragments), "fragments_per_s": runs[0].fragments / (frame / 1e3)}
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -64,9 +65,11 @@ def test_frame(benchmark, request, method):
     runs = []
 
     def frame():
+        # Keep the timings only: holding every frame's buffers would make each new frame allocate
+        # (and the kernel zero) fresh memory, which a render loop does not do (measured: the
+        # raster stage 4 ms -> 20-40 ms with 15 results held).
         r = pipeline.render()
-        runs.append(r)
-        return r
+        runs.append(_Timed(r.timings, r.fragments.count))
 
     benchmark.group = "frame/bench"
     benchmark.pedantic(frame, rounds=1 if smoke else ROUNDS, iterations=1, warmup_rounds=0)
