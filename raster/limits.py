@@ -62,13 +62,16 @@ MAX_LAYERS = 1024
 MAX_DIRECTIONS = 256
 
 #: Steps one ray may take in a distance-map method: map steps (``iterations``) and finish steps
-#: (``finish``, or ``iterations`` in adaptive mode).  A ray stops long before on any relief (the
-#: adaptive sweeps use 256); the cap bounds a frame's time at about 709k x 4096 steps.
+#: (``finish``, or ``iterations`` in adaptive mode).  On the bundled reliefs rays stop within about
+#: 1300 steps up to 89 degrees (the adaptive sweeps use 256); only rays within a few thousandths of
+#: the horizon over flat ground need more, and stop at the cap, short of the surface and safe.  The
+#: cap bounds a frame's time at about 709k x 4096 steps.
 MAX_STEPS = 4096
 
 #: Direction bins one batch of rays may use (``refined``'s ``max_bins``): each bin is a map of up
-#: to MAX_BAKE_VOXELS bytes (uint8), so 32 bins stay within 1 GiB.
-MAX_BINS = 32
+#: to MAX_BAKE_VOXELS bytes (uint8), so 64 bins stay within 2 GiB (rays over the whole hemisphere
+#: up to 85 degrees need about 60 bins of 10 degrees).
+MAX_BINS = 64
 
 #: Voxels of one baked distance map (2^25: 1024 x 1024 x 32).  A bake holds about 12 bytes per voxel
 #: of float32 working arrays, 400 MiB at the cap; a refined map keeps up to 32 uint8 bins beside it.

@@ -17,6 +17,7 @@ import pytest
 
 import parallax
 from parallax import HeightField
+from raster import limits
 
 from _distance_helpers import HEIGHT_MAPS, bundled, overshoot, random_rays
 
@@ -100,9 +101,14 @@ def test_hard_cases_stay_finite_terminate_and_never_overshoot(relief, depth):
     view = np.vstack([view, grazing])
     ex = parallax.get("exact").trace(hf, uv0, view)
     for method, kw in SAFE:
-        for stop, iters in (("adaptive", 100_000), ("fixed", 16)):
+        for stop, iters in (("adaptive", limits.MAX_STEPS), ("fixed", 16)):
             res = parallax.get(method, stop=stop, iterations=iters, **kw).trace(hf, uv0, view)
             assert np.isfinite(res.t).all() and np.isfinite(res.uv).all() and np.isfinite(res.w).all()
-            assert (res.iterations < 100_000).all()  # every ray ended on its own
+            # Every ray ends on its own, except rays at V.z = -1e-4 over the nearly flat spike map: they
+            # cross about 500 tiles (16 000 cells) before the floor and stop at the MAX_STEPS cap,
+            # short of the surface but finite and never beyond it (checked below).
+            capped = res.iterations >= limits.MAX_STEPS
+            assert (res.iterations <= limits.MAX_STEPS).all()
+            assert not capped[np.abs(view[:, 2]) > 1e-3].any()
             assert overshoot(res, ex, hf).sum() == 0, (method, kw, stop)
             assert res.hit.all()
