@@ -347,15 +347,42 @@ def parse_scene(text: str, file: str = "<scene>", base=None, overrides=(), metho
     if text.startswith("\ufeff"):
         text = text[1:]  # a UTF-8 byte-order mark (some Windows editors write one) is not TOML; drop it
     data = _parse_toml(text, file)
+    if method is not None:  # first, so that --set can still give the new method its parameters
+        _replace_methods(data, method, keep=())
     _drop_params_of_replaced_methods(data, overrides)
     for key, value_text in overrides:
         apply_override(data, key, value_text, file)
-    if method is not None:
-        for name, mat in (data.get("materials") or {}).items() if isinstance(data.get("materials"), dict) else ():
-            if isinstance(mat, dict) and "height" in mat:
-                mat["method"] = method
-                mat.pop("params", None)
+    if method is not None:  # a material that --set gave a height gets the method too, unless --set chose one
+        chosen = {parts[1] for parts in (_split_key_or_none(k) for k, _ in overrides)
+                  if parts and len(parts) == 3 and parts[0] == "materials" and parts[2] == "method"}
+        _replace_methods(data, method, keep=chosen, only_missing_params=True)
     return _read_scene(Table(data, "", file, base), Path(file))
+
+
+def _replace_methods(data: dict, method: str, keep, only_missing_params: bool = False) -> None:
+    """``--method``: every material with a height map uses ``method`` with its defaults (the file's
+    ``params`` belong to the file's method and are dropped), except the materials in ``keep``;
+    ``only_missing_params``: the pass after ``--set``, which sets the method on materials that
+    ``--set`` gave a height, and keeps the parameters ``--set`` gave them."""
+    materials = data.get("materials")
+    if not isinstance(materials, dict):
+        return
+    for name, mat in materials.items():
+        if not isinstance(mat, dict) or "height" not in mat or name in keep:
+            continue
+        if only_missing_params:  # the second pass: only materials the first pass did not see
+            if mat.get("method") != method:
+                mat["method"] = method
+            continue
+        mat["method"] = method
+        mat.pop("params", None)
+
+
+def _split_key_or_none(key: str):
+    try:
+        return _split_key(key)
+    except ValueError:
+        return None
 
 
 def _parse_toml(text: str, file: str) -> dict:

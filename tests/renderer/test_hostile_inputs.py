@@ -191,3 +191,17 @@ def test_a_grey_normal_map_is_refused_by_key(tmp_path, capsys):
                         + '[[lights]]\ntype = "directional"\ndirection = [0, 0, -1]\n[effects]\nlighting = true\n')
         line = _refused(tmp_path, capsys, path)
         assert "materials.m.normal_map: " in line and f"has {channels} ({word})" in line, line
+
+
+def test_dash_dash_method_keeps_the_parameters_set_beside_it(tmp_path, capsys):
+    path = tmp_path / "scene.toml"
+    path.write_text(GOOD.replace('method = "layered"', 'method = "exact"'))
+    # --method drops the file's parameters (they belong to the file's method), not those of --set:
+    # an out-of-range one is refused by name instead of being ignored ...
+    line = _refused(tmp_path, capsys, path, "--method", "layered", "--set", "materials.m.params.max_layers=1000000")
+    assert "materials.m.params.max_layers" in line and "MAX_LAYERS" in line
+    # ... and a valid one is used.
+    from renderer.scene import load_scene
+
+    scene = load_scene(path, overrides=[("materials.m.params.max_layers", "64")], method="layered")
+    assert scene.materials["m"].method.name == "layered" and scene.materials["m"].method.params == {"max_layers": 64}
