@@ -288,7 +288,7 @@ def test_the_report_compares_against_the_stated_targets():
     for label, _, target_key, anchor_key in tradeoff_report.TARGET_ROWS:
         assert target_key in targets, f"{label}: no target {target_key!r} in docs/performance.md"
         assert anchor_key is None or anchor_key in tradeoff_report.llvmpipe_anchors()["figures"], label
-    assert targets["raster-frame"] == 8 and targets["exact"] == 200
+    assert targets["raster-frame"] == 8 and targets["exact"] == 150 and targets["donnelly-16"] == 45
 
 
 def test_the_listed_resource_limits_are_the_code_s():
