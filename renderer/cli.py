@@ -93,7 +93,7 @@ def _render(args) -> int:
                 raise UsageError(f"--heatmap: counter {counter!r} was not counted in this render"
                                  f"{did_you_mean(counter, names)}; "
                                  f"counted: {', '.join(names) or 'none'}")
-        image_out.write(png_bytes(result.srgb8(num_threads=args.threads)))
+        image_out.write(png_bytes(result.srgb8()))
         if counters_out is not None:
             counters_out.write(result.counters.json_text())
         for counter, heat_out in heat_outs:

@@ -139,7 +139,8 @@ class RenderResult:
             self.linear = compose(self.fragments, self.colour, background=self.background)
         return self.linear
 
-    def srgb8(self, num_threads=None) -> np.ndarray:
+    def srgb8(self) -> np.ndarray:
+        """The sRGB8 frame (H, W, 3) uint8, as the render encoded it."""
         return self.frame8
 
 

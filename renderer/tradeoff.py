@@ -336,7 +336,7 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
     over = np.concatenate(over) if over else np.zeros(0, dtype=bool)
     hits = np.concatenate(hits) if hits else np.zeros(0, dtype=bool)
     uv_err = np.concatenate(uv_err) if uv_err else np.zeros(0)
-    img = last.srgb8(num_threads=threads).astype(np.float64) / 255.0
+    img = last.srgb8().astype(np.float64) / 255.0
     return {
         "method": point.method,
         "mode": point.mode,
@@ -393,7 +393,7 @@ def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 3, threads: 
     rays = frame_rays(ref_pipe)
     references = [ref_pipe.materials[r.material].method.trace(r.heightfield, r.uv0, r.view, num_threads=threads)
                   for r in rays]
-    exact_srgb = ref_pipe.render().srgb8(num_threads=threads).astype(np.float64) / 255.0
+    exact_srgb = ref_pipe.render().srgb8().astype(np.float64) / 255.0
     # Every point renders through this one pipeline, its method swapped (:func:`_use_method`).
     rows = [None] * len(points)
     exact_image = None
