@@ -99,12 +99,12 @@ class LayeredParallax(ParallaxMethod):
         binary_steps: int = field(default=5, metadata={"min": 0, "max": 64})
 
         def __post_init__(self):
+            # Each field is checked once, by its metadata (ParallaxMethod.from_params); only the
+            # relation between two fields is checked here.
             if self.min_layers > self.max_layers:
                 raise ValueError(
                     f"min_layers ({self.min_layers}) must not exceed max_layers ({self.max_layers})"
                 )
-            if self.refine not in REFINE_MODES:
-                raise ValueError(f"refine must be one of {REFINE_MODES}, got {self.refine!r}")
 
     def record_capacity(self, heightfield: HeightField) -> int:
         """March samples (at most ``max_layers + 1``), bisections, and the refined answer."""
