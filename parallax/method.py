@@ -197,7 +197,7 @@ class ParallaxMethod:
         return [f.name for f in dataclasses.fields(cls.Params)]
 
     @classmethod
-    def from_params(cls, **params) -> "ParallaxMethod":
+    def from_params(cls, /, **params) -> "ParallaxMethod":
         """Build from keyword parameters; unknown names, wrong types and bad values are rejected."""
         valid = cls.parameter_names()
         for key in params:

@@ -58,6 +58,6 @@ def method_class(name: str) -> type:
         ) from None
 
 
-def get(name: str, **params):
+def get(name: str, /, **params):
     """Build the method ``name`` with ``params``; unknown parameters are rejected with the valid ones."""
     return method_class(name).from_params(**params)

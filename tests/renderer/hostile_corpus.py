@@ -65,7 +65,7 @@ MATERIAL_KEYS = ["depth", "uv_scale", "addressing", "method", "invert", "specula
                  "height", "normal_map"]
 PARAM_KEYS = ["iterations", "finish", "tolerance", "map_size", "storage", "stop", "safe", "min_layers",
               "max_layers", "refine", "directions", "max_angle", "bin_angle", "axis", "omega", "max_bins",
-              "steps", "limit", "bogus"]
+              "steps", "limit", "bogus", "name", "cls", "self", "params"]
 
 
 # -- the files the cases use ------------------------------------------------------------------------

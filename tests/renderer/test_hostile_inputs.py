@@ -205,3 +205,10 @@ def test_dash_dash_method_keeps_the_parameters_set_beside_it(tmp_path, capsys):
 
     scene = load_scene(path, overrides=[("materials.m.params.max_layers", "64")], method="layered")
     assert scene.materials["m"].method.name == "layered" and scene.materials["m"].method.params == {"max_layers": 64}
+
+
+@pytest.mark.parametrize("key", ["name", "cls", "self"])
+def test_a_parameter_named_like_an_argument_is_an_unknown_parameter(tmp_path, capsys, good_scene, key):
+    # Found by the hostile corpus: params.name reached parallax.get(name, **params) as a second 'name'.
+    line = _refused(tmp_path, capsys, good_scene, "--set", f"materials.m.params.{key}=3")
+    assert f"materials.m.params.{key}: method 'layered': unknown parameter '{key}'" in line
