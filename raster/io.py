@@ -16,6 +16,7 @@ import numpy as np
 
 from . import limits
 from .outputs import write_file
+from .text import file_kind, one_line
 
 __all__ = ["read_image", "open_regular_file", "read_regular_file", "atomic_write_bytes", "atomic_write_text", "write_png", "save_heatmap",
            "png_bytes", "heatmap_png"]
@@ -38,7 +39,7 @@ def read_image(path, what: str):
     try:
         img = np.asarray(iio.imread(path, index=0))
     except Exception as exc:  # imageio raises many types; all mean "not a readable image"
-        raise ValueError(f"{path}: cannot read {what} image ({file_format}: {' '.join(str(exc).split())})") from None
+        raise ValueError(f"{path}: cannot read {what} image ({file_format}: {one_line(exc)})") from None
     if img.ndim == 4 and img.shape[0] == 1:
         img = img[0]
     if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (2, 3, 4)) or img.shape[:2] != (height, width):
@@ -56,31 +57,24 @@ def _image_header(path: Path, what: str) -> tuple[int, int, str]:
     :func:`read_image` that need no decoding (regular file, one frame, pixel count)."""
     from PIL import Image, UnidentifiedImageError
 
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: {what} image not found") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read {what} image ({exc.strerror})") from None
-    if not stat.S_ISREG(mode):
-        raise ValueError(f"{path}: {what} image is {_file_kind(mode)}, not a regular file")
-    try:
-        with warnings.catch_warnings():
-            # Pillow warns above 89 M pixels; the check below, against a lower limit, replaces it.
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            with Image.open(path) as header:  # reads the header only
-                width, height = header.size
-                frames = int(getattr(header, "n_frames", 1))
-                file_format = header.format
-    except Image.DecompressionBombError:  # Pillow refuses headers above 179 M pixels itself
-        raise ValueError(f"{path}: " + limits.limit_error(f"the {what} image's pixel count", "over 178956970",
-                                                          "MAX_IMAGE_PIXELS", limits.MAX_IMAGE_PIXELS)) from None
-    except UnidentifiedImageError:
-        empty = path.stat().st_size == 0
-        raise ValueError(f"{path}: {what} image: " + ("the file is empty" if empty else
-                         "not an image file (PNG, JPEG, TIFF, GIF, BMP or another format Pillow reads)")) from None
-    except Exception as exc:  # Pillow raises many types for a damaged header
-        raise ValueError(f"{path}: cannot read {what} image ({' '.join(str(exc).split())})") from None
+    with open_regular_file(path, f"{what} image") as f:  # a regular file, or a one-line refusal
+        try:
+            with warnings.catch_warnings():
+                # Pillow warns above 89 M pixels; the check below, against a lower limit, replaces it.
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                with Image.open(f) as header:  # reads the header only
+                    width, height = header.size
+                    frames = int(getattr(header, "n_frames", 1))
+                    file_format = header.format
+        except Image.DecompressionBombError:  # Pillow refuses headers above 179 M pixels itself
+            raise ValueError(f"{path}: " + limits.limit_error(f"the {what} image's pixel count", "over 178956970",
+                                                              "MAX_IMAGE_PIXELS", limits.MAX_IMAGE_PIXELS)) from None
+        except UnidentifiedImageError:
+            empty = os.fstat(f.fileno()).st_size == 0
+            raise ValueError(f"{path}: {what} image: " + ("the file is empty" if empty else
+                             "not an image file (PNG, JPEG, TIFF, GIF, BMP or another format Pillow reads)")) from None
+        except Exception as exc:  # Pillow raises many types for a damaged header
+            raise ValueError(f"{path}: cannot read {what} image ({one_line(exc)})") from None
     if frames != 1:
         raise ValueError(f"{path}: {what} image has {frames} frames (an animation or a multi-page file); "
                          "use a single-frame image")
@@ -108,7 +102,7 @@ def open_regular_file(path, what: str, mode: str = "rb"):
     try:
         st_mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(st_mode):
-            raise ValueError(f"{path}: {what} is {_file_kind(st_mode)}, not a regular file")
+            raise ValueError(f"{path}: {what} is {file_kind(st_mode)}, not a regular file")
         os.set_blocking(fd, True)
         return os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "errors": "replace"}))
     except BaseException:
@@ -125,15 +119,6 @@ def read_regular_file(path, what: str, max_bytes: int, limit_name: str) -> bytes
         raise ValueError(f"{path}: " + limits.limit_error(f"the {what}'s size", f"over {max_bytes} bytes",
                                                           limit_name, max_bytes))
     return data
-
-
-def _file_kind(mode: int) -> str:
-    """What a non-regular file is, for messages ("a directory", "a FIFO", ...)."""
-    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "not a regular file"
 
 
 def atomic_write_bytes(path, data: bytes, what: str = "output") -> None:

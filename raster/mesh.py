@@ -16,6 +16,7 @@ import numpy as np
 
 from . import _raster, limits
 from .io import read_regular_file
+from .text import one_line
 
 __all__ = ["Mesh", "MeshError"]
 
@@ -317,7 +318,7 @@ def load_obj(path, name=None) -> Mesh:
     try:
         text = read_regular_file(path, "OBJ file", limits.MAX_OBJ_BYTES, "MAX_OBJ_BYTES").decode("utf-8", "replace")
     except (OSError, ValueError) as exc:
-        raise MeshError(" ".join(str(exc).split())) from None
+        raise MeshError(one_line(exc)) from None
     verts, texs, norms = [], [], []
     corner_keys: dict = {}
     out_pos, out_uv, out_n, have_n, tris = [], [], [], [], []

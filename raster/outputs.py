@@ -82,6 +82,8 @@ import stat
 import threading
 from pathlib import Path
 
+from .text import file_kind
+
 __all__ = ["OutputSet", "Output", "OutputError", "KINDS", "write_file", "remove_stale_temporaries"]
 
 
@@ -161,18 +163,6 @@ def remove_stale_temporaries(target) -> list[Path]:
         except OSError:
             pass
     return removed
-
-
-def _kind_of(mode: int) -> str | None:
-    """What a non-regular file is, in words (``None`` for a regular file)."""
-    if stat.S_ISREG(mode):
-        return None
-    for test, words in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
-                        (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
-                        (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return words
-    return "not a regular file"
 
 
 def _reason(exc: OSError) -> str:
@@ -423,7 +413,7 @@ class OutputSet:
         via = f" (through the symbolic link to {target})" if linked else ""
         if stat.S_ISLNK(st.st_mode):  # only at the last look: the checked file became a link
             raise o.error(f"became a symbolic link since it was checked{via}; not replaced")
-        words = _kind_of(st.st_mode)
+        words = file_kind(st.st_mode)
         if words is not None:
             raise o.error(f"is {words}{via}, not a regular file; not replaced")
         if st.st_nlink > 1:

@@ -26,6 +26,7 @@ from tqdm import tqdm
 import parallax
 from raster import Camera, Counters, Fragments, Mesh, MeshError, Texture, compose
 from raster import transform as tf
+from raster.text import one_line
 
 from . import stages
 from .effects import depth_offset as fx_depth
@@ -210,7 +211,7 @@ class Pipeline:
                     key = "method"
                     res.method = parallax.get(spec.method.name, **spec.method.params)
             except (OSError, ValueError, TypeError) as exc:
-                raise SceneError(f"{file}: {where}.{key}: {_one_line(exc)}") from None
+                raise SceneError(f"{file}: {where}.{key}: {one_line(exc)}") from None
             self.materials.append(res)
         index = {n: i for i, n in enumerate(self.material_names)}
         self.object_material = np.array([index[o.material] for o in scene.objects], dtype=np.int32)
@@ -225,14 +226,14 @@ class Pipeline:
                     world = mesh.transformed(matrix)
                     self.texture_scale.append(fx_depth.triangle_texture_scale(world, (su, sv)).astype(np.float64))
             except (MeshError, ValueError, OSError) as exc:
-                raise SceneError(f"{file}: objects[{i}]{'.obj' if obj.obj else ''}: {_one_line(exc)}") from None
+                raise SceneError(f"{file}: objects[{i}]{'.obj' if obj.obj else ''}: {one_line(exc)}") from None
             self.items.append((mesh, matrix))
         c = scene.camera
         W, H = self.plan.frame
         try:
             self.camera = Camera(eye=c.eye, target=c.target, up=c.up, fov_y=c.fov_y, aspect=W / H, near=c.near, far=c.far)
         except ValueError as exc:
-            raise SceneError(f"{file}: camera: {_one_line(exc)}") from None
+            raise SceneError(f"{file}: camera: {one_line(exc)}") from None
         self.resources = stages.Resources(scene, self.materials, self.items, self.object_material, self.texture_scale,
                                           self.camera)
 
@@ -267,10 +268,6 @@ class Pipeline:
             result.colour_source = lambda: stages.shade(stages.Frame(plan, Counters(*plan.frame), self.num_threads),
                                                         res, surface)
         return result
-
-
-def _one_line(exc) -> str:
-    return " ".join(str(exc).split())
 
 
 def render_scene(path, overrides=(), method=None, num_threads=None, progress=False) -> RenderResult:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +21,7 @@ from pathlib import Path
 import parallax
 from raster import limits
 from raster.io import read_regular_file
-from raster.text import did_you_mean
+from raster.text import did_you_mean, file_kind, one_line
 
 from .effects import EFFECTS
 
@@ -48,14 +47,6 @@ _COUNT_MAX = {"segments": 2048, "rings": 1024, "subdivisions": limits.MAX_SUBDIV
 
 class SceneError(ValueError):
     """A bad scene: the message is one line, ``FILE: key.path: problem``."""
-
-
-def _file_kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "a special file"
 
 
 def _describe(value) -> str:
@@ -205,8 +196,9 @@ class Table:
             raise self.error(key, f"{what} not found: {p}") from None
         except OSError as exc:
             raise self.error(key, f"cannot read {what} {p} ({exc.strerror})") from None
-        if not stat.S_ISREG(mode):
-            raise self.error(key, f"{what} {p} is {_file_kind(mode)}, not a regular file")
+        kind = file_kind(mode)
+        if kind is not None:
+            raise self.error(key, f"{what} {p} is {kind}, not a regular file")
         return p
 
     def table(self, key, required=False) -> "Table | None":
@@ -398,7 +390,7 @@ def _parse_toml(text: str, file: str) -> dict:
         raise SceneError(f"{file}: (syntax): " + limits.limit_error(
             "the nesting of arrays and tables", "in the hundreds", "MAX_SCENE_NESTING", limits.MAX_SCENE_NESTING)) from None
     except ValueError as exc:  # e.g. an integer of more than 4300 digits (Python's int-to-string cap)
-        raise SceneError(f"{file}: (syntax): TOML value error: {' '.join(str(exc).split())}") from None
+        raise SceneError(f"{file}: (syntax): TOML value error: {one_line(exc)}") from None
     depth = _nesting(data)
     if depth > limits.MAX_SCENE_NESTING:
         raise SceneError(f"{file}: (syntax): " + limits.limit_error(

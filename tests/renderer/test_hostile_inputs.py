@@ -62,7 +62,7 @@ def test_deeply_nested_toml_is_refused_with_the_nesting_limit(tmp_path, capsys):
 def test_a_fifo_or_a_device_as_the_scene_is_refused_without_blocking(tmp_path, capsys):
     fifo = tmp_path / "scene.toml"
     os.mkfifo(fifo)
-    assert "scene file is a FIFO, not a regular file" in _refused(tmp_path, capsys, fifo)
+    assert "scene file is a named pipe (FIFO), not a regular file" in _refused(tmp_path, capsys, fifo)
     assert "scene file is a character device, not a regular file" in _refused(tmp_path, capsys, "/dev/zero")
 
 
