@@ -15,6 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+import parallax
+from renderer.pipeline import Pipeline
+from renderer.scene import load_scene
+
 WIDTH, HEIGHT = 1280, 720
 FOV_Y_DEG = 30.0
 TILT_DEG = 60.0
@@ -70,3 +74,20 @@ def bench_rays(n: int | None = 100_000, seed: int = 0):
         idx = np.linspace(0, uv0.shape[0] - 1, n).astype(np.int64)
         uv0, view = uv0[idx], view[idx]
     return np.ascontiguousarray(uv0), np.ascontiguousarray(view)
+
+
+#: The frame size of a smoke run's scene renders (``--set`` overrides).
+SMOKE_SIZE = [("output.width", "160"), ("output.height", "90")]
+
+
+def scene_pipeline(path, method: str, threads: int, smoke: bool):
+    """A pipeline for the scene file ``path`` with every material's method replaced by ``method``
+    (its defaults, as ``raster render --method``); a smoke run renders at :data:`SMOKE_SIZE` with
+    the method's ``smoke_params`` (small bakes instead of full-resolution maps)."""
+    pipeline = Pipeline(load_scene(path, overrides=SMOKE_SIZE if smoke else (), method=method), num_threads=threads)
+    smoke_params = parallax.method_class(method).smoke_params
+    if smoke and smoke_params:
+        for res in pipeline.materials:
+            if res.method is not None:
+                res.method = parallax.get(method, **smoke_params)
+    return pipeline

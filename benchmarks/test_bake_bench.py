@@ -31,9 +31,6 @@ BIN_ANGLE = 10.0
 SMOKE_SIZE = 64
 
 
-def _smoke(request) -> bool:
-    return bool(request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
-
 
 def _downsample(h, n):
     fy, fx = h.shape[0] // n, h.shape[1] // n
@@ -41,9 +38,9 @@ def _downsample(h, n):
 
 
 @pytest.fixture(scope="module")
-def bricks(request):
+def bricks(smoke):
     heights = load_height_image(BRICKS_HEIGHT)
-    if _smoke(request):
+    if smoke:
         heights = _downsample(heights, SMOKE_SIZE)
     return parallax.HeightField(heights, DEPTH, name="Bricks076C")
 
@@ -56,13 +53,13 @@ def bench_bin():
     return b
 
 
-def _record(benchmark, request, hf, dm, label, **more):
+def _record(benchmark, smoke, hf, dm, label, **more):
     W, H, D = dm.params["map_size"]
     assert dm.shape == (D, H, W) and (W, H, D) == resolve_map_size(hf, "auto")
     assert dm.values.dtype == np.uint8 and dm.params["storage"] == "uint8"
     benchmark.extra_info.update(
         case=label,
-        smoke=_smoke(request),
+        smoke=smoke,
         heightfield=list(hf.shape[::-1]),
         map_size=[W, H, D],
         voxels=W * H * D,
@@ -76,14 +73,14 @@ def _record(benchmark, request, hf, dm, label, **more):
           f"{dm.nbytes / 2**20:.2f} MiB, {dm.bake_seconds:.2f} s")
 
 
-def test_bake_euclidean(benchmark, request, bricks):
+def test_bake_euclidean(benchmark, smoke, bricks):
     benchmark.group = "bake/default"
     dm = benchmark.pedantic(bake_euclidean, args=(bricks,), kwargs=dict(num_threads=THREADS), rounds=1, iterations=1)
     assert dm.kind == "euclidean" and dm.extra["read"] == "nearest"
-    _record(benchmark, request, bricks, dm, "euclidean")
+    _record(benchmark, smoke, bricks, dm, "euclidean")
 
 
-def test_bake_bin(benchmark, request, bricks, bench_bin):
+def test_bake_bin(benchmark, smoke, bricks, bench_bin):
     benchmark.group = "bake/default"
     axis = bench_bin.axis
     dm = benchmark.pedantic(bake_cone, args=(bricks, axis, bench_bin.half_angle),
@@ -92,7 +89,7 @@ def test_bake_bin(benchmark, request, bricks, bench_bin):
     np.testing.assert_allclose(dm.extra["axis"], axis / np.linalg.norm(axis))
     gain = dm.extra["mean_over_euclidean"]
     assert gain >= 1.0  # a bin map is the Euclidean map or more, voxel by voxel
-    _record(benchmark, request, bricks, dm, "bin", axis=[float(x) for x in axis], half_angle=BIN_ANGLE,
+    _record(benchmark, smoke, bricks, dm, "bin", axis=[float(x) for x in axis], half_angle=BIN_ANGLE,
             mean_over_euclidean=gain)
     print(f"  axis {np.round(axis, 4).tolist()}, {BIN_ANGLE:g} degrees; mean distance over the Euclidean map's "
           f"{gain:.3f}")

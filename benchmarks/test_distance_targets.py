@@ -113,8 +113,7 @@ def _report(name, rays, info, runs) -> str:
 
 
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
-def test_distance_methods_on_the_bench_view(benchmark, request, name):
-    smoke = request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable")
+def test_distance_methods_on_the_bench_view(benchmark, smoke, name):
     rel, invert = HEIGHT_MAPS[name]
     heights = load_height_image(TEXTURES / rel, invert=invert)
     if smoke:

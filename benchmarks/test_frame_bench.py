@@ -21,27 +21,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import parallax
-from renderer.pipeline import Pipeline
-from renderer.scene import load_scene
+from bench_view import scene_pipeline
 
 SCENE = Path(__file__).resolve().parent.parent / "scenes" / "bench.toml"
 METHODS = ("offset", "layered", "donnelly", "refined", "exact")
 ROUNDS = 15
 THREADS = 2
 
-
-def _smoke(request) -> bool:
-    return bool(request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
-
-
-def _pipeline(method, threads, smoke):
-    size = [("output.width", "160"), ("output.height", "90")] if smoke else []
-    pipeline = Pipeline(load_scene(SCENE, overrides=size, method=method), num_threads=threads)
-    if smoke and parallax.method_class(method).smoke_params:  # small bakes in a smoke run
-        for res in pipeline.materials:
-            res.method = parallax.get(method, **parallax.method_class(method).smoke_params)
-    return pipeline
 
 
 @dataclass
@@ -58,9 +44,8 @@ def _summary(runs) -> dict:
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_frame(benchmark, request, method):
-    smoke = _smoke(request)
-    pipeline = _pipeline(method, THREADS, smoke)
+def test_frame(benchmark, smoke, method):
+    pipeline = scene_pipeline(SCENE, method, THREADS, smoke)
     pipeline.render()
     runs = []
 
@@ -82,10 +67,9 @@ def test_frame(benchmark, request, method):
 
 
 @pytest.mark.parametrize("method", ("offset", "layered"))
-def test_thread_scaling(benchmark, request, method):
+def test_thread_scaling(benchmark, smoke, method):
     """1 -> 2 threads on the whole frame, measured alternately (a drifting load hits both alike)."""
-    smoke = _smoke(request)
-    one, two = _pipeline(method, 1, smoke), _pipeline(method, 2, smoke)
+    one, two = scene_pipeline(SCENE, method, 1, smoke), scene_pipeline(SCENE, method, 2, smoke)
     one.render(), two.render()
     rounds = 1 if smoke else ROUNDS
     t1, t2 = [], []

@@ -75,8 +75,7 @@ def _report(name, rays_n, info, stats) -> str:
 
 
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
-def test_refined_over_donnelly(benchmark, request, name):
-    smoke = (request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
+def test_refined_over_donnelly(benchmark, smoke, name):
     rel, invert = HEIGHT_MAPS[name]
     heights = load_height_image(TEXTURES / rel, invert=invert)
     if smoke:

@@ -24,29 +24,13 @@ import numpy as np
 import pytest
 
 import parallax
-from renderer.pipeline import Pipeline
-from renderer.scene import load_scene
+from bench_view import scene_pipeline
 
 SCENES = sorted((Path(__file__).resolve().parent.parent / "scenes").glob("*.toml"))
 #: Every registered method (a newly registered one is benchmarked with no edit here).
 METHODS = parallax.methods()
 THREADS = 2
-SMOKE_SIZE = [("output.width", "160"), ("output.height", "90")]
 
-
-def _smoke(request) -> bool:
-    return bool(request.config.getoption("benchmark_disable") and not request.config.getoption("benchmark_enable"))
-
-
-def _pipeline(path, method, smoke):
-    scene = load_scene(path, overrides=SMOKE_SIZE if smoke else (), method=method)
-    pipeline = Pipeline(scene, num_threads=THREADS)
-    smoke_params = parallax.method_class(method).smoke_params  # e.g. small bakes for the distance maps
-    if smoke and smoke_params:
-        for res in pipeline.materials:
-            if res.method is not None:
-                res.method = parallax.get(method, **smoke_params)
-    return pipeline
 
 
 def _stats(values):
@@ -57,9 +41,8 @@ def _stats(values):
 
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
-def test_scene_method(benchmark, request, path, method):
-    smoke = _smoke(request)
-    pipeline = _pipeline(path, method, smoke)
+def test_scene_method(benchmark, smoke, path, method):
+    pipeline = scene_pipeline(path, method, THREADS, smoke)
     pipeline.render()  # warm-up: loads or bakes the maps (the bakes have their own benchmark)
     benchmark.group = f"scene/{path.stem}"
     result = benchmark.pedantic(pipeline.render, rounds=1 if smoke else 5, iterations=1, warmup_rounds=0)
