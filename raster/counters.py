@@ -61,6 +61,12 @@ def declared_counters() -> dict[str, CounterSpec]:
     return dict(_DECLARED)
 
 
+def _check_declared(name: str) -> None:
+    if name not in _DECLARED:
+        known = ", ".join(sorted(_DECLARED)) or "none"
+        raise KeyError(f"counter {name!r} was never declared (declared: {known})")
+
+
 class Counters:
     """The counters of one frame: one ``(height, width)`` int64 array per counter that was bumped.
 
@@ -91,9 +97,7 @@ class Counters:
         writes into this array."""
         arr = self._arrays.get(name)
         if arr is None:
-            if name not in _DECLARED:
-                known = ", ".join(sorted(_DECLARED)) or "none"
-                raise KeyError(f"counter {name!r} was never declared (declared: {known})")
+            _check_declared(name)
             arr = np.zeros((self.height, self.width), dtype=np.int64)
             self._arrays[name] = arr
         pending = self._pending.pop(name, None)
@@ -110,8 +114,7 @@ class Counters:
         repeated pixels add up.  ``values`` may be a scalar.  The arrays are kept, not copied, until
         the counter is read: do not change them afterwards.  Pixels in strictly increasing order (a
         rasterized fragment list) are added in parallel; the result never depends on it."""
-        if name not in _DECLARED:
-            self.array(name)  # the error naming the declared counters
+        _check_declared(name)
         pixel = np.ascontiguousarray(pixel, dtype=np.int32)
         values = np.asarray(values)
         if values.ndim and values.shape != pixel.shape:
