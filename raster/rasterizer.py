@@ -12,7 +12,7 @@ import threading
 
 import numpy as np
 
-from . import _raster, _scatter
+from . import _raster
 from .camera import Camera
 from .counters import Counters, declare_counter
 from .fragments import ATTRIBUTES, Fragments

@@ -12,7 +12,6 @@ reports an unreadable one with the same ``FILE: key.path: problem`` form.
 from __future__ import annotations
 
 import math
-import os
 import re
 import tomllib
 from dataclasses import dataclass, field
