@@ -82,7 +82,8 @@ from .pipeline import Pipeline
 from .scene import MethodSpec, SceneError, load_scene
 
 __all__ = ["SweepPoint", "sweep_points", "run_sweep", "write_outputs", "reserve_outputs", "psnr", "ssim",
-           "luminance", "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult"]
+           "luminance", "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult",
+           "Reference", "reference", "point_row", "mark_pareto", "method_names", "check_sweepable"]
 
 #: CSV columns, in order.
 COLUMNS = (
@@ -368,53 +369,105 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
     }, img
 
 
+@dataclass
+class Reference:
+    """What every point of one scene is measured against (:func:`reference`): the pipeline the points
+    render through (its method swapped per point, :func:`_use_method`), the frame's rays
+    (:func:`frame_rays`), their exact hits (``references``, one :class:`parallax.TraceResult` per
+    :class:`FrameRays`) and the exact render's sRGB8 image (``exact_srgb8``, ``uint8``)."""
+
+    pipeline: Pipeline
+    rays: list
+    references: list
+    exact_srgb8: np.ndarray
+
+    @property
+    def exact_srgb(self) -> np.ndarray:
+        """The exact image as the measures read it: float64 in ``[0, 1]``."""
+        return self.exact_srgb8.astype(np.float64) / 255.0
+
+
+def check_sweepable(scene, scene_path) -> None:
+    """A :class:`~renderer.scene.SceneError` unless some material of ``scene`` has parallax."""
+    if not any(m.has_parallax for m in scene.materials.values()):
+        raise SceneError(f"{scene_path}: materials: no material has a height map and a depth, nothing to sweep")
+
+
+def reference(scene, threads: int) -> Reference:
+    """The :class:`Reference` of ``scene`` (a loaded :class:`~renderer.scene.Scene`): one pipeline
+    built with ``exact``, one rasterization for the rays, their exact trace and one exact render."""
+    pipe = Pipeline(_scene_with(scene, "exact", {}), num_threads=threads)
+    rays = frame_rays(pipe)
+    references = [pipe.materials[r.material].method.trace(r.heightfield, r.uv0, r.view, num_threads=threads)
+                  for r in rays]
+    return Reference(pipe, rays, references, pipe.render().srgb8())
+
+
+def point_row(ref: Reference, point: SweepPoint, scene_name: str, repeat: int, threads: int, exact_srgb=None):
+    """One point measured through ``ref``'s pipeline: its CSV row (:data:`COLUMNS` but ``pareto``;
+    ``load_avg`` read when its measurement began) and its image.  ``exact_srgb``: ``ref.exact_srgb``
+    when the caller keeps it converted."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    exact = ref.exact_srgb if exact_srgb is None else exact_srgb
+    row, img = measure(ref.pipeline, point, ref.rays, ref.references, exact, repeat, threads)
+    return {"scene": scene_name, **row, "load_avg": load}, img
+
+
+def mark_pareto(rows) -> list:
+    """Set each row's ``pareto`` (on the front of mean hit error against ms/frame, :func:`pareto_front`);
+    ``rows``."""
+    front = pareto_front([r["ms_per_frame"] for r in rows], [r["hit_error_mean"] for r in rows])
+    for i, r in enumerate(rows):
+        r["pareto"] = i in front
+    return rows
+
+
+def method_names(methods=None) -> list:
+    """``methods`` (default: every registered one) checked against the registry, duplicates dropped,
+    ``exact`` (the reference) always included and last."""
+    names = parallax.methods() if methods is None else list(dict.fromkeys(methods))
+    for m in names:
+        parallax.method_class(m)  # unknown names fail here, with the known ones
+    return [n for n in names if n != "exact"] + ["exact"]
+
+
 def run_sweep(scene_path, overrides=(), methods=None, repeat: int = 3, threads: int = 2, quick: bool = False,
               map_xy=(256, 256), progress: bool = False, log=None) -> SweepResult:
     """Sweep ``methods`` (default: every registered one) on the scene file ``scene_path``.
 
     ``exact`` is always measured (it is the reference).  Returns a :class:`SweepResult` whose rows
-    follow :data:`COLUMNS`.
+    follow :data:`COLUMNS`.  (:mod:`renderer.sweep` runs the same steps, :func:`reference` and
+    :func:`point_row`, over many scenes, serially or on a dask cluster.)
     """
-
-
-
-
     t_start = time.perf_counter()
-    names = parallax.methods() if methods is None else list(dict.fromkeys(methods))
-    for m in names:
-        parallax.method_class(m)  # unknown names fail here, with the known ones
-    names = [n for n in names if n != "exact"] + ["exact"]
+    names = method_names(methods)
     scene = load_scene(scene_path, overrides)
-    if not any(m.has_parallax for m in scene.materials.values()):
-        raise SceneError(f"{scene_path}: materials: no material has a height map and a depth, nothing to sweep")
+    check_sweepable(scene, scene_path)
     points = sweep_points(names, quick=quick, map_xy=map_xy)
-    # The reference: the exact render's image and the exact hits of the frame's rays.
-    ref_pipe = Pipeline(_scene_with(scene, "exact", {}), num_threads=threads)
-    rays = frame_rays(ref_pipe)
-    references = [ref_pipe.materials[r.material].method.trace(r.heightfield, r.uv0, r.view, num_threads=threads)
-                  for r in rays]
-    exact_srgb = ref_pipe.render().srgb8().astype(np.float64) / 255.0
+    ref = reference(scene, threads)
+    exact_srgb = ref.exact_srgb
     # Every point renders through this one pipeline, its method swapped (:func:`_use_method`).
     rows = [None] * len(points)
     exact_image = None
     for i in tqdm(measurement_order(points), desc=Path(scene_path).name, unit="point",
                   disable=None if progress else True, leave=False):
         point = points[i]
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        row, img = measure(ref_pipe, point, rays, references, exact_srgb, repeat, threads)
+        row, img = point_row(ref, point, Path(scene_path).name, repeat, threads, exact_srgb)
         if point.method == "exact":
             exact_image = img
-        row = {"scene": Path(scene_path).name, **row, "load_avg": load}
         rows[i] = row
         if log is not None:
-            log(f"{point.label:<24} {point.knob}={point.value:<6} {row['ms_per_frame']:8.1f} ms  "
-                f"{row['hit_error_mean']:8.3f} texel  {row['psnr_db']:6.2f} dB")
-    front = pareto_front([r["ms_per_frame"] for r in rows], [r["hit_error_mean"] for r in rows])
-    for i, r in enumerate(rows):
-        r["pareto"] = i in front
-    W, H = ref_pipe.plan.frame
-    return SweepResult(Path(scene_path).name, rows, (W, H), sum(r.uv0.shape[0] for r in rays), threads, repeat,
+            log(point_line(point, row))
+    mark_pareto(rows)
+    W, H = ref.pipeline.plan.frame
+    return SweepResult(Path(scene_path).name, rows, (W, H), sum(r.uv0.shape[0] for r in ref.rays), threads, repeat,
                        time.perf_counter() - t_start, exact_image)
+
+
+def point_line(point: SweepPoint, row: dict) -> str:
+    """One measured point on one line (the command line's log)."""
+    return (f"{point.label:<24} {point.knob}={point.value:<6} {row['ms_per_frame']:8.1f} ms  "
+            f"{row['hit_error_mean']:8.3f} texel  {row['psnr_db']:6.2f} dB")
 
 
 def measurement_order(points) -> list[int]:
