@@ -1,7 +1,8 @@
 """The ``raster`` command line (``raster --help``; ``python -m renderer``).
 
 Commands: ``render`` a scene file, ``compare`` the methods on one, ``tradeoff`` (sweep every
-method's quality knob against ``exact``: :mod:`renderer.tradeoff`), list the bundled ``scenes``,
+method's quality knob against ``exact``: :mod:`renderer.tradeoff`), ``sweep`` (that trade-off over
+many height maps and view angles, serially or on dask: :mod:`renderer.sweep`), list the bundled ``scenes``,
 ``bake`` and ``inspect`` distance maps, and the built-in ``example``.  Bad input (a bad scene, a
 bad option, a missing file) gives one line on stderr and exit code 2, never a traceback; success
 is exit code 0.
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 import sys
 import time
 import tomllib
@@ -42,7 +44,7 @@ from raster.io import png_bytes
 from raster.outputs import OutputError, OutputSet
 from raster.text import did_you_mean, one_line
 
-from . import bake, tradeoff
+from . import bake, sweep, tradeoff, tradeoff_report
 from .cli_common import Parser, UsageError, bundled_scenes_dir, check_output, key_value, positive_int
 from .pipeline import Pipeline
 from .scene import SceneError, load_scene
@@ -232,6 +234,18 @@ def _map_xy(text: str):
     return w, h
 
 
+def _method_list(text):
+    """``sweep --methods A,B`` as names checked against the registry; ``None``: every registered one."""
+    if text is None:
+        return None
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    if not methods:
+        raise UsageError("--methods: no method named")
+    for m in methods:
+        parallax.method_class(m)  # an unknown name fails with the known ones
+    return methods
+
+
 def _tradeoff(args) -> int:
     methods = None
     if args.methods is not None:
@@ -255,6 +269,68 @@ def _tradeoff(args) -> int:
         paths = tradeoff.write_outputs(result, out, outputs=outputs)  # the folder is made if missing
     print(f"wrote {paths['csv']}, {paths['png']}, {paths['md']} ({len(result.rows)} points, "
           f"{result.seconds:.0f} s)")
+    return 0
+
+
+def _angles(text: str):
+    out = []
+    for part in text.split(","):
+        try:
+            a = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{part.strip()!r} is not an angle in degrees") from None
+        if not 0.0 <= a < 90.0:
+            raise argparse.ArgumentTypeError(f"{part.strip()!r}: a view angle is 0 (along the normal) to below 90 "
+                                             "degrees")
+        out.append(a)
+    return out
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0.0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return value
+
+
+def _sweep(args) -> int:
+    cores = os.cpu_count() or 1
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers and --scheduler: give one (a local cluster, or an existing one)")
+    if args.workers is not None and args.workers > 4 * cores:
+        raise UsageError(f"--workers {args.workers}: more than 4 per core ({cores} cores) only queue for the cores")
+    if not args.inputs and not args.bundled:
+        raise UsageError("no input: name height images, folders of them or scene files, or give --bundled")
+    methods = _method_list(args.methods)
+    points = sweep.plan_points(methods, [sweep.parse_knob(k) for k in args.knob], args.quick, args.map_size)
+    out = args.output
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: output folder: exists and is not a directory")
+    scenes = [(tradeoff_report.ROOT / path, own, repeat) for path, own, repeat in tradeoff_report.REPORT_SCENES] \
+        if args.bundled else []
+    cases = sweep.cases_from_inputs(args.inputs, args.angles or [None], args.depth, args.set, args.repeat, scenes)
+    with OutputSet() as outputs:  # every file checked now; all replaced, or none, at the end
+        try:
+            sweep.reserve_outputs(outputs, out, cases)
+        except OutputError as exc:
+            raise UsageError(str(exc)) from None
+        meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": sweep.machine(), "threads": args.threads,
+                "load_before": sweep.load_average()}
+        t0 = time.perf_counter()
+        stats = {}
+        with sweep.open_client(args.workers, args.scheduler, args.threads, note=print) as client:
+            meta["execution"] = ("serial, in one process" if client is None else
+                                 f"{len(client.scheduler_info()['workers'])} dask workers "
+                                 f"({'the cluster at ' + args.scheduler if args.scheduler else 'a local cluster'})")
+            results = sweep.run(cases, points, args.threads, directory=out, client=client, resume=not args.fresh,
+                                progress=True, log_line=print, stats=stats)
+        meta.update(seconds=time.perf_counter() - t0, load_after=sweep.load_average(), **stats)
+        paths = sweep.write_outputs(results, out, args.threads, meta, outputs)
+    print(f"wrote {len(cases)} cases' tradeoff files and {paths['md']} ({len(cases)} x {len(points)} points, "
+          f"{stats['measured']} measured now, {stats['resumed']} from the journal; {meta['seconds']:.0f} s)")
     return 0
 
 
@@ -317,6 +393,39 @@ def build_parser() -> argparse.ArgumentParser:
                     help="texels per layer of donnelly's textbook maps (default 256x256, Donnelly's; the other "
                          "distance maps follow the resolution policy, map_size = \"auto\")")
     tr.set_defaults(run=_tradeoff)
+
+    sw = sub.add_parser("sweep", help="the trade-off over many height maps and view angles, serially or on dask: "
+                                       "per map tradeoff files, and a combined report")
+    sw.add_argument("inputs", nargs="*", type=Path, metavar="INPUT",
+                    help="height images (on the bench view's plane), folders of them, or scene files (.toml)")
+    sw.add_argument("--bundled", action="store_true",
+                    help="also the report's four scenes (python -m renderer.tradeoff_report), with their settings")
+    sw.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
+                    help="folder for CASE.csv/.png/.md, sweep.csv/.png/.md and the journal (created if missing)")
+    sw.add_argument("--methods", default=None, metavar="A,B",
+                    help="only these methods (default: every registered one; exact is always the reference)")
+    sw.add_argument("--knob", action="append", default=[], metavar="METHOD[/MODE].KNOB=V1,V2",
+                    help="only these of a method's declared points (e.g. layered.max_layers=8,32); repeatable")
+    sw.add_argument("--angles", type=_angles, default=None, metavar="A,B",
+                    help="view angles, degrees from the normal (default: 60 for a height image, a scene's own camera)")
+    sw.add_argument("--depth", type=_positive_float, default=sweep.DEFAULT_DEPTH,
+                    help=f"relief depth of a height image's plane (default {sweep.DEFAULT_DEPTH:g})")
+    sw.add_argument("--repeat", type=positive_int, default=None, metavar="N",
+                    help="timed renders per point (default 3; the bundled scenes' own: 5 for bench, 3 others)")
+    sw.add_argument("--set", action="append", default=[], type=key_value, metavar="KEY=VALUE",
+                    help="override a key of every case's scene (output.width=640; a height image's material is "
+                         "'map'); repeatable")
+    sw.add_argument("--threads", type=positive_int, default=2, help="kernel threads per point (default: 2)")
+    sw.add_argument("--quick", action="store_true", help="at most two points per curve (smoke tests)")
+    sw.add_argument("--map-size", type=_map_xy, default=(256, 256), metavar="WxH",
+                    help="texels per layer of donnelly's textbook maps (default 256x256)")
+    sw.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                    help="run on a dask LocalCluster of N one-task workers (needs the sweep extra)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on the dask cluster at ADDRESS (tcp://host:8786); its workers need "
+                         "--nthreads 1 --resources sweep=1")
+    sw.add_argument("--fresh", action="store_true", help="measure every point again (ignore DIR/journal)")
+    sw.set_defaults(run=_sweep)
 
     bake.add_commands(sub)
     return parser

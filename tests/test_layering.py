@@ -128,7 +128,8 @@ def test_no_import_cycles(package):
 
 #: Third-party modules that may be imported inside a function, where they are used: each costs a
 #: noticeable part of a second to import, which commands that never draw or decode should not pay.
-LAZY_IMPORTS = ("matplotlib", "imageio", "PIL", "scipy")
+LAZY_IMPORTS = ("matplotlib", "imageio", "PIL", "scipy",
+                "dask", "distributed")  # the optional sweep extra: raster sweep --workers/--scheduler only
 
 
 def _local_imports(path: Path) -> list:
