@@ -83,7 +83,7 @@ from .scene import MethodSpec, SceneError, load_scene
 
 __all__ = ["SweepPoint", "sweep_points", "run_sweep", "write_outputs", "reserve_outputs", "psnr", "ssim",
            "luminance", "pareto_front", "hit_errors", "frame_rays", "distance_maps_used", "COLUMNS", "SweepResult",
-           "Reference", "reference", "point_row", "mark_pareto", "method_names", "check_sweepable"]
+           "Reference", "reference", "exact_pipeline", "point_row", "mark_pareto", "method_names", "check_sweepable"]
 
 #: CSV columns, in order.
 COLUMNS = (
@@ -393,10 +393,15 @@ def check_sweepable(scene, scene_path) -> None:
         raise SceneError(f"{scene_path}: materials: no material has a height map and a depth, nothing to sweep")
 
 
+def exact_pipeline(scene, threads: int) -> Pipeline:
+    """The pipeline every point of ``scene`` renders through: every parallax material on ``exact``."""
+    return Pipeline(_scene_with(scene, "exact", {}), num_threads=threads)
+
+
 def reference(scene, threads: int) -> Reference:
     """The :class:`Reference` of ``scene`` (a loaded :class:`~renderer.scene.Scene`): one pipeline
     built with ``exact``, one rasterization for the rays, their exact trace and one exact render."""
-    pipe = Pipeline(_scene_with(scene, "exact", {}), num_threads=threads)
+    pipe = exact_pipeline(scene, threads)
     rays = frame_rays(pipe)
     references = [pipe.materials[r.material].method.trace(r.heightfield, r.uv0, r.view, num_threads=threads)
                   for r in rays]
