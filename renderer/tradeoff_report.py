@@ -3,10 +3,15 @@
     python -m renderer.tradeoff_report            # every report scene, ~7-10 min on 2 cores
                                                   # (a cold map cache adds the bakes, ~1 min a scene)
     python -m renderer.tradeoff_report --from-csv # rebuild the Markdown from docs/tradeoff/*.csv
+    python -m renderer.tradeoff_report --workers 2                     # on a dask LocalCluster
+    python -m renderer.tradeoff_report --scheduler tcp://host:8786     # on a dask cluster
 
-Each scene of :data:`REPORT_SCENES` goes through :func:`renderer.tradeoff.run_sweep` (exactly what
-``raster tradeoff SCENE -o DIR`` runs, with the overrides listed there), writing
-``docs/tradeoff/<scene>.csv``, ``.png`` and ``.md``.  The report then adds, per scene, the
+Each scene of :data:`REPORT_SCENES` is swept as ``raster tradeoff SCENE -o DIR`` sweeps it (with
+the overrides listed there: the steps of :func:`renderer.tradeoff.run_sweep`, run by
+:func:`renderer.sweep.run`, serially in this process unless ``--workers`` or ``--scheduler`` is
+given, which changes where the points are measured and not their accuracy), writing
+``docs/tradeoff/<scene>.csv``, ``.png`` and ``.md``; a scene's seconds are those its reference,
+bakes and points took on the workers.  The report then adds, per scene, the
 comparisons of ``refined`` with ``donnelly`` at equal accuracy (the cheapest point of each that
 reaches a mean hit error) and at equal step count (the same fixed budget, with and without the
 finish; the same adaptive tolerance), each also for the paper's map (``refined``'s
@@ -33,7 +38,8 @@ from pathlib import Path
 
 from raster.io import atomic_write_text
 
-from . import tradeoff
+from . import sweep, tradeoff
+from .cli_common import positive_int
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -339,7 +345,17 @@ def main(argv=None) -> int:
     ap.add_argument("--from-csv", action="store_true", help="only rebuild the Markdown from docs/tradeoff/*.csv")
     ap.add_argument("--scenes", default=None, help="comma-separated subset of the report scenes (file stems)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--workers", type=positive_int, default=None, help="sweep on a dask LocalCluster of N workers")
+    ap.add_argument("--scheduler", default=None, help="sweep on the dask cluster at this address")
     args = ap.parse_args(argv)
+    try:
+        return _main(args)
+    except (sweep.SweepError, ValueError, OSError) as exc:
+        print(f"{ap.prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+
+
+def _main(args) -> int:
     folder = ROOT / "docs" / "tradeoff"
     folder.mkdir(parents=True, exist_ok=True)
     chosen = REPORT_SCENES
@@ -352,22 +368,29 @@ def main(argv=None) -> int:
             "load_before": _load()}
     t0 = time.perf_counter()
     per_scene = []
-    for path, overrides, repeat in chosen:
-        stem = Path(path).stem
-        csv_path = folder / f"{stem}.csv"
-        info_path = folder / f"{stem}.info"
-        if not args.from_csv:
-            print(f"sweeping {path} ...", file=sys.stderr, flush=True)
-            res = tradeoff.run_sweep(ROOT / path, overrides=overrides, repeat=repeat, threads=args.threads,
-                                     progress=True)
+    if not args.from_csv:
+        print(f"sweeping {', '.join(path for path, _, _ in chosen)} ...", file=sys.stderr, flush=True)
+        cases = [sweep.scene_case(ROOT / path, None, overrides, repeat) for path, overrides, repeat in chosen]
+        with sweep.open_client(args.workers, args.scheduler, args.threads,
+                               note=lambda line: print(line, file=sys.stderr)) as client:
+            if client is not None:
+                meta["machine"] += f"; swept on {len(client.scheduler_info()['workers'])} dask workers"
+            results = sweep.run(cases, sweep.plan_points(), args.threads, client=client, progress=True)
+        for (path, overrides, repeat), case_result in zip(chosen, results):
+            res = case_result.result(args.threads)
+            stem = Path(path).stem
             tradeoff.write_outputs(res, folder, stem=stem)
             sets = " ".join(f"--set {k}={v}" for k, v in overrides)
             W, H = res.frame
             info = (f"`raster tradeoff {path} -o DIR --repeat {repeat}{' ' + sets if sets else ''}`: {W}×{H}, "
                     f"{res.rays} rays, {len(res.rows)} points, median of {repeat} renders, {res.threads} threads, "
                     f"{res.seconds:.0f} s (load average {_load()} at the end).")
-            atomic_write_text(info_path, info + "\n")
-            print(f"  {res.seconds:.0f} s", file=sys.stderr, flush=True)
+            atomic_write_text(folder / f"{stem}.info", info + "\n")
+            print(f"  {stem}: {res.seconds:.0f} s", file=sys.stderr, flush=True)
+    for path, overrides, repeat in chosen:
+        stem = Path(path).stem
+        csv_path = folder / f"{stem}.csv"
+        info_path = folder / f"{stem}.info"
         if csv_path.exists():
             info = info_path.read_text().strip() if info_path.exists() else ""
             per_scene.append((Path(path).name, tradeoff.read_csv(csv_path), info))

@@ -281,3 +281,44 @@ def test_a_cluster_without_the_sweep_resource_is_refused(maps, tmp_path, capsys)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--resources sweep=1" in err
     assert not (tmp_path / "out").exists()
+
+
+TINY_SCENE = """format = 1
+description = "the bench view's camera on a 64 x 64 map"
+[output]
+width = 64
+height = 36
+[camera]
+eye = [0.0, -0.9090142896287468, 0.5248196448143735]
+fov_y = 30.0
+[materials.m]
+albedo = "bricks.png"
+height = "bricks.png"
+depth = 0.08
+[[objects]]
+shape = "plane"
+material = "m"
+"""
+
+
+@pytest.mark.slow
+def test_the_report_sweeps_through_the_sweep(maps, tmp_path, monkeypatch):
+    """``python -m renderer.tradeoff_report`` on a stand-in repository whose one report scene is tiny:
+    every registered method's full sweep, the scene's files and the report, as before."""
+    from renderer import tradeoff_report
+
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "bricks.png").write_bytes(maps[0].read_bytes())
+    (tmp_path / "scenes" / "tiny.toml").write_text(TINY_SCENE)
+    monkeypatch.setattr(tradeoff_report, "ROOT", tmp_path)
+    monkeypatch.setattr(tradeoff_report, "REPORT_SCENES", (("scenes/tiny.toml", (("output.width", "48"),), 1),))
+    assert tradeoff_report.main(["--threads", "1"]) == 0
+    rows = tradeoff.read_csv(tmp_path / "docs" / "tradeoff" / "tiny.csv")
+    points = tradeoff.sweep_points(tradeoff.method_names())
+    assert [(r["method"], r["mode"], float(r["value"])) for r in rows] == [
+        (p.method, p.mode, float(p.value)) for p in points]
+    assert {r["scene"] for r in rows} == {"tiny.toml"} and sum(r["pareto"] for r in rows) >= 2
+    info = (tmp_path / "docs" / "tradeoff" / "tiny.info").read_text()
+    assert info.startswith("`raster tradeoff scenes/tiny.toml -o DIR --repeat 1 --set output.width=48`: 48×36,")
+    assert "## `tiny.toml`" in (tmp_path / "docs" / "tradeoff.md").read_text()
+    assert not (tmp_path / "docs" / "tradeoff" / "journal").exists()  # the report keeps no journal
