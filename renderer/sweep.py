@@ -3,7 +3,7 @@
 A sweep is the trade-off of :mod:`renderer.tradeoff` (every point of every method's knob against
 ``exact``: time, cost, hit error, PSNR/SSIM) run on several **cases**: a case is one scene file, or
 one height map laid on the bench view's plane (:data:`MAP_SCENE`, the map as its own albedo), seen
-from one view angle.  Per case it writes the same ``STEM.csv``, ``STEM.png`` and ``STEM.md`` as
+from one view angle.  Per case it writes the same ``STEM.csv``, ``.png`` and ``.md`` as
 ``raster tradeoff`` (:func:`renderer.tradeoff.write_outputs`); across cases, ``sweep.csv``,
 ``sweep.png`` and ``sweep.md`` (:func:`aggregate`): each method's Pareto front of error against
 time aggregated over the maps of one view angle (the front of the per-point medians) with the spread
