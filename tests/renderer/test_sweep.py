@@ -272,15 +272,24 @@ def test_bad_input_one_line_exit_2(argv, needle, maps, tmp_path, capsys, monkeyp
 
 
 @pytest.mark.slow
-def test_a_cluster_without_the_sweep_resource_is_refused(maps, tmp_path, capsys):
+def test_an_existing_cluster_by_its_address(maps, serial_dir, tmp_path, capsys):
+    """--scheduler: refused when no worker has the sweep resource; run, with the serial accuracy,
+    on one that has it."""
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        assert main(["sweep", str(maps[0]), "-o", str(tmp_path / "out"), "--scheduler", cluster.scheduler_address,
-                     *CHEAP]) == 2
+        assert main(_argv(maps, tmp_path / "refused", "--scheduler", cluster.scheduler_address)) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--resources sweep=1" in err
-    assert not (tmp_path / "out").exists()
+    assert not (tmp_path / "refused").exists()
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      resources={"sweep": 1}) as cluster:
+        address = cluster.scheduler_address
+        assert main(_argv(maps, tmp_path / "out", "--scheduler", address)) == 0
+    for stem in ("bricks", "waves"):
+        serial, remote = _rows(serial_dir / f"{stem}.csv"), _rows(tmp_path / "out" / f"{stem}.csv")
+        assert [{k: r[k] for k in ACCURACY} for r in serial] == [{k: r[k] for k in ACCURACY} for r in remote]
+    assert f"the cluster at {address}" in (tmp_path / "out" / "sweep.md").read_text()
 
 
 TINY_SCENE = """format = 1
