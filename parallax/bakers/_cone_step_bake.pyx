@@ -5,7 +5,7 @@ and proves the bound).
 Per region ``R`` (a footprint rectangle and a base height ``b``): the least ratio
 ``gap(R, P) / (m_P - b)`` over the candidate cells ``P`` (footprint rectangles with a height bound
 ``m_P``), over the copies of the tile in the 3 x 3 window when the map repeats, leaving out the
-region's near cells and, for relaxed cones, the cells that cannot face away from the region.  A
+region's near cells and, for relaxed cones, the cells that cannot let a ray out.  A
 max-mip pyramid of ``m`` (and, for relaxed cones, of the cells' gradient intervals) lets a block be
 skipped when its lower bound is no less than the best ratio found: the result equals the
 exhaustive minimum (``naive_search`` in ``cone_step.py``), bit for bit.
@@ -44,10 +44,12 @@ cdef inline double min_product(double glo, double ghi, double dlo, double dhi) n
 
 
 cdef inline bint may_face_away(double gxlo, double gxhi, double gylo, double gyhi, double rx0, double rx1,
-                               double ry0, double ry1, double px0, double px1, double py0, double py1) noexcept nogil:
-    """True unless grad h(q) . (q - p) >= 0 for every q in the cell [px0, px1] x [py0, py1] (gradient
-    in the box [gxlo, gxhi] x [gylo, gyhi]) and every apex p in the region (interval bound)."""
-    return (min_product(gxlo, gxhi, px0 - rx1, px1 - rx0) + min_product(gylo, gyhi, py0 - ry1, py1 - ry0)) < 0.0
+                               double ry0, double ry1, double px0, double px1, double py0, double py1,
+                               double m) noexcept nogil:
+    """True unless grad h(q) . (q - p) >= -(1 - m) for every q in the cell [px0, px1] x [py0, py1]
+    (gradient in the box [gxlo, gxhi] x [gylo, gyhi], heights at most m) and every apex p in the
+    region (interval bound): unless no ray from the top of the cone's axis can leave the solid there."""
+    return (min_product(gxlo, gxhi, px0 - rx1, px1 - rx0) + min_product(gylo, gyhi, py0 - ry1, py1 - ry0)) < m - 1.0
 
 
 cdef void search_row(int rj, int Rw, const double* base, const double* init, double* out,
@@ -114,7 +116,7 @@ cdef void search_row(int rj, int Rw, const double* base, const double* init, dou
             if not (lb < best):
                 continue
             if relaxed and not may_face_away(gxlo[idx], gxhi[idx], gylo[idx], gyhi[idx], a0, a1, ry0, ry1,
-                                             px0, px1, py0, py1):
+                                             px0, px1, py0, py1, m):
                 continue
             if l == 0:
                 X = bx + <long long>cx * Wc

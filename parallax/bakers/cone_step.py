@@ -54,24 +54,22 @@ step to the cone's edge never passes the surface.
 The relaxed cone (``construction = "relaxed"``, the method ``relaxed_cone``)
 ----------------------------------------------------------------------------
 Policarpo's relaxed cone lets the ray enter the solid, but at most once while inside the cone, so a
-binary search over the last step finds the first hit.  Here the condition is the one the tracer
-needs, for every ray through the cone's axis, not only rays from the top: *no descending ray that
-starts on the axis leaves the solid inside the cone*.  Where such a ray (horizontal direction
-``e``, descent ``s > 0`` per texel) leaves the solid at ``q``, its height above the surface grows
-from 0, so the patch it enters satisfies ``grad h . e <= -s < 0`` at ``q``: the surface faces away
-from ``p`` there (``grad h(q) . (q - p) < 0``, as ``e`` points from ``p`` to ``q``).  A cell
-*may face away* from ``R`` unless ``grad h . (q - p) >= 0`` for every ``q`` in it and ``p`` in ``R``,
-tested by interval arithmetic over its gradient box and the two footprints (a lower bound of the
-product, so "may" is conservative).  Then ``c_R = min(CAP, near, min over far cells P that may face
-away with m_P > b_R of gap / (m_P - b_R))``, where ``near`` is ``1 / L_N`` when some near cell other
-than the apex's own may face away (exit at ``q`` there needs ``h(q) > h(p) + |q - p| / c``, and the
-slope bound gives ``h(q) - h(p) <= L_N |q - p|``), and for the own cell (``map_scale = 1``) the twist
-bound ``2 sx sy / (|k| sqrt(sx^2 + sy^2))``: along a line inside one patch ``h`` is a quadratic
-``g0 + g1 r + kappa r^2``; an exit at ``r`` inside the cone needs ``g1 + kappa r > 1 / c`` and
-``g1 + 2 kappa r < 0``, so ``-kappa r > 1 / c``, with ``|kappa| <= |k| / (2 sx sy)`` and ``r`` at
-most the cell's diagonal.  Far cells are bounded as in the conservative proof.  So along the part of
-a ray inside a relaxed cone the solid is empty or one interval reaching the cone's edge: if the
-step's end is free the whole step was, and if it is solid, bisection converges to the first hit.
+binary search over the step that lands in the solid finds the first hit.  His condition, for rays
+from the top of the relief through the cone's axis, is kept, and bounded on the bilinear surface
+for every apex of the region: *no ray from a point (p, 1) above an apex leaves the solid inside the
+cone*.  Where such a ray (horizontal direction ``e``, from ``p`` to ``q``) leaves the solid at
+``q``, its height above the surface grows from 0, so the patch it enters has ``grad h . e <= -s``
+with ``s = (1 - h(q)) / |q - p|`` its descent per texel: ``grad h(q) . (q - p) <= -(1 - h(q)) <=
+-(1 - m_P)``.  A cell *may let a ray out* unless ``grad h . (q - p) >= -(1 - m_P)`` for every ``q``
+in it and ``p`` in ``R``, tested by interval arithmetic over its gradient box and the two footprints
+(a lower bound of the product, so "may" is conservative).  Then ``c_R = min(CAP, near, min over far
+cells P that may let a ray out with m_P > b_R of gap / (m_P - b_R))``, with ``near = 1 / L_N`` when
+some near cell may let a ray out (an exit at ``q`` inside the cone needs ``h(q) > h(p) + |q - p| /
+c``, and the slope bound gives ``h(q) - h(p) <= L_N |q - p|``), else no bound.  Far cells are
+bounded as in the conservative proof.  Rays from lower points of the axis are shallower and may
+leave and re-enter small bumps inside the cone (Policarpo's cones share this); the binary search
+then lands on a later crossing of the last step.  That error is measured, not bounded
+(``tests/parallax/test_cone_methods.py``, against ``exact``).
 
 Dummer's textbook cones (``construction = "dummer"``, ``cone`` with ``safe = false``)
 -------------------------------------------------------------------------------------
@@ -88,13 +86,13 @@ b_R)``.  The naive bake (:func:`naive_search`) evaluates every cell of every cop
 (``_cone_step_bake.pyx``) walks a max-mip pyramid (level ``l`` holds, per block of ``2^l x 2^l``
 cells, the largest ``m`` and the hull of the gradient boxes) depth first and skips a block ``B``
 when (a) ``M_B <= b_R``, or (b) ``gap(R, B) / (M_B - b_R) >= best`` (the best ratio so far, started
-at the near and cap bounds), or (c) relaxed only: the block, with its hull and footprint, cannot
-face away.  *Claim: no skipped block holds an admissible cell whose ratio is below best, so the
+at the near and cap bounds), or (c) relaxed only: the block, with its hull, footprint and ``M_B``,
+cannot let a ray out.  *Claim: no skipped block holds an admissible cell whose ratio is below best, so the
 result equals the naive minimum.*  For a cell ``P`` of ``B``: ``m_P <= M_B`` (so (a) makes ``P``
 inadmissible), ``gap(R, P) >= gap(R, B)`` (``P``'s footprint lies in ``B``'s) and ``0 < m_P - b_R <=
 M_B - b_R``, so ``r(P) >= gap(R, B) / (M_B - b_R) >= best`` under (b); under (c) ``P``'s gradient box
 lies in the hull and its offsets ``q - p`` in ``B``'s, so the interval bound over the larger box,
-which is no larger, is already ``>= 0`` and ``P`` cannot face away.  ``best`` only decreases, so a
+which is no larger, is already ``>= -(1 - M_B) >= -(1 - m_P)`` and ``P`` cannot let a ray out.  ``best`` only decreases, so a
 block skipped early is still no better at the end; level 0 is a cell, whose bound *is* its ratio,
 computed by the same expression as the naive bake's (so the two agree bit for bit;
 ``tests/parallax/test_cone_bake.py`` checks every construction up to 64 x 64).
@@ -203,7 +201,7 @@ def _min_product(glo, ghi, dlo, dhi):
 def _may_face_away(g, P, rx0, rx1, ry0, ry1, px0, px1, py0, py1):
     """The interval test of the module docstring (the kernel's ``may_face_away``, elementwise)."""
     return (_min_product(g["gxlo"][P], g["gxhi"][P], px0 - rx1, px1 - rx0)
-            + _min_product(g["gylo"][P], g["gyhi"][P], py0 - ry1, py1 - ry0)) < 0.0
+            + _min_product(g["gylo"][P], g["gyhi"][P], py0 - ry1, py1 - ry0)) < g["m"][P] - 1.0
 
 
 class _Problem:
@@ -282,22 +280,13 @@ class _Problem:
                 P = (iy[:, None], ix[None, :])
                 LN = np.maximum(LN, g["L"][P])
                 if self.relaxed:
-                    test = _may_face_away(g, P, rx0, rx1, ry0, ry1, px0[None, :], px1[None, :], py0[:, None],
-                                          py1[:, None])
-                    if s == 1 and ox == 0 and oy == 0:
-                        continue  # the apex's own cell: the twist bound below
-                    away |= test
+                    away |= _may_face_away(g, P, rx0, rx1, ry0, ry1, px0[None, :], px1[None, :], py0[:, None],
+                                           py1[:, None])
         with np.errstate(divide="ignore"):
             lipschitz = np.where(LN > 0, 1.0 / np.where(LN > 0, LN, 1.0), np.inf)
         if not self.relaxed:
             return lipschitz
-        near = np.where(away, lipschitz, np.inf)
-        if s == 1:
-            k = np.abs(g["k"])
-            own = np.where(k > 0, 2.0 * self.sx * self.sy / (np.where(k > 0, k, 1.0) * math.hypot(self.sx, self.sy)),
-                           np.inf)
-            near = np.minimum(near, own)
-        return near
+        return np.where(away, lipschitz, np.inf)
 
     def pyramid(self):
         """Flattened levels of block maxima and gradient hulls, their offsets and sizes."""

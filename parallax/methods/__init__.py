@@ -2,3 +2,4 @@
 
 # Each module registers its method with parallax.register on import.
 from . import donnelly, exact, layered, offset, refined, steep  # noqa: F401
+from . import cone, relaxed_cone  # noqa: F401  (cone step mapping, relaxed cone stepping)

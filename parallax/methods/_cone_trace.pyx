@@ -1,0 +1,359 @@
+# cython: language_level=3
+"""Kernel of ``cone`` and ``relaxed_cone``: cone stepping through a cone map
+(``parallax/bakers/cone_step.py``), in tiles of rays advanced step by step.
+
+See ``parallax/methods/cone.py`` and ``relaxed_cone.py`` for the algorithms and the cost models.
+One step, per ray at ``(p, w)``: read the surface height ``h(p)`` (bilinear, the tile sampler) and
+the region's ratio ``c`` (nearest; Dummer's textbook map: bilinear), and go to the edge of the cone
+of ratio ``c`` with apex ``(p, h(p))``: ``t += c' (w - h) / (|V.xy| + c' beta)``, with ``c' = c / T``
+in texture units per unit of ``w`` and ``beta = -V.z / depth`` the ray's descent in ``w`` per unit
+``t``.  A ray at or below the surface does not move.
+"""
+
+from libc.math cimport floor, sqrt
+from cython.parallel cimport prange
+
+from parallax._sampling cimport HeightMap
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
+                                           record_point)
+from parallax.methods._tile_sampling cimport sample_tile
+
+# Modes (the map's construction).
+cdef enum:
+    MODE_CONSERVATIVE = 0
+    MODE_RELAXED = 1
+    MODE_DUMMER = 2
+
+DEF TILE = 256
+
+#: Least -V.z a ray's descent is computed from (as the layered march's): no real view comes near it.
+cdef double MIN_DESCENT = 1e-290
+
+cdef extern from "parallax/methods/_distance_finish.h" nogil:
+    ctypedef struct parallax_finish_ctx:
+        const float* texels
+        int tw, th, repeat, mw, mh, md
+        double e_scale, tol_w, min_advance
+    void finish_pass "parallax_finish_pass"(
+        const parallax_finish_ctx* c, const void* map, int u8, int n, const double* ou,
+        const double* ov, const double* du, const double* dv, const double* dw, double* t,
+        const long long* off, const double* scale, const double* dist_in, double* done)
+
+cdef extern from *:
+    ctypedef double* dbl_r "double * __restrict__"
+
+
+cdef struct ConeMap:
+    const float* ratios     # (rh, rw) nearest regions, or (H, W) texel-centre ratios (Dummer)
+    int rw, rh
+    int scale               # cells per region side
+    double inv_T            # 1 / T: stored ratios (texels per unit w) to texture units per unit w
+    int mode
+
+
+cdef inline double region_ratio(const ConeMap* cm, int W, int H, bint repeat, double u, double v) noexcept nogil:
+    """The ratio of the region holding (u, v), nearest: the region of the bilinear cell (texel-centre
+    cell ``floor(u W - 0.5)``, wrapped, or clamped to -1 .. W - 1 and shifted by one for ``clamp``)."""
+    cdef double x, y
+    cdef int i, j
+    if repeat:
+        u = u - floor(u)
+        v = v - floor(v)
+        x = u * W - 0.5
+        y = v * H - 0.5
+        i = <int>floor(x)
+        j = <int>floor(y)
+        i = W - 1 if i < 0 else i   # -1 (and a NaN's INT_MIN) -> the wrapped last cell
+        j = H - 1 if j < 0 else j
+        i = W - 1 if i > W - 1 else i
+        j = H - 1 if j > H - 1 else j
+    else:
+        u = u if u >= -1.0 else -1.0  # NaN fails the compare
+        u = u if u <= 2.0 else 2.0
+        v = v if v >= -1.0 else -1.0
+        v = v if v <= 2.0 else 2.0
+        x = u * W - 0.5
+        y = v * H - 0.5
+        i = <int>floor(x)
+        j = <int>floor(y)
+        i = -1 if i < -1 else (W - 1 if i > W - 1 else i)
+        j = -1 if j < -1 else (H - 1 if j > H - 1 else j)
+        i = i + 1
+        j = j + 1
+    if cm.scale > 1:
+        i = i // cm.scale
+        j = j // cm.scale
+    return cm.ratios[<Py_ssize_t>j * cm.rw + i]
+
+
+cdef inline void cone_steps(int count, dbl_r tt, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy, dbl_r dw, dbl_r ha,
+                            dbl_r su, dbl_r sv, dbl_r sw, dbl_r sh, dbl_r sc, dbl_r step, const ConeMap* cm,
+                            const HeightMap* hm) noexcept nogil:
+    """The cone step of every ray of a tile at its current ``tt``: the point into ``su, sv, sw``, the
+    surface there into ``sh``, the ratio into ``sc`` and the step (0 at or below the surface) into
+    ``step``."""
+    cdef int r
+    cdef double t, above, c
+    for r in range(count):
+        t = tt[r]
+        su[r] = ou[r] + dx[r] * t
+        sv[r] = ov[r] + dy[r] * t
+        sw[r] = 1.0 + dw[r] * t
+    sample_tile(count, su, sv, sh, hm.texels, hm.width, hm.height, hm.repeat)
+    if cm.mode == MODE_DUMMER:
+        sample_tile(count, su, sv, sc, cm.ratios, cm.rw, cm.rh, hm.repeat)
+    else:
+        for r in range(count):
+            sc[r] = region_ratio(cm, hm.width, hm.height, hm.repeat, su[r], sv[r])
+    for r in range(count):
+        above = sw[r] - sh[r]
+        c = sc[r] * cm.inv_T
+        step[r] = c * above / (ha[r] - c * dw[r]) if above > 0.0 else 0.0
+
+
+cdef void relaxed_update(int count, dbl_r tt, dbl_r lo, dbl_r sw, dbl_r sh, dbl_r step, dbl_r active,
+                         dbl_r found, int* its) noexcept nogil:
+    """One relaxed step's state update, branch-free: an active ray in the solid stops (its bracket is
+    [lo, tt]); an active ray above it remembers its point in ``lo`` and steps."""
+    cdef int r
+    cdef bint on, solid
+    for r in range(count):
+        on = active[r] > 0.5
+        solid = on & (sw[r] <= sh[r])
+        its[r] = its[r] + 1 if on else its[r]
+        found[r] = 1.0 if solid else found[r]
+        lo[r] = tt[r] if on & (not solid) else lo[r]
+        tt[r] = tt[r] + step[r] if on & (not solid) else tt[r]
+        active[r] = 0.0 if solid else active[r]
+
+
+cdef void cone_tile(
+    const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
+    int* iterations_out, int* height_out, int* map_out, const HeightMap* hm, const ConeMap* cm, double depth,
+    int iterations, int finish, int binary_steps, double tol_w, double min_advance, double* path_base,
+    int capacity, int* path_len, Py_ssize_t start, int count,
+) noexcept nogil:
+    """Rays ``start .. start + count - 1`` (count <= TILE), step-major over struct-of-arrays state."""
+    cdef double ou[TILE]
+    cdef double ov[TILE]
+    cdef double dx[TILE]
+    cdef double dy[TILE]
+    cdef double dw[TILE]    # w per unit t (negative for a descending ray)
+    cdef double ha[TILE]    # |V.xy|, texture units per unit t
+    cdef double tt[TILE]    # the ray's parameter
+    cdef double lo[TILE]    # relaxed: the last free point before the solid one (bisection bracket)
+    cdef double su[TILE]
+    cdef double sv[TILE]
+    cdef double sw[TILE]
+    cdef double sh[TILE]
+    cdef double sc[TILE]
+    cdef double step[TILE]
+    cdef double active[TILE]  # 1.0: still stepping (flags as doubles, as in _layered.pyx)
+    cdef double found[TILE]   # relaxed: a solid point was found
+    cdef double desc[TILE]    # the ray descends
+    cdef int its[TILE]
+    cdef int hf[TILE]
+    cdef int mf[TILE]
+    cdef int recorded[TILE]
+    # finish pool (packed rays still finishing)
+    cdef double pou[TILE]
+    cdef double pov[TILE]
+    cdef double pdx[TILE]
+    cdef double pdy[TILE]
+    cdef double pdw[TILE]
+    cdef double pha[TILE]
+    cdef double pt[TILE]
+    cdef double pdist[TILE]
+    cdef double pdone[TILE]
+    cdef int pidx[TILE]
+    cdef parallax_finish_ctx ctx
+    cdef int r, k, n, left, pass_
+    cdef Py_ssize_t i
+    cdef Vec3 d
+    cdef double t, h, mid, descent
+    cdef double* ray_path
+    ctx.texels = hm.texels
+    ctx.tw = hm.width
+    ctx.th = hm.height
+    ctx.repeat = hm.repeat
+    ctx.mw = 1
+    ctx.mh = 1
+    ctx.md = 1
+    ctx.e_scale = 0.0
+    ctx.tol_w = tol_w
+    ctx.min_advance = min_advance
+    for r in range(count):
+        i = start + r
+        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+        ou[r] = uv0[2 * i]
+        ov[r] = uv0[2 * i + 1]
+        dx[r] = d.x
+        dy[r] = d.y
+        ha[r] = sqrt(d.x * d.x + d.y * d.y)
+        tt[r] = 0.0
+        lo[r] = 0.0
+        its[r] = 0
+        hf[r] = 0
+        mf[r] = 0
+        recorded[r] = 0
+        found[r] = 0.0
+        if d.z < 0.0:
+            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
+            dw[r] = -descent / depth
+            desc[r] = 1.0
+            active[r] = 1.0
+        else:
+            # Convention: a ray that never descends hits at t = 0 iff the entry point is solid.
+            dw[r] = 0.0
+            desc[r] = 0.0
+            active[r] = 0.0
+            sample_tile(1, &ou[r], &ov[r], &h, hm.texels, hm.width, hm.height, hm.repeat)
+            ray_path = path_base + (i * capacity) * 3 if path_base != NULL else NULL
+            record_point(ray_path, capacity, &recorded[r], ou[r], ov[r], 1.0)
+            uv_out[2 * i] = <real>ou[r]
+            uv_out[2 * i + 1] = <real>ov[r]
+            w_out[i] = 1.0
+            t_out[i] = 0.0
+            hit_out[i] = 1 if h >= 1.0 else 0
+            iterations_out[i] = 1
+            height_out[i] = 1
+            map_out[i] = 0
+    # The cone steps.
+    for pass_ in range(iterations):
+        cone_steps(count, tt, ou, ov, dx, dy, dw, ha, su, sv, sw, sh, sc, step, cm, hm)
+        if path_base != NULL:
+            for r in range(count):
+                if active[r] > 0.5:
+                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r], sv[r],
+                                 sw[r])
+        if cm.mode == MODE_RELAXED:
+            relaxed_update(count, tt, lo, sw, sh, step, active, found, its)
+        else:
+            for r in range(count):
+                tt[r] = tt[r] + step[r]
+                its[r] += 1
+        left = 0
+        for r in range(count):
+            left = left + (active[r] > 0.5)
+        if left == 0:
+            break
+    if cm.mode == MODE_RELAXED:
+        # Bisection of [lo, tt] (lo free, tt solid); the answer is the bracket's solid end.
+        for pass_ in range(binary_steps):
+            for r in range(count):
+                t = 0.5 * (lo[r] + tt[r]) if found[r] > 0.5 else tt[r]
+                su[r] = ou[r] + dx[r] * t
+                sv[r] = ov[r] + dy[r] * t
+                sw[r] = 1.0 + dw[r] * t
+                step[r] = t
+            sample_tile(count, su, sv, sh, hm.texels, hm.width, hm.height, hm.repeat)
+            for r in range(count):
+                if found[r] > 0.5:
+                    hf[r] += 1
+                    if sw[r] <= sh[r]:
+                        tt[r] = step[r]
+                    else:
+                        lo[r] = step[r]
+                    if path_base != NULL:
+                        record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r],
+                                     sv[r], sw[r])
+    elif finish > 0:
+        # The finish: exact in-cell steps (``_distance_finish.h``) with the cone step as the map step.
+        n = 0
+        for r in range(count):
+            if desc[r] > 0.5:
+                pidx[n] = r
+                n += 1
+        for pass_ in range(finish):
+            if n == 0:
+                break
+            for k in range(n):
+                r = pidx[k]
+                pou[k] = ou[r]
+                pov[k] = ov[r]
+                pdx[k] = dx[r]
+                pdy[k] = dy[r]
+                pdw[k] = dw[r]
+                pha[k] = ha[r]
+                pt[k] = tt[r]
+                pdone[k] = 0.0
+            cone_steps(n, pt, pou, pov, pdx, pdy, pdw, pha, su, sv, sw, sh, sc, pdist, cm, hm)
+            finish_pass(&ctx, NULL, 0, n, pou, pov, pdx, pdy, pdw, pt, NULL, NULL, pdist, pdone)
+            left = 0
+            for k in range(n):
+                r = pidx[k]
+                tt[r] = pt[k]
+                hf[r] += 1
+                mf[r] += 1
+                if path_base != NULL:
+                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                                 ou[r] + dx[r] * pt[k], ov[r] + dy[r] * pt[k], 1.0 + dw[r] * pt[k])
+                if pdone[k] == 0.0:
+                    pidx[left] = r
+                    left += 1
+            n = left
+    # Answers of the rays that descend (every one hits: the relief has a floor).
+    for r in range(count):
+        i = start + r
+        if desc[r] > 0.5:
+            t = tt[r]
+            uv_out[2 * i] = <real>(ou[r] + dx[r] * t)
+            uv_out[2 * i + 1] = <real>(ov[r] + dy[r] * t)
+            w_out[i] = <real>(1.0 + dw[r] * t)
+            t_out[i] = <real>t
+            hit_out[i] = 1
+            iterations_out[i] = its[r] + hf[r]
+            height_out[i] = its[r] + hf[r]
+            map_out[i] = its[r] + mf[r]
+            if path_base != NULL:
+                record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], ou[r] + dx[r] * t,
+                             ov[r] + dy[r] * t, 1.0 + dw[r] * t)
+        if path_base != NULL:
+            path_len[i] = recorded[r] if recorded[r] < capacity else capacity
+
+
+cdef void cone_rays(const RayView* v, const Reals* x, const ConeMap* cm, int iterations, int finish,
+                    int binary_steps, double tol_w, double min_advance) noexcept:
+    """Every ray of ``v``, a tile of ``TILE`` per task, on ``v.num_threads`` threads."""
+    cdef Py_ssize_t tile, n = v.n, tiles = (v.n + TILE - 1) // TILE
+    for tile in prange(tiles, nogil=True, num_threads=v.num_threads, schedule="dynamic"):
+        cone_tile(x.uv0, x.view, x.uv, x.w, x.t, v.hit, v.iterations, v.height_fetches, v.map_fetches, &v.hm, cm,
+                  v.depth, iterations, finish, binary_steps, tol_w, min_advance, v.path, v.capacity, v.path_len,
+                  tile * TILE, <int>(TILE if n - tile * TILE > TILE else n - tile * TILE))
+
+
+def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, int mode, int iterations, int finish,
+               int binary_steps, double tolerance, int num_threads):
+    """Cone stepping for every ray of ``rays`` (a ``RayBuffers``; the entry contract:
+    ``_ray_common.pxd``).  ``ratios``: the cone map's values (``(Rh, Rw)`` regions of ``map_scale``
+    cells, or the ``(H, W)`` texel-centre map of ``mode = 2``); ``mode``: 0 conservative, 1 relaxed,
+    2 Dummer's; ``iterations`` cone steps, then ``finish`` exact in-cell steps (modes 0 and 2) or
+    ``binary_steps`` bisections (mode 1); ``tolerance``: texels above the surface that end a finish."""
+    cdef KernelRays k = kernel_rays("cone_trace", rays, heightfield, num_threads)
+    cdef int W = k.view.hm.width, H = k.view.hm.height
+    if not (0 <= mode <= 2) or not (0 <= iterations <= 1 << 20) or not (0 <= finish <= 1 << 20) \
+            or not (0 <= binary_steps <= 64) or not (map_scale >= 1) or not (tolerance > 0.0):
+        raise ValueError(f"cone_trace: need mode in 0..2, 0 <= iterations, finish <= 2^20, 0 <= binary_steps <= 64, "
+                         f"map_scale >= 1 and tolerance > 0, got {mode}, {iterations}, {finish}, {binary_steps}, "
+                         f"{map_scale}, {tolerance}")
+    cdef int cw = W if k.view.hm.repeat else W + 1
+    cdef int ch = H if k.view.hm.repeat else H + 1
+    cdef int want_w = W if mode == MODE_DUMMER else (cw + map_scale - 1) // map_scale
+    cdef int want_h = H if mode == MODE_DUMMER else (ch + map_scale - 1) // map_scale
+    if ratios.shape[0] != want_h or ratios.shape[1] != want_w:
+        raise ValueError(f"cone_trace: the cone map must be {want_w}x{want_h} for this height field, addressing "
+                         f"and map_scale, got {ratios.shape[1]}x{ratios.shape[0]}")
+    cdef double T = W if W > H else H
+    cdef ConeMap cm
+    cm.ratios = &ratios[0, 0]
+    cm.rw = want_w
+    cm.rh = want_h
+    cm.scale = 1 if mode == MODE_DUMMER else map_scale
+    cm.inv_T = 1.0 / T
+    cm.mode = mode
+    cdef double tol_w = tolerance / (k.view.depth * T)
+    cdef double min_advance = 1e-7 / T
+    if k.view.f64:
+        cone_rays(&k.view, &k.view.r64, &cm, iterations, finish, binary_steps, tol_w, min_advance)
+    else:
+        cone_rays(&k.view, &k.view.r32, &cm, iterations, finish, binary_steps, tol_w, min_advance)

@@ -1,0 +1,98 @@
+"""``relaxed_cone``: relaxed cone stepping (Policarpo & Oliveira, GPU Gems 3, ch. 18, 2007), with
+relaxed cones bounded on the bilinear surface.
+
+A relaxed cone is wider than a free one: the ray may enter the relief inside it, but it never leaves
+the relief again before the cone's edge, so the step that lands in the solid holds the first hit and a
+binary search over that step finds it.  Policarpo's bake tests rays from the top of the relief through
+texel centres; this one (:mod:`parallax.bakers.cone_step`, "The relaxed cone") keeps his condition
+(rays from the top of the cone's axis) but bounds every cell where such a ray could leave the solid,
+for every apex of the region, on the bilinear surface (the concern of Bán, Valasek, Bálint and Vad,
+"Robust Cone Step Mapping", EGSR 2024).  It is not a safety guarantee for every ray: its error is
+measured against ``exact`` (``tests/parallax/test_cone_methods.py``).  The kernel, ``_cone_trace.pyx``, is shared with ``cone``.
+
+Reads: the cone map nearest (the region holding the point), the apex height bilinear (the surface
+under the point), which is also the test of whether the point is in the solid.
+
+Parameters
+----------
+
+================  =====  =======  =========================================================================
+name              type   default  meaning
+================  =====  =======  =========================================================================
+``iterations``    int    16       the most cone steps; a ray stops stepping at its first point in the solid
+``binary_steps``  int    6        bisections of the last step once a ray is in the solid (0 to 64); the
+                                  answer is the bracket's solid end
+``map_scale``     int    1        cells (bilinear patches) per side of a cone-map region (1 to 64)
+================  =====  =======  =========================================================================
+
+Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md``)::
+
+    [materials.bricks]
+    albedo = "textures/bricks_ambientcg/Bricks076C_diffuse.png"
+    height = "textures/bricks_ambientcg/Bricks076C_height.png"
+    depth = 0.08
+    method = "relaxed_cone"
+    params = { iterations = 16, binary_steps = 6 }
+
+Cost model: ``iterations`` = cone steps taken (each one bilinear height read, ``height_fetches``,
+and one cone-map read, ``map_fetches``) plus bisections (one height read each).  A ray that has not
+reached the solid after ``iterations`` steps answers its last point (above the surface).  Every
+descending ray reports a hit.  The bake goes through the on-disk cache, keyed by the heights and
+addressing, not the depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from raster import limits
+
+from ..heightfield import HeightField
+from ..method import SweepPoint
+from ..registry import register
+from .cone import MAX_MAP_SCALE, ConeMapMethod
+
+__all__ = ["RelaxedConeParallax"]
+
+
+@register("relaxed_cone")
+class RelaxedConeParallax(ConeMapMethod):
+    """Relaxed cone stepping with a final binary search."""
+
+    display_name = "relaxed cone stepping"
+    colour = "tab:pink"
+    mode_styles = {"fixed": ("o", "-"), "binary": ("s", "--")}
+    smoke_params = {"map_scale": 8}
+    #: The knobs a trade-off sweeps: ``iterations`` with the default bisections (``fixed``), and
+    #: ``binary_steps`` at the default iterations (``binary``).
+    SWEEP_ITERATIONS = (4, 8, 12, 16, 24, 32)
+    SWEEP_BINARY = (0, 2, 4, 8)
+
+    @dataclass(frozen=True)
+    class Params:
+        """See the module docstring's parameter table."""
+
+        iterations: int = field(default=16, metadata={"min": 1, "limit": ("MAX_STEPS", limits.MAX_STEPS)})
+        binary_steps: int = field(default=6, metadata={"min": 0, "max": 64})
+        map_scale: int = field(default=1, metadata={"min": 1, "max": MAX_MAP_SCALE})
+
+    @classmethod
+    def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:
+        m = cls.name
+        out = [SweepPoint(m, "fixed", "iterations", k, {"iterations": k})
+               for k in ((8, 16) if quick else cls.SWEEP_ITERATIONS)]
+        out += [SweepPoint(m, "binary", "binary_steps", b, {"binary_steps": b})
+                for b in ((2, 8) if quick else cls.SWEEP_BINARY)]
+        return out
+
+    def construction(self) -> str:
+        return "relaxed"
+
+    def kernel_options(self) -> dict:
+        p = self.params
+        return {"mode": 1, "iterations": p.iterations, "finish": 0, "binary_steps": p.binary_steps,
+                "tolerance": 0.25}
+
+    def record_capacity(self, heightfield: HeightField) -> int:
+        """Every sampled point and the answer."""
+        return self.params.iterations + self.params.binary_steps + 2
