@@ -423,6 +423,10 @@ def point_task(case: Case, point, key: str, prepared: Prepared, threads: int) ->
 
 
 # -- the journal ------------------------------------------------------------------------------------
+#: What a journal entry must hold to be used (:func:`point_task`'s record).
+RECORD_KEYS = ("key", "case", "row", "frame", "rays", "worker", "seconds", "prepare_id", "prepare_seconds")
+
+
 class Journal:
     """``DIR/journal/``: one JSON file per finished point, named by its :func:`point_key`, each written
     whole and atomically (:mod:`raster.outputs`) the moment the point is done.  ``None``: no journal."""
@@ -442,11 +446,13 @@ class Journal:
             try:
                 record = json.loads(path.read_text(encoding="utf-8"))
                 key = record["key"]
+                missing = [k for k in RECORD_KEYS if k not in record]
+                if missing or not isinstance(record["row"], dict) or path.name != self.path(key).name:
+                    raise ValueError(f"not an entry of this journal (missing: {', '.join(missing) or 'none'})")
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 log.warning("sweep journal entry %s ignored (%s)", path, one_line(exc))
                 continue
-            if path.name == self.path(key).name:
-                out[key] = record
+            out[key] = record
         return out
 
     def write(self, record: dict) -> None:

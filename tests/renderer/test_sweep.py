@@ -331,3 +331,17 @@ def test_the_report_sweeps_through_the_sweep(maps, tmp_path, monkeypatch):
     assert info.startswith("`raster tradeoff scenes/tiny.toml -o DIR --repeat 1 --set output.width=48`: 48×36,")
     assert "## `tiny.toml`" in (tmp_path / "docs" / "tradeoff.md").read_text()
     assert not (tmp_path / "docs" / "tradeoff" / "journal").exists()  # the report keeps no journal
+
+
+def test_journal_ignores_what_is_not_its_entry(tmp_path):
+    journal = sweep.Journal(tmp_path)
+    good = {"key": "ab" * 32, "case": "c", "row": {"ms_per_frame": 1.0}, "frame": [4, 4], "rays": 16, "worker": "w",
+            "seconds": 0.1, "prepare_id": "p", "prepare_seconds": 0.2}
+    journal.write(good)
+    (tmp_path / "journal" / "truncated.json").write_text('{"key": "cd')
+    (tmp_path / "journal" / "number.json").write_text('{"key": 5}')
+    wrong_name = dict(good, key="ef" * 32)
+    (tmp_path / "journal" / "renamed.json").write_text(json.dumps(wrong_name))
+    partial = {k: v for k, v in dict(good, key="01" * 32).items() if k != "row"}
+    (tmp_path / "journal" / f"{partial['key'][:40]}.json").write_text(json.dumps(partial))
+    assert journal.load() == {good["key"]: good}
