@@ -105,10 +105,27 @@ cdef inline void cone_steps(int count, dbl_r tt, dbl_r ou, dbl_r ov, dbl_r dx, d
     else:
         for r in range(count):
             sc[r] = region_ratio(cm, hm.width, hm.height, hm.repeat, su[r], sv[r])
+    cdef double x, y, ax, ay, ex, ey, low
     for r in range(count):
         above = sw[r] - sh[r]
         c = sc[r] * cm.inv_T
         step[r] = c * above / (ha[r] - c * dw[r]) if above > 0.0 else 0.0
+    if cm.mode == MODE_RELAXED:
+        # The least step: to where the ray leaves its height-map cell, or descends to the surface's
+        # height under it, whichever comes first (a ray creeping down a slope its cones cannot
+        # cross goes on; the end point is tested next, and bisection follows).
+        for r in range(count):
+            above = sw[r] - sh[r]
+            x = su[r] * hm.width - 0.5
+            y = sv[r] * hm.height - 0.5
+            ax = dx[r] * hm.width
+            ay = dy[r] * hm.height
+            ex = (floor(x) + 1.0 - x) / ax if ax > 0.0 else ((x - (floor(-x) * -1.0 - 1.0)) / -ax if ax < 0.0 else 1e300)
+            ey = (floor(y) + 1.0 - y) / ay if ay > 0.0 else ((y - (floor(-y) * -1.0 - 1.0)) / -ay if ay < 0.0 else 1e300)
+            low = ex if ex < ey else ey
+            c = above / -dw[r] if dw[r] < 0.0 else 1e300
+            low = low if low < c else c
+            step[r] = low if (above > 0.0) & (low > step[r]) else step[r]
 
 
 cdef void relaxed_update(int count, dbl_r tt, dbl_r lo, dbl_r sw, dbl_r sh, dbl_r step, dbl_r active,
@@ -299,7 +316,9 @@ cdef void cone_tile(
             t = tt[r]
             uv_out[2 * i] = <real>(ou[r] + dx[r] * t)
             uv_out[2 * i + 1] = <real>(ov[r] + dy[r] * t)
-            w_out[i] = <real>(1.0 + dw[r] * t)
+            h = 1.0 + dw[r] * t
+            h = h if h > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
+            w_out[i] = <real>h
             t_out[i] = <real>t
             hit_out[i] = 1
             iterations_out[i] = its[r] + hf[r]
