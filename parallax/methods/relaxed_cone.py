@@ -11,7 +11,11 @@ for every apex of the region, on the bilinear surface (the concern of Bán, Vala
 measured against ``exact`` (``tests/parallax/test_cone_methods.py``).  The kernel, ``_cone_trace.pyx``, is shared with ``cone``.
 
 Reads: the cone map nearest (the region holding the point), the apex height bilinear (the surface
-under the point), which is also the test of whether the point is in the solid.
+under the point), which is also the test of whether the point is in the solid.  A step is at least
+the distance to where the ray leaves its height-map cell or descends to the surface's height under
+it, whichever is first: near a slope that its cones cannot cross a ray would otherwise creep towards
+it geometrically and never enter (the end of every step is tested, so this least step can only miss
+a crossing inside one cell).
 
 Parameters
 ----------
