@@ -5,7 +5,8 @@
  *   - stop when the ray is at most tol_w above the bilinear surface;
  *   - else, if the ray crosses the cell's bilinear patch before it leaves the cell, go exactly to
  *     the crossing and stop (the ray is free up to here, so that crossing is its first hit);
- *   - else advance by the larger of the map's distance and the exact step to the cell's exit (both
+ *   - else advance by the larger of the map's box step (parallax_box_step; the textbook map: its
+ *     trilinear distance) and the exact step to the cell's exit (both
  *     are safe), and at least min_advance.
  * The crossing: with the point at (fx, fy) in its texel-centre cell (the cell ahead on a boundary,
  * chosen by the direction's sign, so the step is never zero), the ray's height above the patch is
@@ -41,15 +42,24 @@ typedef struct {
     double min_advance; /* the least advance, texture units */
 } parallax_finish_ctx;
 
-/* The ray's map at (u, v, w) as a distance (texture units): the nearest voxel.  uint8 maps hold q
- * and mean q^2 (read through a 32-bit load so that a gather can do it; the map array carries 4
- * spare bytes).  With clamp addressing a point outside the tile reads map 0. */
-static PARALLAX_ALWAYS_INLINE double parallax_nearest(const void *map, const int u8, const int repeat, int mw,
-                                                      int mh, int md, double e_scale, long long off, double scale,
-                                                      double u, double v, double w) {
+/* The safe step a nearest read of the ray's map gives at (u, v, w), texture units.  The read: the
+ * voxel box holding the point; uint8 maps hold q and mean q^2 (read through a 32-bit load so that
+ * a gather can do it; the map array carries 4 spare bytes).  With clamp addressing a point outside
+ * the tile reads map 0.
+ *
+ * The step: a safe map's value L bounds the free distance of every ray (of the map's directions)
+ * from *every* point of its box, so when L > 0 the box holds no solid and the ray may go to where
+ * it leaves the box and then L further: exit + L, with exit the ray parameter (du, dv, dw per unit
+ * t) to the box's boundary.  L = 0 gives 0 (the box may hold solid).  Outside the tile (clamp) the
+ * value is not a box's, and the step is L alone. */
+static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const int u8, const int repeat, int mw,
+                                                       int mh, int md, double e_scale, long long off, double scale,
+                                                       double u, double v, double w, double du, double dv,
+                                                       double dw) {
     int outside = !repeat & ((u < 0.0) | (u > 1.0) | (v < 0.0) | (v > 1.0));
     double uu = repeat ? u - floor(u) : u, vv = repeat ? v - floor(v) : v;
-    double mx = floor(uu * mw), my = floor(vv * mh), mz = floor(w * md);
+    double x = uu * mw, y = vv * mh, z = w * md;
+    double mx = floor(x), my = floor(y), mz = floor(z);
     mx = mx >= 0.0 ? mx : 0.0; /* NaN lands on 0 */
     mx = mx <= mw - 1 ? mx : mw - 1;
     my = my >= 0.0 ? my : 0.0;
@@ -64,12 +74,22 @@ static PARALLAX_ALWAYS_INLINE double parallax_nearest(const void *map, const int
     } else {
         q = ((const float *)map)[idx];
     }
-    return q * (outside ? e_scale : scale);
+    double L = q * (outside ? e_scale : scale);
+    /* the exit of box (mx, my, mz): the nearest of its faces ahead, in voxel units per unit t */
+    double ax = du * mw, ay = dv * mh, az = dw * md;
+    double ex = ax > 0.0 ? (mx + 1.0 - x) / ax : (ax < 0.0 ? (x - mx) / -ax : INFINITY);
+    double ey = ay > 0.0 ? (my + 1.0 - y) / ay : (ay < 0.0 ? (y - my) / -ay : INFINITY);
+    double ez = az > 0.0 ? (mz + 1.0 - z) / az : (az < 0.0 ? (z - mz) / -az : INFINITY);
+    double ex_y = ex < ey ? ex : ey;
+    double exit = ex_y < ez ? ex_y : ez;
+    /* a point above the top layer (never reached: rays start at w = 1) or a non-finite one: no bonus */
+    exit = (exit > 0.0) & (z <= md) ? exit : 0.0;
+    return (L > 0.0) & !outside ? exit + L : L;
 }
 
 /* One finish step of one ray: returns the new t and sets *done (0 go on, 1 within the tolerance,
  * 2 on the crossing; a double: with an int here gcc 12 reports "no vectype" and gives up).  dist:
- * the map's distance at the ray's point. */
+ * the map's safe step at the ray's point (parallax_box_step, or the textbook map's distance). */
 static PARALLAX_ALWAYS_INLINE double parallax_finish_one(const float *texels, int Wt, int Ht, const int repeat,
                                                          double tol_w, double min_advance, double ou, double ov,
                                                          double du, double dv, double dw, double t, double dist,
@@ -161,9 +181,9 @@ PARALLAX_NOINLINE static void parallax_finish_pass(
         t[k] = parallax_finish_one(texels, tw, th, REPEAT, tol_w, min_advance, ou[k], ov[k], du[k], dv[k], \
                                    dw[k], t[k], d, &done[k]);                                              \
     }
-#define PARALLAX_NEAREST(U8, REPEAT)                                                               \
-    parallax_nearest(map, U8, REPEAT, mw, mh, md, e_scale, off[k], scale[k], ou[k] + t[k] * du[k], \
-                     ov[k] + t[k] * dv[k], 1.0 + t[k] * dw[k])
+#define PARALLAX_NEAREST(U8, REPEAT)                                                                 \
+    parallax_box_step(map, U8, REPEAT, mw, mh, md, e_scale, off[k], scale[k], ou[k] + t[k] * du[k],  \
+                      ov[k] + t[k] * dv[k], 1.0 + t[k] * dw[k], du[k], dv[k], dw[k])
     if (dist_in != NULL) {
         if (c->repeat) {
             PARALLAX_FINISH_LOOP(1, dist_in[k])

@@ -3,16 +3,21 @@
 
 Per ray (unit view ``V``, ``V.z < 0``; ``dir = (V.x, V.y, V.z / depth)`` per unit physical length):
 
-*Map step*: ``t += dist(P(t))``, one read of the ray's map.  Safe maps are read *nearest* (the value
-of the voxel box that holds the point: every value bounds the distance from anywhere in its box);
-Donnelly's textbook map is read trilinearly, as his shader does.
+*Map step*: one read of the ray's map.  Safe maps are read *nearest*: the value ``L`` of the voxel
+box that holds the point bounds the free distance of every ray (of the map's directions) from
+*anywhere* in its box.  So when ``L > 0`` the box holds no solid, and the ray goes to where it leaves
+the box and then ``L`` further: ``t += exit + L`` (the *box step*, ``parallax_box_step`` in
+``_distance_finish.h``; ``exit`` the distance along the ray to the box's boundary).  A read of 0
+does not move the ray.  (Stepping by ``L`` alone, a ray in a large voxel with a small value takes
+many equal steps inside the same voxel before it leaves it; the box step crosses it at once.)
+Donnelly's textbook map is read trilinearly and steps ``t += dist(P(t))``, as his shader does.
 
 *Finish step* (the map-independent part): one map read and one bilinear height fetch (the four
 texels of the height-map cell under ``P(t)``).  Stop when the ray's height above the surface,
 ``(w - h(u, v)) * depth * texel_scale`` texels, is at most ``tolerance``.  Otherwise, if the ray
 crosses the bilinear patch of that cell, go exactly to the crossing and stop (the ray is free up to
 here, so that crossing is its first hit); if not, advance by the larger of two safe steps: the map's
-distance or the exact step to where the ray leaves the cell.  Near the surface a safe map's values
+box step (the textbook map: its distance) or the exact step to where the ray leaves the cell.  Near the surface a safe map's values
 fall to zero (a voxel that touches the surface reads 0) and a pure sphere tracer would stall there;
 the exact in-cell step cannot pass the surface and carries the ray on, one cell at a time, until
 the map's values grow again or the crossing is found.
@@ -51,9 +56,9 @@ ctypedef fused mapval:
 
 
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
-    double nearest_read "parallax_nearest"(
+    double box_step "parallax_box_step"(
         const void* map, int u8, int repeat, int mw, int mh, int md, double e_scale, long long off,
-        double scale, double u, double v, double w)
+        double scale, double u, double v, double w, double du, double dv, double dw)
 
 
 cdef extern from *:
@@ -207,7 +212,7 @@ cdef inline void steps_repeat_nearest(
     cdef int it, r
     cdef int W = g.W, H = g.H
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1
-    cdef double t, u, v, w, x, y, z, d
+    cdef double t, u, v, w, px, py, pz, x, y, z, d, ax, ay, az, ex, ey, ez, ext
     for it in range(iterations):
         for r in range(count):
             t = tt[r]
@@ -216,9 +221,12 @@ cdef inline void steps_repeat_nearest(
             w = 1.0 + t * dw[r]
             u = u - floor(u)
             v = v - floor(v)
-            x = floor(u * Wd)
-            y = floor(v * Hd)
-            z = floor(w * Dd)
+            px = u * Wd
+            py = v * Hd
+            pz = w * Dd
+            x = floor(px)
+            y = floor(py)
+            z = floor(pz)
             if not (x >= 0.0):
                 x = 0.0
             if x > Wm1:
@@ -232,6 +240,17 @@ cdef inline void steps_repeat_nearest(
             if z > Dm1:
                 z = Dm1
             d = fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
+            # the box step (``parallax_box_step``): to the box's exit, then the value, when it is > 0
+            ax = du[r] * Wd
+            ay = dv[r] * Hd
+            az = dw[r] * Dd
+            ex = (x + 1.0 - px) / ax if ax > 0.0 else ((x - px) / ax if ax < 0.0 else 1e300)
+            ey = (y + 1.0 - py) / ay if ay > 0.0 else ((y - py) / ay if ay < 0.0 else 1e300)
+            ez = (z - pz) / az  # the map steps see descending rays only (az < 0)
+            ext = ex if ex < ey else ey
+            ext = ext if ext < ez else ez
+            ext = ext if ext > 0.0 and pz <= Dd else 0.0
+            d = d + ext if d > 0.0 else d
             tt[r] = t + d
             dstep[r] = d
         count_reads(live, fetches, dstep, count)
@@ -334,7 +353,8 @@ cdef inline void steps_general(
                     ss = e_scale
                 d = trilinear(base, o, g, u, v, w) * ss
             else:  # the finish's nearest read (with clamp, outside the tile: map 0)
-                d = nearest_read(base, mapval is not float, g.repeat, g.W, g.H, g.D, e_scale, off[r], sc[r], u, v, w)
+                d = box_step(base, mapval is not float, g.repeat, g.W, g.H, g.D, e_scale, off[r], sc[r], u, v, w,
+                             du[r], dv[r], dw[r])
             tt[r] = t + d
             fetches[r] = fetches[r] + 1.0
             if not (d > 0.0):

@@ -1,7 +1,8 @@
 """``donnelly``: sphere tracing through a Euclidean distance map (Donnelly, GPU Gems 2, ch. 8, 2005).
 
 A 3-D map over the relief volume stores at every voxel the distance to the nearest solid point
-(:mod:`parallax.bakers.euclidean`); the ray steps ``t += dist(P(t))``.  The kernel,
+(:mod:`parallax.bakers.euclidean`); the ray steps by it (read nearest, to where it leaves the voxel
+and then the voxel's value: every point of the voxel is at least that far from the solid).  The kernel,
 ``_distance_trace.pyx``, is shared with ``refined``: the two methods differ only in their data.
 
 Parameters

@@ -123,6 +123,26 @@ def test_fixed_mode_counts_its_steps_and_records_its_path(name):
     assert all(len(p) in (k, k + 1) for p, k in zip(res.path, res.iterations))
 
 
+@pytest.mark.parametrize("storage", ["float32", "uint8"])
+def test_a_map_step_goes_to_the_box_exit_then_the_value_read(storage):
+    """Hand-worked: a flat floor (one raised texel in the far corner, so the relief is not flat),
+    a ray straight down through the tile's centre.  The top voxel's box, ``w`` in ``[3/4, 1]`` of a
+    4-layer map, is ``3/4 depth`` above the floor; the first map step goes to the box's bottom
+    (``depth / 4``) and then that value: ``t = depth`` (less the value's rounding down), the floor,
+    in one step.  Stepping by the value alone would stop at ``3/4 depth``."""
+    h = np.zeros((64, 64), dtype=np.float32)
+    h[0, 0] = 1.0
+    hf = HeightField(h, 0.05, addressing="clamp")
+    m = parallax.get("donnelly", map_size=[64, 64, 4], storage=storage, iterations=1, finish=0)
+    values = m.euclidean_map(hf).distances()
+    top = float(values[3, 32, 32])
+    assert top == pytest.approx(0.75 * 0.05, rel=1e-6 if storage == "float32" else 0.02) and top <= 0.75 * 0.05
+    res = m.trace(hf, np.array([[0.5 + 1e-3, 0.5 + 1e-3]]), np.array([[0.0, 0.0, -1.0]]))
+    assert res.map_fetches[0] == 1
+    assert res.t[0] == pytest.approx(0.25 * 0.05 + top, rel=1e-12)
+    assert res.t[0] <= 0.05 and res.w[0] == pytest.approx(1.0 - (0.25 * 0.05 + top) / 0.05, abs=1e-12)
+
+
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
 @pytest.mark.parametrize("stop", ["fixed", "adaptive"])
 def test_identical_results_for_any_thread_count(name, stop):
