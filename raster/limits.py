@@ -16,7 +16,7 @@ __all__ = [
     "MEMORY_BUDGET_BYTES", "MAX_FRAME_SAMPLES", "MAX_IMAGE_PIXELS", "MAX_SCENE_BYTES", "MAX_SCENE_NESTING",
     "MAX_SUBDIVISIONS", "MAX_MESH_TRIANGLES", "MAX_OBJ_BYTES", "MAX_LAYERS", "MAX_DIRECTIONS", "MAX_STEPS", "MAX_BINS",
     "MAX_BAKE_VOXELS",
-    "MAX_BAKE_DOMAIN_VOXELS", "MAX_BAKE_PATCHES",
+    "MAX_BAKE_DOMAIN_VOXELS", "MAX_BAKE_PATCHES", "MAX_BAKE_TABLE_BYTES",
     "MAX_MAP_FILE_BYTES", "MAX_MAP_ARRAY_BYTES", "MAX_DEPTH_UV_SCALE", "MAX_TILES", "MAX_COLOUR", "MAX_INTENSITY",
     "MAX_SHININESS", "MAX_COORDINATE", "MIN_NEAR", "MIN_FOV_DEGREES", "limit_error",
 ]
@@ -87,6 +87,11 @@ MAX_BAKE_DOMAIN_VOXELS = 1 << 26
 #: Height-map patches (texel cells, the tile and its band) of the safe Euclidean bake's box
 #: distances: about 24 bytes each (float64 maxima, one float64 layer, float32 temporaries).
 MAX_BAKE_PATCHES = 1 << 25
+
+#: Bytes of the patch-maximum table a direction-bin bake tests its intervals with (uint16 planes of
+#: the padded patches, ``parallax/bakers/cone.py``): a larger height map gets fewer levels (shorter
+#: intervals, lower values: still lower bounds).  A 1024^2 map takes all 36 planes, 81 MiB.
+MAX_BAKE_TABLE_BYTES = 1 << 28
 
 #: Size of a distance-map cache or ``.npz`` file on disk, and the uncompressed size of any one
 #: array inside it (read from the zip directory before decompressing, so a zip bomb is refused).

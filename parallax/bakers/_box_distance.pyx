@@ -150,6 +150,37 @@ def box_distance_volume(
         free(rows); free(cols); free(fl); free(res); free(vs); free(zs)
 
 
+cdef inline double overlap_min(const float[:, :, ::1] box, double lx, double ly, double lz, int W, int H, int D,
+                               bint repeat) noexcept nogil:
+    """The least box distance over the voxels that a voxel-sized box with lower corner ``(lx, ly, lz)``
+    (voxel units) overlaps: a lower bound of that box's distance to the solid (the box lies in their
+    union).  -1 when the box leaves the map where no bound is known (below the floor, or outside the
+    tile with clamp addressing)."""
+    cdef double fx = floor(lx), fy = floor(ly), fz = floor(lz), best = INFINITY, b
+    cdef int nx = 2 if lx > fx else 1, ny = 2 if ly > fy else 1, nz = 2 if lz > fz else 1
+    cdef int a, c, e, ii, jj, kk
+    if not (lz >= 0.0):
+        return -1.0
+    for e in range(nz):
+        kk = <int>fz + e
+        if kk > D - 1:
+            kk = D - 1  # above the map: farther from the solid than the top layer's box
+        for c in range(ny):
+            for a in range(nx):
+                if repeat:
+                    ii = <int>((fx + a) - W * floor((fx + a) / W))
+                    jj = <int>((fy + c) - H * floor((fy + c) / H))
+                else:
+                    ii = <int>fx + a
+                    jj = <int>fy + c
+                    if ii < 0 or ii >= W or jj < 0 or jj >= H:
+                        return -1.0
+                b = box[kk, jj, ii]
+                if b < best:
+                    best = b
+    return best
+
+
 def cone_march_volume(
     const float[:, :, ::1] box,
     double du,
@@ -179,7 +210,7 @@ def cone_march_volume(
     """
     cdef int D = out.shape[0], H = out.shape[1], W = out.shape[2]
     cdef int i, j, k, n, ni, nj, nk
-    cdef double cx, cy, cz, s, px, py, pz, fx, fy, fz, ex, ey, ez, m
+    cdef double cx, cy, cz, s, px, py, pz, fx, fy, fz, ex, ey, ez, m, mo
     cdef float fs
     if box.shape[0] != D or box.shape[1] != H or box.shape[2] != W:
         raise ValueError("cone_march_volume: box and out must have the same shape")
@@ -213,7 +244,11 @@ def cone_march_volume(
                         nj = <int>fy
                         if ni < 0 or ni >= W or nj < 0 or nj >= H:
                             break  # clamp: no bound outside the tile; stop here (safe)
-                    m = box[nk, nj, ni] - sqrt(ex * ex + ey * ey + ez * ez) - s * chord
+                    m = box[nk, nj, ni] - sqrt(ex * ex + ey * ey + ez * ez)
+                    mo = overlap_min(box, i + s * ax / du, j + s * ay / dv, k + s * az / dz, W, H, D, repeat)
+                    if mo > m:
+                        m = mo
+                    m = m - s * chord
                     if not (m > stop_margin):
                         break
                     s = s + m / (1.0 + chord)
@@ -246,3 +281,126 @@ def quantise_sqrt_u8(const double[::1] dist, double value_range, unsigned char[:
             q = q - 1.0
         out[i] = <unsigned char>q
     return scale
+
+
+cdef inline int floor_log2(int n) noexcept nogil:
+    """``floor(log2(n))`` for ``n >= 1``."""
+    cdef int k = 0
+    while n > 1:
+        n = n >> 1
+        k = k + 1
+    return k
+
+
+def cone_interval_volume(
+    const float[:, :, ::1] box,
+    const unsigned short[:, :, :, ::1] table,
+    double height_unit,
+    int a_lo,
+    int b_lo,
+    int Wh,
+    int Hh,
+    double du,
+    double dv,
+    double dz,
+    double ax,
+    double ay,
+    double az,
+    double chord,
+    bint repeat,
+    double min_step,
+    int max_tests,
+    double cap,
+    float[:, :, ::1] out,
+    int num_threads,
+):
+    """Extend every voxel's bin bound ``out`` (D, Hm, Wm; safe on entry, texture units) by interval
+    tests against the patches' maximum heights (see ``cone.py``), in place.
+
+    ``table`` (K, K, Ph, Pw): a 2-D sparse table of the patch maxima, ``table[kx, ky, b, a]`` the
+    largest code over patches ``a .. a + 2^kx - 1`` by ``b .. b + 2^ky - 1`` of the table (table
+    patch ``(a, b)`` is the height map's patch ``(a + a_lo, b + b_lo)``, patch ``a`` spanning texel
+    centres ``a`` to ``a + 1``; wrapped for ``repeat``, where ``a_lo = b_lo = 0`` and the table
+    holds ``Wh + 2^K`` patches a row); a code times ``height_unit`` is at least the patch's maximum
+    physical height.  ``box``: the Euclidean box distances (a voxel with ``box = 0`` is left as it is).
+    """
+    cdef int D = out.shape[0], Hm = out.shape[1], Wm = out.shape[2]
+    cdef int K = table.shape[0], Ph = table.shape[2], Pw = table.shape[3]
+    cdef int i, j, k, tests, a0, a1, b0, b1, na, nb, kx, ky, m
+    cdef double s, s2, delta, r, lo, hi, u0, u1, v0, v1, bottom, hq, voxel
+    cdef unsigned short q, q2
+    cdef bint ok
+    cdef float fs
+    if box.shape[0] != D or box.shape[1] != Hm or box.shape[2] != Wm:
+        raise ValueError("cone_interval_volume: box and out must have the same shape")
+    if table.shape[1] != K or K < 1 or K > 16:
+        raise ValueError("cone_interval_volume: table must be (K, K, Ph, Pw)")
+    voxel = du if du < dv else dv
+    voxel = voxel if voxel < dz else dz
+    for k in prange(D, nogil=True, num_threads=num_threads, schedule="dynamic"):
+        for j in range(Hm):
+            for i in range(Wm):
+                if not (box[k, j, i] > 0.0):
+                    continue
+                s = out[k, j, i]
+                delta = 0.5 * s if 0.5 * s > voxel else voxel
+                tests = 0
+                while tests < max_tests and delta >= min_step and s < cap:
+                    tests = tests + 1
+                    s2 = s + delta
+                    r = s2 * chord
+                    bottom = k * dz + s2 * az - r
+                    ok = bottom > 0.0
+                    if ok:
+                        lo = s * ax if s * ax < s2 * ax else s2 * ax
+                        hi = s * ax if s * ax > s2 * ax else s2 * ax
+                        u0 = (i * du + lo - r) * Wh
+                        u1 = ((i + 1) * du + hi + r) * Wh
+                        lo = s * ay if s * ay < s2 * ay else s2 * ay
+                        hi = s * ay if s * ay > s2 * ay else s2 * ay
+                        v0 = (j * dv + lo - r) * Hh
+                        v1 = ((j + 1) * dv + hi + r) * Hh
+                        # patches whose squares [a + .5, a + 1.5] meet [u0, u1] (one more at most)
+                        a0 = <int>floor(u0 - 1.5)
+                        a1 = <int>floor(u1 - 0.5)
+                        b0 = <int>floor(v0 - 1.5)
+                        b1 = <int>floor(v1 - 0.5)
+                        na = a1 - a0 + 1
+                        nb = b1 - b0 + 1
+                        ok = na <= (1 << K) - 1 and nb <= (1 << K) - 1
+                    if ok:
+                        if repeat:
+                            m = <int>floor(<double>a0 / Wh)
+                            a0 = a0 - m * Wh
+                            a1 = a1 - m * Wh
+                            m = <int>floor(<double>b0 / Hh)
+                            b0 = b0 - m * Hh
+                            b1 = b1 - m * Hh
+                        else:
+                            a0 = a0 - a_lo
+                            a1 = a1 - a_lo
+                            b0 = b0 - b_lo
+                            b1 = b1 - b_lo
+                        ok = a0 >= 0 and b0 >= 0 and a1 < Pw and b1 < Ph
+                    if ok:
+                        kx = floor_log2(na)
+                        ky = floor_log2(nb)
+                        q = table[kx, ky, b0, a0]
+                        q2 = table[kx, ky, b0, a1 - (1 << kx) + 1]
+                        q = q if q > q2 else q2
+                        q2 = table[kx, ky, b1 - (1 << ky) + 1, a0]
+                        q = q if q > q2 else q2
+                        q2 = table[kx, ky, b1 - (1 << ky) + 1, a1 - (1 << kx) + 1]
+                        q = q if q > q2 else q2
+                        ok = q * height_unit < bottom
+                    if ok:
+                        s = s2
+                        delta = 2.0 * delta
+                    else:
+                        delta = 0.5 * delta
+                if s > cap:
+                    s = cap
+                fs = <float>s
+                if fs > s:
+                    fs = nextafterf(fs, 0.0)
+                out[k, j, i] = fs

@@ -15,24 +15,47 @@ Grid and voxel boxes are those of the Euclidean map (:mod:`.euclidean`), read th
 value ``L(C)`` must satisfy: every ray ``X + s d`` with ``X`` in ``C`` and ``d`` in ``K`` is free
 for ``0 <= s < L(C)``.  (That is a lower bound of the paper's ``R`` over ``K``, which takes the
 minimum over fewer rays, only those that reach ``X`` unblocked; this construction does not use
-reachability, so it is safe for *every* point of the box, reached or not.)
+reachability, so it is safe for *every* point of the box, reached or not.)  Two passes bound it;
+each only raises a value that is already safe.
 
 Write ``Y = X + s d = (X + s a) + s (d - a)`` with ``|d - a| <= chord = 2 sin(theta / 2)``: ``Y``
-lies within ``s chord`` of the box ``C + s a`` (``C`` moved along the axis).  With ``B`` the
-Euclidean box distances (exact for the prisms, :func:`.euclidean.box_distances`), the distance from
-``C + s a`` to the solid is at least ``B(C_n) - |c + s a - c_n|``, ``C_n`` the voxel holding
-``c + s a`` (moving a box by ``e`` changes its distance by at most ``|e|``).  So the *margin*
+lies within ``s chord`` of the box ``C + s a`` (``C`` moved along the axis).
 
-    ``m(s) = B(C_n) - |c + s a - c_n| - s chord``
+*1. The margin march* (``cone_march_volume``).  With ``B`` the Euclidean box distances (exact for
+the prisms, :func:`.euclidean.box_distances`), the distance from ``C + s a`` to the solid is at
+least ``B(C_n) - |c + s a - c_n|``, ``C_n`` the voxel holding ``c + s a`` (moving a box by ``e``
+changes its distance by at most ``|e|``), and at least the least ``B`` over the (at most eight)
+voxels that ``C + s a`` overlaps (it lies in their union).  With ``b(s)`` the larger of the two,
+the *margin* ``m(s) = b(s) - s chord`` is positive only where every such ``Y`` is free, and it falls
+by at most ``(1 + chord)`` per unit of ``s``.  The march advances ``s`` from 0 by
+``m(s) / (1 + chord)`` — each step provably keeps ``m >= 0`` over the interval it crosses — until
+the margin drops below a quarter of a voxel or 48 steps are taken, and keeps ``max(s, B(C))`` (both
+are safe).
 
-is positive only where every such ``Y`` is free, and it falls by at most ``(1 + chord)`` per unit of
-``s``.  The bake marches ``s`` from 0 by ``m(s) / (1 + chord)`` — each step provably keeps
-``m >= 0`` over the interval it crosses — until the margin drops below a quarter of a voxel or
-48 steps are taken, and stores ``max(s, B(C))`` (both are safe).  ``L >= E`` voxel by voxel.
+*2. Interval tests against the heights* (``cone_interval_volume``).  Near a surface the margin is
+only as good as the voxel-sized boxes of ``B``: a wall parallel to the axis, a texel from ``C``,
+stops the march although the cone's rays would pass it for many texels.  The second pass looks at
+the height map itself.  For an interval ``[s1, s2]`` of ``s`` every ``Y`` lies in the box ``Q``
+that bounds ``C + s a`` for ``s`` in ``[s1, s2]``, grown by ``s2 chord`` on every side (a cube
+holds the ball of that radius); its bottom is ``z0 + s2 a_z - s2 chord`` (``a_z < 0``: the lowest
+point is at ``s2``).  The solid lies inside the prisms ``P x (-inf, hmax_P]`` of the height map's
+patches (:mod:`.euclidean`), so when the bottom is above the floor and above ``hmax_P`` of every
+patch ``P`` that meets ``Q``'s footprint, every ``Y`` of the interval is free.  The largest
+``hmax_P`` over a rectangle of patches takes four reads of a 2-D sparse table
+(:func:`patch_max_table`; heights rounded *up* to 16 bits, so a maximum is never understated).
+Starting from the march's value, the pass tests ``[s, s + delta]``: on success ``s`` moves to its
+end and ``delta`` doubles, on failure ``delta`` halves, until ``delta`` is under an eighth of a
+voxel, 40 tests are made, or the value reaches its cap; the value is the ``s`` reached.  Every
+accepted interval adjoins the previous ones, so the rays are free on all of ``[0, s)``.
 
-Cost: one march per voxel and bin, a few to a few tens of map reads each (``_box_distance.pyx``,
-``prange`` over layers, identical for any thread count).  Memory: one map of the Euclidean map's
-size per bin.
+Values are capped at :data:`MAX_VALUE_DEPTHS` relief depths and rounded toward zero (float32, then
+the storage's rounding down): ``L >= E`` voxel by voxel.
+
+Cost: per voxel and bin, a march of a few to a few tens of map reads and a few tens of interval
+tests of four table reads (``_box_distance.pyx``, ``prange`` over layers, identical for any thread
+count).  Memory: one map of the Euclidean map's size per bin; while baking, the float32 box
+distances and the table (``TABLE_LEVELS^2`` uint16 planes of the padded patches: 81 MiB for a
+1024² height map), shared by every bin of one bake.
 
 Choosing bins (``choose_bins``)
 -------------------------------
@@ -51,10 +74,11 @@ import time
 
 import numpy as np
 
+from raster import limits
 from raster.threads import resolve_threads
 
 from ..vectors import unit_rows, unit_vector
-from ._box_distance import cone_march_volume
+from ._box_distance import cone_interval_volume, cone_march_volume
 from .distance_map import STORAGES, DistanceMap, quantise
 from .euclidean import box_distances, check_relief, map_grid
 
@@ -90,6 +114,52 @@ def lower_float32(box: np.ndarray) -> np.ndarray:
     over = box32.astype(np.float64) > box
     box32[over] = np.nextafter(box32[over], np.float32(-1))
     return box32
+
+
+#: Levels of the patch-maximum table per axis: interval boxes up to ``2^TABLE_LEVELS - 1`` patches
+#: a side are tested with four reads.
+TABLE_LEVELS = 6
+#: The most interval tests per voxel (module docstring, pass 2).
+INTERVAL_TESTS = 40
+#: Changes whenever the construction does, so maps cached by an older one are baked again.
+CONSTRUCTION = 2
+
+
+def patch_max_table(heightfield, levels: int = TABLE_LEVELS):
+    """``(table, height_unit, a_lo, b_lo)``: the 2-D sparse table of the patches' maximum heights
+    that :func:`~._box_distance.cone_interval_volume` reads (its docstring).  Codes are the heights
+    times 65535 rounded *up* (uint16), so a code times ``height_unit`` (physical) is at least the
+    patch's maximum; ``repeat`` wraps the patches, ``clamp`` takes the clamped surface on a band of
+    ``2^levels`` patches around the tile (an interval box beyond it ends the march: safe).  A
+    height map whose table would exceed :data:`raster.limits.MAX_BAKE_TABLE_BYTES` gets fewer levels."""
+    h = heightfield.heights
+
+    def table_bytes(n):  # n^2 uint16 planes of the patches padded by 2^n (the larger, clamp's, padding)
+        return n * n * (h.shape[0] + 2 * (1 << n) + 1) * (h.shape[1] + 2 * (1 << n) + 1) * 2
+
+    while levels > 1 and table_bytes(levels) > limits.MAX_BAKE_TABLE_BYTES:
+        levels -= 1
+    span = 1 << levels
+    if heightfield.addressing == "repeat":
+        hp = np.pad(h, ((0, span + 1), (0, span + 1)), mode="wrap")
+        a_lo = b_lo = 0
+    else:
+        hp = np.pad(h, ((span, span + 1), (span, span + 1)), mode="edge")
+        a_lo = b_lo = -span
+    hmax = np.maximum(np.maximum(hp[:-1, :-1], hp[:-1, 1:]), np.maximum(hp[1:, :-1], hp[1:, 1:]))
+    codes = np.minimum(np.ceil(hmax.astype(np.float64) * 65535.0), 65535.0).astype(np.uint16)
+    Ph, Pw = codes.shape
+    table = np.empty((levels, levels, Ph, Pw), dtype=np.uint16)
+    table[0, 0] = codes
+    for kx in range(1, levels):
+        w = 1 << (kx - 1)
+        table[kx, 0] = table[kx - 1, 0]
+        np.maximum(table[kx - 1, 0, :, :-w], table[kx - 1, 0, :, w:], out=table[kx, 0, :, :-w])
+    for ky in range(1, levels):
+        w = 1 << (ky - 1)
+        table[:, ky] = table[:, ky - 1]
+        np.maximum(table[:, ky - 1, :-w, :], table[:, ky - 1, w:, :], out=table[:, ky, :-w, :])
+    return table, float(heightfield.depth) / 65535.0, a_lo, b_lo
 
 
 def _ring_layout(half_angle: float):
@@ -150,17 +220,18 @@ def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int 
 
 def cone_params(map_size, storage: str, axis, half_angle: float) -> dict:
     return {"map_size": list(map_size), "storage": storage, "axis": [float(x) for x in axis],
-            "half_angle": float(half_angle), "safe": True}
+            "half_angle": float(half_angle), "safe": True, "construction": CONSTRUCTION}
 
 
 def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: str = "uint8",
-              num_threads: int | None = None, box=None) -> DistanceMap:
+              num_threads: int | None = None, box=None, table=None) -> DistanceMap:
     """Bake the bin map of the cone ``half_angle`` degrees around ``axis`` (a view direction in
     tangent space, eye to fragment; normalised here), see the module docstring.
 
     ``box``: the Euclidean box distances (:func:`.euclidean.box_distances`, ``(D, H, W)``, float64 or
-    already :func:`lower_float32`) when the caller has them (several bins share one computation;
-    ``bake_seconds`` then leaves its time out), else computed here.
+    already :func:`lower_float32`) and ``table``: :func:`patch_max_table`'s answer, when the caller
+    has them (several bins share one computation; ``bake_seconds`` then leaves their time out),
+    else computed here.
     """
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
@@ -182,6 +253,13 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     cone_march_volume(box32, grid.du, grid.dv, grid.dz, a[0], a[1], a[2], chord,
                       heightfield.addressing == "repeat", voxel / 4.0, 48, value_range, out,
                       resolve_threads(num_threads))
+    if table is None:
+        table = patch_max_table(heightfield)
+    tbl, unit, a_lo, b_lo = table
+    Hh, Wh = heightfield.shape
+    cone_interval_volume(box32, tbl, unit, a_lo, b_lo, Wh, Hh, grid.du, grid.dv, grid.dz, a[0], a[1], a[2],
+                         chord, heightfield.addressing == "repeat", voxel / 8.0, INTERVAL_TESTS, value_range, out,
+                         resolve_threads(num_threads))
     dist = out.astype(np.float64)  # max(march, box), capped, rounded toward zero (the kernel)
     values, scale = quantise(dist, storage, value_range)
     # mean over free voxels of dist / the same of E: where E is 0 the march stops at once and dist is

@@ -70,7 +70,7 @@ import numpy as np
 from raster import limits
 
 from ..bakers.cache import cached_bake
-from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float32
+from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float32, patch_max_table
 from ..bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
@@ -160,14 +160,19 @@ class RefinedParallax(DistanceMapMethod):
         self._kept_box = (heightfield.digest(), size, lower_float32(box))
         return dm
 
-    def bin_map(self, heightfield: HeightField, axis, half_angle: float, num_threads=None, box=None):
-        """The map of the cone ``half_angle`` degrees around ``axis``; ``box``: a callable giving the
-        Euclidean box distances if a bake is needed (so several bins share one computation)."""
+    def bin_map(self, heightfield: HeightField, axis, half_angle: float, num_threads=None, inputs=None):
+        """The map of the cone ``half_angle`` degrees around ``axis``; ``inputs``: a callable giving
+        ``(box, table)``, the Euclidean box distances and the patch-maximum table, if a bake is
+        needed (so several bins share one computation of each)."""
         p = self.params
         size = resolve_map_size(heightfield, p.map_size)
         key = cone_params(size, p.storage, unit_vector(axis), half_angle)
-        return cached_bake(heightfield, "cone", key, lambda: bake_cone(
-            heightfield, axis, half_angle, size, p.storage, num_threads, box() if box else None))
+
+        def bake():
+            box, table = inputs() if inputs else (None, None)
+            return bake_cone(heightfield, axis, half_angle, size, p.storage, num_threads, box, table)
+
+        return cached_bake(heightfield, "cone", key, bake)
 
     def prepare(self, heightfield: HeightField):
         p = self.params
@@ -196,20 +201,24 @@ class RefinedParallax(DistanceMapMethod):
 
     def bin_maps(self, heightfield: HeightField, bins, num_threads=None) -> list:
         """``(map, axis, half_angle)`` for each of ``bins``, from the cache or baked from one shared
-        computation of the Euclidean box distances."""
+        computation of the Euclidean box distances and of the patch-maximum table."""
         size = resolve_map_size(heightfield, self.params.map_size)
         kept = getattr(self, "_kept_box", None)
         box = kept[2] if kept is not None and kept[:2] == (heightfield.digest(), size) else None
         self._kept_box = None
 
-        def shared_box():
-            nonlocal box
+        table = None
+
+        def shared_inputs():
+            nonlocal box, table
             if box is None:
                 box = lower_float32(box_distances(heightfield, map_grid(heightfield, size), num_threads))
-            return box
+            if table is None:
+                table = patch_max_table(heightfield)
+            return box, table
 
         out = []
         for b in bins:
             axis = b.axis
-            out.append((self.bin_map(heightfield, axis, b.half_angle, num_threads, shared_box), axis, b.half_angle))
+            out.append((self.bin_map(heightfield, axis, b.half_angle, num_threads, shared_inputs), axis, b.half_angle))
         return out

@@ -19,7 +19,8 @@ from scipy.spatial import cKDTree
 from parallax import HeightField
 from parallax.bakers.cache import cache_path, cached_bake
 from parallax.bakers.distance_map import DistanceMap, quantise
-from parallax.bakers.cone import bake_cone, choose_bins, lattice_axis
+from parallax.bakers import cone as cone_module
+from parallax.bakers.cone import bake_cone, choose_bins, lattice_axis, patch_max_table
 from parallax.bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
 from parallax.bakers.refined import bake_refined, direction_samples
 
@@ -443,6 +444,45 @@ def test_bin_map_never_exceeds_the_free_distance_of_any_ray_of_its_bin(name, add
     assert np.all(read <= t + 1e-9), (read - t).max()
     if half_angle <= 10.0:
         assert dm.extra["mean_over_euclidean"] > 1.3
+
+
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+def test_the_interval_pass_only_raises_bin_values_and_raises_many(addressing, monkeypatch):
+    """Pass 2 of a bin bake (interval tests against the patch maxima) starts from pass 1's safe
+    values and only extends them: never lower anywhere, higher on many free voxels of a real
+    relief (the brute-force test above holds the result to the rays' true free distances)."""
+    hf = bundled("bricks_ambientcg", 64, depth=0.4, addressing=addressing)
+    axis = lattice_axis(4, 3, 10.0)
+    both = bake_cone(hf, axis, 10.0, (64, 64, 24), "float32", num_threads=2).distances()
+    monkeypatch.setattr(cone_module, "INTERVAL_TESTS", 0)
+    march_only = bake_cone(hf, axis, 10.0, (64, 64, 24), "float32", num_threads=2).distances()
+    assert np.all(both >= march_only)
+    free = march_only > 0
+    assert np.mean(both[free] > march_only[free] * 1.05) > 0.1
+
+
+def test_patch_max_table_answers_rectangle_maxima():
+    """Every level of the sparse table against the maximum over its block, by NumPy, for both
+    addressings; codes never below 65535 times the patch's largest texel."""
+    rng = np.random.default_rng(5)
+    for addressing in ("repeat", "clamp"):
+        h = rng.random((40, 56)).astype(np.float32)
+        hf = HeightField(h, 0.2, addressing=addressing)
+        table, unit, a_lo, b_lo = patch_max_table(hf, levels=4)
+        mode = "wrap" if addressing == "repeat" else "edge"
+        pad = 0 if addressing == "repeat" else 16
+        hp = np.pad(h.astype(np.float64), ((pad, 17), (pad, 17)), mode=mode)
+        hmax = np.maximum(np.maximum(hp[:-1, :-1], hp[:-1, 1:]), np.maximum(hp[1:, :-1], hp[1:, 1:]))
+        assert (a_lo, b_lo) == ((0, 0) if addressing == "repeat" else (-16, -16))
+        assert unit == pytest.approx(0.2 / 65535)
+        for kx in range(4):
+            for ky in range(4):
+                for _ in range(20):
+                    b = int(rng.integers(0, table.shape[2] - (1 << ky) + 1))
+                    a = int(rng.integers(0, table.shape[3] - (1 << kx) + 1))
+                    block = hmax[b : b + (1 << ky), a : a + (1 << kx)].max()
+                    assert table[kx, ky, b, a] >= block * 65535 - 1e-9
+                    assert table[kx, ky, b, a] < block * 65535 + 1
 
 
 def test_bin_maps_identical_for_any_thread_count_and_cached_by_their_cone(tmp_path, monkeypatch):
