@@ -54,7 +54,7 @@ import socket
 import time
 import uuid
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -397,10 +397,19 @@ def _reference_for(case: Case, prepared: Prepared, threads: int):
     if tuple(pipe.plan.frame) != tuple(prepared.frame):
         raise SweepError(f"{case.source}: this worker's frame {pipe.plan.frame} is not the prepare task's "
                          f"{prepared.frame}")
-    ref = tradeoff.Reference(pipe, prepared.rays, prepared.references, prepared.exact_srgb8)
+    # Arrays that came over the network may sit at any offset of a received frame: the kernels take
+    # C-contiguous, aligned arrays only, so those (and read-only ones) are copied: the same bits.
+    rays = [replace(r, uv0=_aligned(r.uv0), view=_aligned(r.view)) for r in prepared.rays]
+    references = [replace(t, **{f.name: _aligned(getattr(t, f.name)) for f in fields(t)
+                                if isinstance(getattr(t, f.name), np.ndarray)}) for t in prepared.references]
+    ref = tradeoff.Reference(pipe, rays, references, _aligned(prepared.exact_srgb8))
     _MEMO.clear()
     _MEMO[(case.digest, threads)] = (ref, ref.exact_srgb)
     return _MEMO[(case.digest, threads)]
+
+
+def _aligned(a: np.ndarray) -> np.ndarray:
+    return np.require(a, requirements=("C", "A", "W"))
 
 
 def point_task(case: Case, point, key: str, prepared: Prepared, threads: int) -> dict:
@@ -585,7 +594,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None, thread
     else:
         cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                            dashboard_address=None, resources={RESOURCE: 1},
-                                           silence_logs=logging.ERROR)
+                                           silence_logs=logging.CRITICAL)  # a task's error is raised here
         client = distributed.Client(cluster)
         cores = os.cpu_count() or 1
         if note is not None:

@@ -3,6 +3,7 @@
 journaled points again, the combined report's figures, the cache-sharing refusal and bad input."""
 
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -345,3 +346,28 @@ def test_journal_ignores_what_is_not_its_entry(tmp_path):
     partial = {k: v for k, v in dict(good, key="01" * 32).items() if k != "row"}
     (tmp_path / "journal" / f"{partial['key'][:40]}.json").write_text(json.dumps(partial))
     assert journal.load() == {good["key"]: good}
+
+
+def _unaligned(a):
+    """A read-only copy of ``a`` at an odd address, as an array received over the network may be."""
+    raw = np.frombuffer(b"\0" + a.tobytes(), dtype=np.uint8)[1:]
+    out = raw.view(a.dtype).reshape(a.shape)
+    assert (a.itemsize == 1 or not out.flags.aligned) and not out.flags.writeable
+    return out
+
+
+def test_a_worker_takes_the_reference_as_received(maps):
+    """A point task on a process that did not prepare the case (its memo empty) measures from the
+    prepare task's arrays even when they arrive unaligned and read-only, with the same row."""
+    case = sweep.map_case(maps[1], overrides=(("output.width", "32"), ("output.height", "18")), repeat=1)
+    points = sweep.plan_points(["donnelly"], [sweep.parse_knob("donnelly/fixed.iterations=4")])
+    keys = [sweep.point_key(case, p, 1) for p in points]
+    prepared = sweep.prepare_task(case, points, keys, 1)
+    here = sweep.point_task(case, points[0], keys[0], prepared, 1)["row"]
+    sweep._MEMO.clear()  # as on another worker
+    received = dataclasses.replace(
+        prepared, exact_srgb8=_unaligned(prepared.exact_srgb8),
+        rays=[dataclasses.replace(r, uv0=_unaligned(r.uv0), view=_unaligned(r.view)) for r in prepared.rays],
+        references=[dataclasses.replace(t, uv=_unaligned(t.uv), t=_unaligned(t.t)) for t in prepared.references])
+    there = sweep.point_task(case, points[0], keys[0], received, 1)["row"]
+    assert {k: there[k] for k in ACCURACY} == {k: here[k] for k in ACCURACY}
