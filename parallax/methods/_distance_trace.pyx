@@ -26,13 +26,15 @@ the map's values grow again or the crossing is found.
 ray would not move again, so a longer budget gives the same answer), then at most ``finish`` finish
 steps (each may end the ray early).  ``adaptive``: finish steps only, at most ``iterations``.
 
-Shape: chunks of rays per thread task, a tile of ``TILE`` at a time.  A tile's map steps run
-step-major over struct-of-arrays state; for ``repeat`` without recording they are branch-free and
-vectorise (``steps_repeat_*``), otherwise the same steps run in scalar form (``steps_general``).
-The tile's descending rays then join the thread's finish pool (``Pool``), which takes one finish
-step for all its rays whenever it holds a tile's worth and re-packs after each, so the finish pass
-(C, ``_distance_finish.h``) runs on full vectors.  No ray's arithmetic depends on another's: every
-output is the same for any thread count.
+Shape: chunks of rays per thread task, fed a tile of ``TILE`` at a time into two pools per thread
+(struct-of-arrays state): the *map pool* holds the rays in their map steps, the *finish pool* those
+in their finish.  A pool takes one step for all of its rays whenever it holds a tile's worth, and
+re-packs after each pass (finished rays swap-removed), so every pass runs on full vectors of rays
+that still need a step: a ray that reads 0 after 5 of its 16 map steps costs 5, not 16.  For
+``repeat`` without recording the map steps are branch-free and vectorise (``steps_repeat_*``),
+otherwise the same steps run in scalar form (``steps_general``); the finish pass is C
+(``_distance_finish.h``), which vectorises.  No ray's arithmetic depends on another's: every output
+is the same for any thread count, and the same as tracing the rays one at a time.
 
 Maps: ``maps`` is ``(M, D, H, W)``: map 0 is the Euclidean map (Donnelly's, and every refined
 method's fallback), maps ``1 .. M - 1`` are refined maps, each valid for the unit directions within
@@ -189,81 +191,68 @@ cdef inline int choose_map(const Selector* sel, Vec3 d) noexcept nogil:
 DEF TILE = 256
 
 
-cdef inline void count_reads(dbl_r live, dbl_r fetches, cdbl_r dstep, int count) noexcept nogil:
-    """After a map step: count the read of every ray still in its map phase, and end the phase of a
-    ray that read 0 (it would not move again).  A loop of its own: gcc 12 does not vectorise a loop
-    that mixes a mask from a double comparison with one from an int comparison (the step loops
-    have int ones)."""
-    cdef int r
-    for r in range(count):
-        fetches[r] = fetches[r] + live[r]
-        live[r] = live[r] if dstep[r] > 0.0 else 0.0
-
-
 cdef inline void steps_repeat_nearest(
     const mapval* m, const VolumeMap* g, cdbl_r ou, cdbl_r ov, cdbl_r du, cdbl_r dv, cdbl_r dw,
-    dbl_r tt, cll_r off, cdbl_r sc, dbl_r live, dbl_r fetches, dbl_r dstep, int count, int iterations,
+    dbl_r tt, cll_r off, cdbl_r sc, dbl_r dstep, int count,
 ) noexcept nogil:
-    """Map steps of one tile, ``repeat``, nearest reads, no recording: ``parallax_nearest``'s read
-    (``_distance_finish.h``) with 32-bit indices, written out here so that the loop over the tile
-    vectorises (one gather a step).  ``tests/parallax/test_distance_methods.py`` checks it against
-    the scalar form: the same rays traced with recording on (which takes ``steps_general``) give
-    the same answers, for either map storage and addressing."""
-    cdef int it, r
+    """One map step for ``count`` pooled rays, ``repeat``, nearest reads, no recording: the box step
+    of ``parallax_box_step`` (``_distance_finish.h``) with 32-bit indices, written out here so that
+    the loop vectorises (one gather a step).  ``tests/parallax/test_distance_methods.py`` checks it
+    against the scalar form: the same rays traced with recording on (which takes
+    :func:`steps_general`) give the same answers, for either map storage and addressing."""
+    cdef int r
     cdef int W = g.W, H = g.H
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1
     cdef double t, u, v, w, px, py, pz, x, y, z, d, ax, ay, az, ex, ey, ez, ext
-    for it in range(iterations):
-        for r in range(count):
-            t = tt[r]
-            u = ou[r] + t * du[r]
-            v = ov[r] + t * dv[r]
-            w = 1.0 + t * dw[r]
-            u = u - floor(u)
-            v = v - floor(v)
-            px = u * Wd
-            py = v * Hd
-            pz = w * Dd
-            x = floor(px)
-            y = floor(py)
-            z = floor(pz)
-            if not (x >= 0.0):
-                x = 0.0
-            if x > Wm1:
-                x = Wm1
-            if not (y >= 0.0):
-                y = 0.0
-            if y > Hm1:
-                y = Hm1
-            if not (z >= 0.0):
-                z = 0.0
-            if z > Dm1:
-                z = Dm1
-            d = fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
-            # the box step (``parallax_box_step``): to the box's exit, then the value, when it is > 0
-            ax = du[r] * Wd
-            ay = dv[r] * Hd
-            az = dw[r] * Dd
-            ex = (x + 1.0 - px) / ax if ax > 0.0 else ((x - px) / ax if ax < 0.0 else 1e300)
-            ey = (y + 1.0 - py) / ay if ay > 0.0 else ((y - py) / ay if ay < 0.0 else 1e300)
-            ez = (z - pz) / az  # the map steps see descending rays only (az < 0)
-            ext = ex if ex < ey else ey
-            ext = ext if ext < ez else ez
-            ext = ext if ext > 0.0 and pz <= Dd else 0.0
-            d = d + ext if d > 0.0 else d
-            tt[r] = t + d
-            dstep[r] = d
-        count_reads(live, fetches, dstep, count)
+    for r in range(count):
+        t = tt[r]
+        u = ou[r] + t * du[r]
+        v = ov[r] + t * dv[r]
+        w = 1.0 + t * dw[r]
+        u = u - floor(u)
+        v = v - floor(v)
+        px = u * Wd
+        py = v * Hd
+        pz = w * Dd
+        x = floor(px)
+        y = floor(py)
+        z = floor(pz)
+        if not (x >= 0.0):
+            x = 0.0
+        if x > Wm1:
+            x = Wm1
+        if not (y >= 0.0):
+            y = 0.0
+        if y > Hm1:
+            y = Hm1
+        if not (z >= 0.0):
+            z = 0.0
+        if z > Dm1:
+            z = Dm1
+        d = fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
+        # the box step: to the box's exit, then the value, when it is > 0
+        ax = du[r] * Wd
+        ay = dv[r] * Hd
+        az = dw[r] * Dd
+        ex = (x + 1.0 - px) / ax if ax > 0.0 else ((x - px) / ax if ax < 0.0 else 1e300)
+        ey = (y + 1.0 - py) / ay if ay > 0.0 else ((y - py) / ay if ay < 0.0 else 1e300)
+        ez = (z - pz) / az  # pooled rays descend (az < 0)
+        ext = ex if ex < ey else ey
+        ext = ext if ext < ez else ez
+        ext = ext if ext > 0.0 and pz <= Dd else 0.0
+        d = d + ext if d > 0.0 else d
+        tt[r] = t + d
+        dstep[r] = d
 
 
 cdef inline void steps_repeat_trilinear(
     const mapval* m, const VolumeMap* g, cdbl_r ou, cdbl_r ov, cdbl_r du, cdbl_r dv, cdbl_r dw,
-    dbl_r tt, cll_r off, cdbl_r sc, dbl_r live, dbl_r fetches, dbl_r dstep, int count, int iterations,
+    dbl_r tt, cll_r off, cdbl_r sc, dbl_r dstep, int count,
 ) noexcept nogil:
-    """Map steps of one tile for the textbook maps, ``repeat``, no recording: the same arithmetic
-    as :func:`trilinear`, written branch-free (wraps and clamps as min/max and integer selects) so
-    that the loop over the tile vectorises, with gathers for the eight voxel reads."""
-    cdef int it, r
+    """One map step for ``count`` pooled rays through a textbook map, ``repeat``, no recording: the
+    same arithmetic as :func:`trilinear`, written branch-free (wraps and clamps as min/max and
+    integer selects) so that the loop vectorises, with gathers for the eight voxel reads."""
+    cdef int r
     cdef int W = g.W, H = g.H, D = g.D
     cdef double Wd = W, Hd = H, Dd = D, Dm1 = D - 1
     # 32-bit voxel indices (the caller checks ``g.small``): gathers with 32-bit indices are
@@ -271,94 +260,83 @@ cdef inline void steps_repeat_trilinear(
     cdef int plane = W * H
     cdef double t, u, v, w, x, y, z, x0, y0, z0, fx, fy, fz, c00, c10, c01, c11, c0, c1, d
     cdef int i0, i1, j0, j1, k0, k1, a, b, r0, r1
-    for it in range(iterations):
-        for r in range(count):
-            t = tt[r]
-            u = ou[r] + t * du[r]
-            v = ov[r] + t * dv[r]
-            w = 1.0 + t * dw[r]
-            u = u - floor(u)
-            v = v - floor(v)
-            x = u * Wd - 0.5
-            y = v * Hd - 0.5
-            z = w * Dd - 0.5  # clamp with compares, not fmin/fmax (their NaN rules block vectorising)
-            if not (z >= 0.0):  # NaN (a non-finite point) fails it too
-                z = 0.0
-            if z > Dm1:
-                z = Dm1
-            x0 = floor(x)
-            y0 = floor(y)
-            z0 = floor(z)
-            fx = x - x0
-            fy = y - y0
-            fz = z - z0
-            i0 = <int>x0
-            j0 = <int>y0
-            k0 = <int>z0
-            # after the wrap the left / top index is -1 .. W - 1 and -1 wraps to W - 1; only a
-            # non-finite point gives anything else (NaN converts to INT_MIN on x86, 0 on ARM), and
-            # the same select sends every negative index to W - 1: no index leaves the map
-            i0 = W - 1 if i0 < 0 else i0
-            j0 = H - 1 if j0 < 0 else j0
-            i1 = i0 + 1
-            i1 = i1 - W * (i1 >= W)
-            j1 = j0 + 1
-            j1 = j1 - H * (j1 >= H)
-            k1 = k0 + 1
-            k1 = k1 - (k1 >= D)
-            a = <int>off[r] + k0 * plane
-            b = <int>off[r] + k1 * plane
-            r0 = j0 * W
-            r1 = j1 * W
-            c00 = fetch32(m, a + r0 + i0) * (1.0 - fx) + fetch32(m, a + r0 + i1) * fx
-            c10 = fetch32(m, a + r1 + i0) * (1.0 - fx) + fetch32(m, a + r1 + i1) * fx
-            c01 = fetch32(m, b + r0 + i0) * (1.0 - fx) + fetch32(m, b + r0 + i1) * fx
-            c11 = fetch32(m, b + r1 + i0) * (1.0 - fx) + fetch32(m, b + r1 + i1) * fx
-            c0 = c00 * (1.0 - fy) + c10 * fy
-            c1 = c01 * (1.0 - fy) + c11 * fy
-            d = (c0 * (1.0 - fz) + c1 * fz) * sc[r]
-            tt[r] = t + d
-            dstep[r] = d
-        count_reads(live, fetches, dstep, count)
+    for r in range(count):
+        t = tt[r]
+        u = ou[r] + t * du[r]
+        v = ov[r] + t * dv[r]
+        w = 1.0 + t * dw[r]
+        u = u - floor(u)
+        v = v - floor(v)
+        x = u * Wd - 0.5
+        y = v * Hd - 0.5
+        z = w * Dd - 0.5  # clamp with compares, not fmin/fmax (their NaN rules block vectorising)
+        if not (z >= 0.0):  # NaN (a non-finite point) fails it too
+            z = 0.0
+        if z > Dm1:
+            z = Dm1
+        x0 = floor(x)
+        y0 = floor(y)
+        z0 = floor(z)
+        fx = x - x0
+        fy = y - y0
+        fz = z - z0
+        i0 = <int>x0
+        j0 = <int>y0
+        k0 = <int>z0
+        # after the wrap the left / top index is -1 .. W - 1 and -1 wraps to W - 1; only a
+        # non-finite point gives anything else (NaN converts to INT_MIN on x86, 0 on ARM), and
+        # the same select sends every negative index to W - 1: no index leaves the map
+        i0 = W - 1 if i0 < 0 else i0
+        j0 = H - 1 if j0 < 0 else j0
+        i1 = i0 + 1
+        i1 = i1 - W * (i1 >= W)
+        j1 = j0 + 1
+        j1 = j1 - H * (j1 >= H)
+        k1 = k0 + 1
+        k1 = k1 - (k1 >= D)
+        a = <int>off[r] + k0 * plane
+        b = <int>off[r] + k1 * plane
+        r0 = j0 * W
+        r1 = j1 * W
+        c00 = fetch32(m, a + r0 + i0) * (1.0 - fx) + fetch32(m, a + r0 + i1) * fx
+        c10 = fetch32(m, a + r1 + i0) * (1.0 - fx) + fetch32(m, a + r1 + i1) * fx
+        c01 = fetch32(m, b + r0 + i0) * (1.0 - fx) + fetch32(m, b + r0 + i1) * fx
+        c11 = fetch32(m, b + r1 + i0) * (1.0 - fx) + fetch32(m, b + r1 + i1) * fx
+        c0 = c00 * (1.0 - fy) + c10 * fy
+        c1 = c01 * (1.0 - fy) + c11 * fy
+        d = (c0 * (1.0 - fz) + c1 * fz) * sc[r]
+        tt[r] = t + d
+        dstep[r] = d
 
 
 cdef inline void steps_general(
     const mapval* base, const VolumeMap* g, const double* ou, const double* ov, const double* du,
     const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    double* live, double* fetches, int count, int iterations, double e_scale, double* path_base,
-    int capacity, Py_ssize_t start,
+    double* dstep, int count, double e_scale,
 ) noexcept nogil:
-    """Map steps of one tile, any addressing and read, with recording: the scalar form of the same
-    steps, with the finish's nearest read (``_distance_finish.h``); a ray whose read was 0 takes no
-    more steps (it would not move)."""
-    cdef int it, r, k
+    """One map step for ``count`` pooled rays, any addressing and read: the scalar form of the same
+    steps (nearest reads: the finish's box step, ``_distance_finish.h``; with ``clamp``, a point
+    outside the tile reads map 0)."""
+    cdef int r
     cdef double t, u, v, w, ss, d
     cdef long long o
-    for it in range(iterations):
-        for r in range(count):
-            if live[r] == 0.0:
-                continue
-            t = tt[r]
-            u = ou[r] + t * du[r]
-            v = ov[r] + t * dv[r]
-            w = 1.0 + t * dw[r]
-            if path_base != NULL:
-                k = <int>fetches[r]
-                record_point(path_base + (start + r) * capacity * 3, capacity, &k, u, v, w)
-            if g.trilinear:
-                o = off[r]
-                ss = sc[r]
-                if not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
-                    o = 0
-                    ss = e_scale
-                d = trilinear(base, o, g, u, v, w) * ss
-            else:  # the finish's nearest read (with clamp, outside the tile: map 0)
-                d = box_step(base, mapval is not float, g.repeat, g.W, g.H, g.D, e_scale, off[r], sc[r], u, v, w,
-                             du[r], dv[r], dw[r])
-            tt[r] = t + d
-            fetches[r] = fetches[r] + 1.0
-            if not (d > 0.0):
-                live[r] = 0.0
+    for r in range(count):
+        t = tt[r]
+        u = ou[r] + t * du[r]
+        v = ov[r] + t * dv[r]
+        w = 1.0 + t * dw[r]
+        if g.trilinear:
+            o = off[r]
+            ss = sc[r]
+            if not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0):
+                o = 0
+                ss = e_scale
+            d = trilinear(base, o, g, u, v, w) * ss
+        else:
+            d = box_step(base, mapval is not float, g.repeat, g.W, g.H, g.D, e_scale, off[r], sc[r], u, v, w,
+                         du[r], dv[r], dw[r])
+        tt[r] = t + d
+        dstep[r] = d
 
 
 cdef struct Ray:
@@ -424,33 +402,18 @@ cdef inline void write_answer(
         path_len[i] = recorded[0] if recorded[0] < capacity else capacity
 
 
-DEF POOL = 512
-
-
-cdef struct Tile:
-    # One tile's ray state for its map steps, struct of arrays (``TILE`` rays): entry point,
-    # derivatives per unit physical length, the ray's map (offset, scale), its ``t``; ``live``
-    # 1.0 until a map read of 0 ends its map phase, ``fetches`` its map reads, ``dstep`` the last
-    # step (doubles: the vectorised loops keep every lane the same width).
-    double ou[TILE]
-    double ov[TILE]
-    double du[TILE]
-    double dv[TILE]
-    double dw[TILE]
-    double tt[TILE]
-    double sc[TILE]
-    long long off[TILE]
-    double live[TILE]
-    double fetches[TILE]
-    double dstep[TILE]
-    unsigned char desc[TILE]
+#: Pool capacity: a pool passes whenever it holds ``TILE`` rays, and between passes takes up to a
+#: tile's worth (``2 TILE``), or, the finish pool, all that one map pass releases (``3 TILE``).
+DEF POOL = 768
 
 
 cdef struct Pool:
-    # The rays in their finish, packed at the front (finished ones swap-removed after every pass,
-    # refilled from the next tiles, so the passes stay full and read contiguous state): ray state as in ``Tile``;
-    # ``ray`` the ray's index, ``steps`` its finish steps, ``map_fetches`` its map phase's reads,
-    # ``recorded`` its recorded samples.
+    # Rays in one phase of the trace (the map steps, or the finish), packed at the front (finished
+    # ones swap-removed after every pass, refilled from the input and the previous phase, so the
+    # passes stay full and read contiguous state), struct of arrays: entry point, derivatives per
+    # unit physical length, ``t``, the ray's map (offset, scale); ``ray`` the ray's index,
+    # ``steps`` its steps in this phase, ``map_fetches`` its map phase's reads, ``recorded`` its
+    # recorded samples.
     double ou[POOL]
     double ov[POOL]
     double du[POOL]
@@ -463,6 +426,50 @@ cdef struct Pool:
     int steps[POOL]
     int map_fetches[POOL]
     int recorded[POOL]
+
+
+cdef inline void pool_add(Pool* p, int n, const Ray* ray, Py_ssize_t i, double t, int map_fetches,
+                          int recorded) noexcept nogil:
+    """Put ray ``i`` (at ``t``) in slot ``n`` of ``p``, its phase's step count at 0."""
+    p.ou[n] = ray.u0
+    p.ov[n] = ray.v0
+    p.du[n] = ray.du
+    p.dv[n] = ray.dv
+    p.dw[n] = ray.dw
+    p.tt[n] = t
+    p.sc[n] = ray.scale
+    p.off[n] = ray.off
+    p.ray[n] = i
+    p.steps[n] = 0
+    p.map_fetches[n] = map_fetches
+    p.recorded[n] = recorded
+
+
+cdef inline void pool_ray(const Pool* p, int k, Ray* ray) noexcept nogil:
+    """Pooled ray ``k``'s fixed part."""
+    ray.u0 = p.ou[k]
+    ray.v0 = p.ov[k]
+    ray.du = p.du[k]
+    ray.dv = p.dv[k]
+    ray.dw = p.dw[k]
+    ray.scale = p.sc[k]
+    ray.off = p.off[k]
+
+
+cdef inline void pool_move(Pool* p, int dst, int src) noexcept nogil:
+    """Copy pooled ray ``src`` into slot ``dst``."""
+    p.ou[dst] = p.ou[src]
+    p.ov[dst] = p.ov[src]
+    p.du[dst] = p.du[src]
+    p.dv[dst] = p.dv[src]
+    p.dw[dst] = p.dw[src]
+    p.tt[dst] = p.tt[src]
+    p.sc[dst] = p.sc[src]
+    p.off[dst] = p.off[src]
+    p.ray[dst] = p.ray[src]
+    p.steps[dst] = p.steps[src]
+    p.map_fetches[dst] = p.map_fetches[src]
+    p.recorded[dst] = p.recorded[src]
 
 
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
@@ -516,8 +523,8 @@ cdef inline int pool_pass(
     const mapval* m, const VolumeMap* g, const parallax_finish_ctx* ctx, Pool* p, int n, int finish,
     const RayView* rv, const Reals* x,
 ) noexcept nogil:
-    """One finish step for the ``n`` pooled rays; finished ones are answered and leave the pool.
-    Returns how many remain (packed at the front)."""
+    """One finish step for the ``n`` rays of the finish pool; finished ones are answered and leave
+    the pool.  Returns how many remain (packed at the front)."""
     cdef double done[POOL]
     cdef double dist[POOL]
     cdef int k, kept
@@ -539,26 +546,51 @@ cdef inline int pool_pass(
         if done[k] != 0.0 or p.steps[k] >= finish:
             if done[k] != 1.0:  # the crossing, or the budget ran out after an advance
                 record_pool(rv, p, k)
-            ray.u0 = p.ou[k]
-            ray.v0 = p.ov[k]
-            ray.du = p.du[k]
-            ray.dv = p.dv[k]
-            ray.dw = p.dw[k]
+            pool_ray(p, k, &ray)
             retire(rv, x, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], p.steps[k], &p.recorded[k])
             kept = kept - 1
             if k != kept:
-                p.ou[k] = p.ou[kept]
-                p.ov[k] = p.ov[kept]
-                p.du[k] = p.du[kept]
-                p.dv[k] = p.dv[kept]
-                p.dw[k] = p.dw[kept]
-                p.tt[k] = p.tt[kept]
-                p.sc[k] = p.sc[kept]
-                p.off[k] = p.off[kept]
-                p.ray[k] = p.ray[kept]
-                p.steps[k] = p.steps[kept]
-                p.map_fetches[k] = p.map_fetches[kept]
-                p.recorded[k] = p.recorded[kept]
+                pool_move(p, k, kept)
+    return kept
+
+
+cdef inline int map_pass(
+    const mapval* m, const VolumeMap* g, const Selector* sel, Pool* p, int n, int map_steps, Pool* f,
+    int* nf, int finish, const RayView* rv, const Reals* x,
+) noexcept nogil:
+    """One map step for the ``n`` rays of the map pool.  A ray whose read was 0 (it would not move
+    again) or whose ``map_steps`` are done leaves for the finish pool ``f`` (``nf`` rays; room for
+    all of them), or, without a finish, is answered where the map left it.  Returns how many remain.
+    Only live rays take steps, so a pass costs what the rays still in their map phase need."""
+    cdef double dstep[POOL]
+    cdef int k, kept
+    cdef Ray ray
+    if rv.path != NULL:
+        for k in range(n):
+            record_pool(rv, p, k)
+    if g.repeat and g.small and rv.path == NULL:
+        if g.trilinear:
+            steps_repeat_trilinear(m, g, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc, dstep, n)
+        else:
+            steps_repeat_nearest(m, g, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc, dstep, n)
+    else:
+        steps_general(m, g, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc, dstep, n, sel.scales[0])
+    kept = n
+    for k in range(n - 1, -1, -1):
+        p.steps[k] = p.steps[k] + 1
+        p.map_fetches[k] = p.map_fetches[k] + 1
+        if dstep[k] > 0.0 and p.steps[k] < map_steps:
+            continue
+        pool_ray(p, k, &ray)
+        if finish > 0:
+            pool_add(f, nf[0], &ray, p.ray[k], p.tt[k], p.map_fetches[k], p.recorded[k])
+            nf[0] = nf[0] + 1
+        else:
+            record_pool(rv, p, k)  # no finish: the answer is where the map left it
+            retire(rv, x, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], 0, &p.recorded[k])
+        kept = kept - 1
+        if k != kept:
+            pool_move(p, k, kept)
     return kept
 
 
@@ -566,74 +598,48 @@ cdef void trace_chunk(
     const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g, const Selector* sel,
     const parallax_finish_ctx* ctx, int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
 ) noexcept nogil:
-    """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: at most ``map_steps`` map steps
-    (step-major over the tile's state: a branch-free body over contiguous data that the compiler
-    vectorises, gathers for the voxel reads, as ``docs/performance.md`` measures), then the tile's
-    descending rays join the finish pool, which advances whenever it holds a full tile's worth."""
-    cdef Tile s
-    cdef Pool p
+    """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: each descending ray joins the map
+    pool (at most ``map_steps`` map steps; a branch-free body over contiguous data that the
+    compiler vectorises, gathers for the voxel reads, as ``docs/performance.md`` measures), then
+    the finish pool; each pool advances whenever it holds a full tile's worth, so every pass runs
+    on full vectors of rays that still need it."""
+    cdef Pool mp
+    cdef Pool fp
     cdef Ray ray
-    cdef int r, count, n = 0, recorded
+    cdef int r, count, nm = 0, nf = 0, recorded
     cdef Py_ssize_t i, first
-    cdef bint vector_steps = g.repeat and g.small and rv.path == NULL
     first = start
     while first < stop:
         count = TILE if first + TILE <= stop else <int>(stop - first)
         for r in range(count):
-            ray = start_ray(sel, x.uv0, x.view, first + r, rv.depth)
-            s.desc[r] = ray.dw < 0.0
-            s.ou[r] = ray.u0
-            s.ov[r] = ray.v0
-            s.du[r] = ray.du  # a ray that does not descend idles at its entry point
-            s.dv[r] = ray.dv
-            s.dw[r] = ray.dw
-            s.off[r] = ray.off
-            s.sc[r] = ray.scale
-            s.tt[r] = 0.0
-            s.live[r] = 1.0 if s.desc[r] else 0.0
-            s.fetches[r] = 0.0
-        if map_steps > 0:
-            if vector_steps and g.trilinear:
-                steps_repeat_trilinear(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live,
-                                       s.fetches, s.dstep, count, map_steps)
-            elif vector_steps:
-                steps_repeat_nearest(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live,
-                                     s.fetches, s.dstep, count, map_steps)
-            else:
-                steps_general(base, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.live, s.fetches,
-                              count, map_steps, sel.scales[0], rv.path, rv.capacity, first)
-        for r in range(count):
             i = first + r
-            recorded = <int>s.fetches[r] if rv.path != NULL else 0
-            if s.desc[r] and finish > 0:
-                p.ou[n] = s.ou[r]
-                p.ov[n] = s.ov[r]
-                p.du[n] = s.du[r]
-                p.dv[n] = s.dv[r]
-                p.dw[n] = s.dw[r]
-                p.tt[n] = s.tt[r]
-                p.sc[n] = s.sc[r]
-                p.off[n] = s.off[r]
-                p.ray[n] = i
-                p.steps[n] = 0
-                p.map_fetches[n] = <int>s.fetches[r]
-                p.recorded[n] = recorded
-                n = n + 1
-            else:
-                ray.u0 = s.ou[r]
-                ray.v0 = s.ov[r]
-                ray.du = s.du[r]
-                ray.dv = s.dv[r]
-                ray.dw = s.dw[r]
-                if s.desc[r] and rv.path != NULL:  # no finish: the answer is where the map left it
-                    record_point(rv.path + i * rv.capacity * 3, rv.capacity, &recorded,
-                                 ray.u0 + s.tt[r] * ray.du, ray.v0 + s.tt[r] * ray.dv, 1.0 + s.tt[r] * ray.dw)
-                retire(rv, x, &ray, i, s.tt[r], s.desc[r], <int>s.fetches[r], 0, &recorded)
-        while n >= TILE:
-            n = pool_pass(base, g, ctx, &p, n, finish, rv, x)
+            ray = start_ray(sel, x.uv0, x.view, i, rv.depth)
+            recorded = 0
+            if not (ray.dw < 0.0):
+                retire(rv, x, &ray, i, 0.0, False, 0, 0, &recorded)
+            elif map_steps > 0:
+                pool_add(&mp, nm, &ray, i, 0.0, 0, 0)
+                nm = nm + 1
+            elif finish > 0:
+                pool_add(&fp, nf, &ray, i, 0.0, 0, 0)
+                nf = nf + 1
+            else:  # no step at all: the entry point
+                if rv.path != NULL:
+                    record_point(rv.path + i * rv.capacity * 3, rv.capacity, &recorded, ray.u0, ray.v0, 1.0)
+                retire(rv, x, &ray, i, 0.0, True, 0, 0, &recorded)
+        while nm >= TILE:
+            nm = map_pass(base, g, sel, &mp, nm, map_steps, &fp, &nf, finish, rv, x)
+            while nf >= TILE:
+                nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
+        while nf >= TILE:
+            nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
         first = first + count
-    while n > 0:
-        n = pool_pass(base, g, ctx, &p, n, finish, rv, x)
+    while nm > 0:
+        nm = map_pass(base, g, sel, &mp, nm, map_steps, &fp, &nf, finish, rv, x)
+        while nf >= TILE:
+            nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
+    while nf > 0:
+        nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
 
 
 cdef void distance_rays(const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g,
