@@ -28,6 +28,7 @@ EXPECTED = [
     "04_donnelly",
     "05_refined",
     "06_accuracy_vs_time",
+    "07_cones",
 ]
 CELL_TIMEOUT = 120
 
