@@ -125,9 +125,8 @@ CAP = 1e6
 #: The extent of the clamped border cells (texel-centre coordinates): "infinite", but finite so that
 #: a zero gradient times it is 0, not NaN.
 BIG = 1e30
-#: The cache's map kind (``parallax.bakers.distance_map.KINDS``); ``params["map"]`` tells a cone
-#: map apart from a direction bin's.
-KIND = "cone"
+#: The cache's map kind (``parallax.bakers.distance_map.KINDS``; a direction bin's maps are ``"cone"``).
+KIND = "cone_step"
 #: Bumped when a construction changes: old cache entries go stale.
 CONE_FORMAT = 1
 
@@ -136,7 +135,7 @@ def cone_step_params(construction: str, map_scale: int) -> dict:
     """The bake parameters (the cache key's, with the height field at depth 1)."""
     if construction not in CONSTRUCTIONS:
         raise ValueError(f"construction must be one of {CONSTRUCTIONS}, got {construction!r}")
-    return {"map": "cone_step", "construction": construction, "map_scale": int(map_scale), "cone_format": CONE_FORMAT}
+    return {"construction": construction, "map_scale": int(map_scale), "cone_format": CONE_FORMAT}
 
 
 def _axis(n: int, repeat: bool):

@@ -37,8 +37,9 @@ __all__ = ["DistanceMap", "quantise", "FORMAT_VERSION", "STORAGES", "KINDS"]
 #: Bumped whenever a bake's construction or the file layout changes: old cache entries go stale.
 FORMAT_VERSION = 6
 STORAGES = ("float32", "uint8")
-#: What a map can be: Donnelly's Euclidean map, the paper's refined map, a direction bin's map.
-KINDS = ("euclidean", "refined", "cone")
+#: What a map can be: Donnelly's Euclidean map, the paper's refined map, a direction bin's map, a
+#: cone map of cone step mapping (``parallax/bakers/cone_step.py``: one ratio per region, not a distance).
+KINDS = ("euclidean", "refined", "cone", "cone_step")
 
 
 def _check_archive(data: bytes) -> None:
@@ -100,8 +101,8 @@ def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.nda
 class DistanceMap:
     """A baked distance map.
 
-    ``values`` (D, H, W) float32 or uint8; ``kind`` ``"euclidean"``, ``"refined"`` (the paper's) or
-    ``"cone"`` (a direction bin); ``params`` the
+    ``values`` (D, H, W) float32 or uint8; ``kind`` ``"euclidean"``, ``"refined"`` (the paper's),
+    ``"cone"`` (a direction bin) or ``"cone_step"`` (a cone map's ratios, ``cone_step.py``); ``params`` the
     bake parameters (JSON-able dict, part of the cache key); ``scale`` texture units per stored unit;
     ``bake_seconds`` wall time of the bake; ``heightfield_digest`` the :meth:`HeightField.digest`
     it was baked from; ``extra`` derived numbers the tracer needs (JSON-able, e.g. the refined map's

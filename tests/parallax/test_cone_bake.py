@@ -108,6 +108,7 @@ def test_the_map_is_cached_and_does_not_depend_on_the_depth():
     assert a.bake_seconds == b.bake_seconds
     np.testing.assert_array_equal(a.values, b.values)
     assert a.values.dtype == np.float32 and a.values.shape == (1, 32, 32)
+    assert a.kind == "cone_step" and "map" not in a.params  # its own kind, apart from the direction bins' "cone"
     exact = fast(hf.heights, "repeat", "relaxed")
     assert (a.values[0] <= exact).all() and (a.values[0] >= np.nextafter(exact.astype(np.float32), 0)).all()
 
