@@ -8,7 +8,9 @@ Per region ``R`` (a footprint rectangle and a base height ``b``): the least rati
 region's near cells and, for relaxed cones, the cells that cannot let a ray out.  A
 max-mip pyramid of ``m`` (and, for relaxed cones, of the cells' gradient intervals) lets a block be
 skipped when its lower bound is no less than the best ratio found: the result equals the
-exhaustive minimum (``naive_search`` in ``cone_step.py``), bit for bit.
+exhaustive minimum (``naive_search`` in ``cone_step.py``), bit for bit.  Each search starts from the
+ratio of the previous region's best cell and walks nearest bound first (``cone_step.py``, "The
+bounded search").
 """
 
 import numpy as np
@@ -52,6 +54,49 @@ cdef inline bint may_face_away(double gxlo, double gxhi, double gylo, double gyh
     return (min_product(gxlo, gxhi, px0 - rx1, px1 - rx0) + min_product(gylo, gyhi, py0 - ry1, py1 - ry0)) < m - 1.0
 
 
+cdef struct Block:
+    int l, bx, by, cx, cy
+    double lb
+
+
+cdef inline bint block_bound(int l, int bx, int by, int cx, int cy, int ri, double b, double a0, double a1,
+                             double ry0, double ry1, const double* fx0, const double* fx1, const double* fy0,
+                             const double* fy1, int Wc, int Hc, double period_x, double period_y, const double* M,
+                             const double* gxlo, const double* gxhi, const double* gylo, const double* gyhi,
+                             bint relaxed, const long long* level_off, const int* level_w, double sx, double sy,
+                             double* lb_out) noexcept nogil:
+    """The lower bound ``gap(R, B) / (M_B - b)`` of block ``B`` (level ``l``, copy ``cx, cy``) into
+    ``lb_out``; False when the block holds no admissible cell by tests (a) and (c) of the module
+    docstring of ``cone_step.py``.  At level 0 the bound is the cell's ratio itself, the same
+    expression whichever way the cell is reached (so every search gives the same bits)."""
+    cdef long long idx = level_off[l] + <long long>by * level_w[l] + bx
+    cdef double m = M[idx]
+    if not (m > b):
+        return False
+    cdef int size = 1 << l
+    cdef int first_x = bx * size
+    cdef int last_x = first_x + size - 1
+    cdef int first_y = by * size
+    cdef int last_y = first_y + size - 1
+    if last_x > Wc - 1:
+        last_x = Wc - 1
+    if last_y > Hc - 1:
+        last_y = Hc - 1
+    cdef double ox = cx * period_x
+    cdef double oy = cy * period_y
+    cdef double px0 = fx0[first_x] + ox
+    cdef double px1 = fx1[last_x] + ox
+    cdef double py0 = fy0[first_y] + oy
+    cdef double py1 = fy1[last_y] + oy
+    cdef double gx = interval_gap(a0, a1, px0, px1) * sx
+    cdef double gy = interval_gap(ry0, ry1, py0, py1) * sy
+    lb_out[0] = sqrt(gx * gx + gy * gy) / (m - b)
+    if relaxed and not may_face_away(gxlo[idx], gxhi[idx], gylo[idx], gyhi[idx], a0, a1, ry0, ry1, px0, px1,
+                                     py0, py1, m):
+        return False
+    return True
+
+
 cdef void search_row(int rj, int Rw, const double* base, const double* init, double* out,
                      const double* rx0, const double* rx1, double ry0, double ry1,
                      const long long* nxlo, const long long* nxhi, long long nylo, long long nyhi,
@@ -60,82 +105,100 @@ cdef void search_row(int rj, int Rw, const double* base, const double* init, dou
                      const double* M, const double* gxlo, const double* gxhi, const double* gylo,
                      const double* gyhi, bint relaxed, const long long* level_off, const int* level_w,
                      const int* level_h, int levels, double sx, double sy) noexcept nogil:
-    """Every region of region row ``rj``."""
-    cdef int stack_l[STACK]
-    cdef int stack_x[STACK]
-    cdef int stack_y[STACK]
-    cdef int stack_cx[STACK]
-    cdef int stack_cy[STACK]
-    cdef int top, l, bx, by, cx, cy, ri, size, first_x, last_x, first_y, last_y, k, cx_child, cy_child
-    cdef long long idx, X, Y
-    cdef double b, best, m, gx, gy, g, lb, ox, oy, a0, a1, c0, c1, px0, px1, py0, py1
+    """Every region of region row ``rj``, left to right.  Each search starts from the best cell of
+    the region before it (a cell near the optimum, so the bound prunes from the first block on) and
+    walks the pyramid nearest bound first: children are pushed in decreasing order of their bounds."""
+    cdef Block stack[STACK]
+    cdef Block kids[4]
+    cdef Block tmp
+    cdef int top, l, ri, k, j, nk, cx, cy, cx_child, cy_child, lo_c, hi_c
+    cdef int arg_x = -1, arg_y = 0, arg_cx = 0, arg_cy = 0, have_arg
+    cdef long long X, Y
+    cdef double b, best, a0, a1, lb
+    lo_c = -1 if periodic else 0
+    hi_c = 1 if periodic else 0
     for ri in range(Rw):
         b = base[rj * Rw + ri]
         best = init[rj * Rw + ri]
         a0 = rx0[ri]
         a1 = rx1[ri]
+        have_arg = arg_x >= 0
+        # Warm start: the previous region's best cell, when it is admissible here.  Its ratio is one
+        # of the candidates of the minimum, so starting from it changes no result.
+        if have_arg:
+            X = arg_x + <long long>arg_cx * Wc
+            Y = arg_y + <long long>arg_cy * Hc
+            if not (nxlo[ri] <= X and X <= nxhi[ri] and nylo <= Y and Y <= nyhi):
+                if block_bound(0, arg_x, arg_y, arg_cx, arg_cy, ri, b, a0, a1, ry0, ry1, fx0, fx1, fy0, fy1, Wc,
+                               Hc, period_x, period_y, M, gxlo, gxhi, gylo, gyhi, relaxed, level_off, level_w, sx,
+                               sy, &lb):
+                    if lb < best:
+                        best = lb
         top = 0
-        for cy in range(-1 if periodic else 0, 2 if periodic else 1):
-            for cx in range(-1 if periodic else 0, 2 if periodic else 1):
-                stack_l[top] = levels - 1
-                stack_x[top] = 0
-                stack_y[top] = 0
-                stack_cx[top] = cx
-                stack_cy[top] = cy
-                top += 1
+        # the tile's own copy last, so that it is searched first
+        for cy in range(lo_c, hi_c + 1):
+            for cx in range(lo_c, hi_c + 1):
+                if cx == 0 and cy == 0:
+                    continue
+                if block_bound(levels - 1, 0, 0, cx, cy, ri, b, a0, a1, ry0, ry1, fx0, fx1, fy0, fy1, Wc, Hc,
+                               period_x, period_y, M, gxlo, gxhi, gylo, gyhi, relaxed, level_off, level_w, sx, sy,
+                               &lb) and lb < best:
+                    stack[top].l = levels - 1
+                    stack[top].bx = 0
+                    stack[top].by = 0
+                    stack[top].cx = cx
+                    stack[top].cy = cy
+                    stack[top].lb = lb
+                    top += 1
+        if block_bound(levels - 1, 0, 0, 0, 0, ri, b, a0, a1, ry0, ry1, fx0, fx1, fy0, fy1, Wc, Hc, period_x,
+                       period_y, M, gxlo, gxhi, gylo, gyhi, relaxed, level_off, level_w, sx, sy, &lb) and lb < best:
+            stack[top].l = levels - 1
+            stack[top].bx = 0
+            stack[top].by = 0
+            stack[top].cx = 0
+            stack[top].cy = 0
+            stack[top].lb = lb
+            top += 1
         while top > 0:
             top -= 1
-            l = stack_l[top]
-            bx = stack_x[top]
-            by = stack_y[top]
-            cx = stack_cx[top]
-            cy = stack_cy[top]
-            idx = level_off[l] + <long long>by * level_w[l] + bx
-            m = M[idx]
-            if not (m > b):
-                continue
-            size = 1 << l
-            first_x = bx * size
-            last_x = first_x + size - 1
-            if last_x > Wc - 1:
-                last_x = Wc - 1
-            first_y = by * size
-            last_y = first_y + size - 1
-            if last_y > Hc - 1:
-                last_y = Hc - 1
-            ox = cx * period_x
-            oy = cy * period_y
-            px0 = fx0[first_x] + ox
-            px1 = fx1[last_x] + ox
-            py0 = fy0[first_y] + oy
-            py1 = fy1[last_y] + oy
-            gx = interval_gap(a0, a1, px0, px1) * sx
-            gy = interval_gap(ry0, ry1, py0, py1) * sy
-            g = sqrt(gx * gx + gy * gy)
-            lb = g / (m - b)
-            if not (lb < best):
-                continue
-            if relaxed and not may_face_away(gxlo[idx], gxhi[idx], gylo[idx], gyhi[idx], a0, a1, ry0, ry1,
-                                             px0, px1, py0, py1, m):
-                continue
+            tmp = stack[top]
+            if not (tmp.lb < best):
+                continue  # best fell since the block was pushed
+            l = tmp.l
             if l == 0:
-                X = bx + <long long>cx * Wc
-                Y = by + <long long>cy * Hc
+                X = tmp.bx + <long long>tmp.cx * Wc
+                Y = tmp.by + <long long>tmp.cy * Hc
                 if nxlo[ri] <= X and X <= nxhi[ri] and nylo <= Y and Y <= nyhi:
                     continue  # a near cell: bounded by the region's own near bound (init)
-                best = lb
+                best = tmp.lb
+                arg_x = tmp.bx
+                arg_y = tmp.by
+                arg_cx = tmp.cx
+                arg_cy = tmp.cy
                 continue
-            # children, the far ones first so that the nearest is searched first
+            nk = 0
             for k in range(4):
-                cx_child = 2 * bx + (k & 1)
-                cy_child = 2 * by + (k >> 1)
-                if cx_child < level_w[l - 1] and cy_child < level_h[l - 1] and top < STACK:
-                    stack_l[top] = l - 1
-                    stack_x[top] = cx_child
-                    stack_y[top] = cy_child
-                    stack_cx[top] = cx
-                    stack_cy[top] = cy
-                    top += 1
+                cx_child = 2 * tmp.bx + (k & 1)
+                cy_child = 2 * tmp.by + (k >> 1)
+                if cx_child < level_w[l - 1] and cy_child < level_h[l - 1]:
+                    if block_bound(l - 1, cx_child, cy_child, tmp.cx, tmp.cy, ri, b, a0, a1, ry0, ry1, fx0, fx1,
+                                   fy0, fy1, Wc, Hc, period_x, period_y, M, gxlo, gxhi, gylo, gyhi, relaxed,
+                                   level_off, level_w, sx, sy, &lb) and lb < best:
+                        # insert in decreasing order of bounds
+                        j = nk
+                        while j > 0 and kids[j - 1].lb < lb:
+                            kids[j] = kids[j - 1]
+                            j -= 1
+                        kids[j].l = l - 1
+                        kids[j].bx = cx_child
+                        kids[j].by = cy_child
+                        kids[j].cx = tmp.cx
+                        kids[j].cy = tmp.cy
+                        kids[j].lb = lb
+                        nk += 1
+            for k in range(nk):
+                stack[top] = kids[k]
+                top += 1
         out[rj * Rw + ri] = best
 
 
@@ -154,6 +217,8 @@ def cone_search(const double[:, ::1] base, const double[:, ::1] init, const doub
         raise ValueError("cone_search: region arrays disagree in shape")
     if levels < 1 or level_w[0] != Wc or level_h[0] != Hc or level_w[levels - 1] != 1 or level_h[levels - 1] != 1:
         raise ValueError("cone_search: the pyramid must start at the cells and end in one block")
+    if levels > 128:
+        raise ValueError("cone_search: too many pyramid levels for the search stack")
     if num_threads < 1:
         raise ValueError("cone_search: num_threads must be >= 1")
     out_arr = np.empty((Rh, Rw), dtype=np.float64)

@@ -97,8 +97,18 @@ block skipped early is still no better at the end; level 0 is a cell, whose boun
 computed by the same expression as the naive bake's (so the two agree bit for bit;
 ``tests/parallax/test_cone_bake.py`` checks every construction up to 64 x 64).
 
+The starting bound: ``best`` starts at the near and cap bounds, lowered to the ratio of the previous
+region's best cell (the region to the left, same row) when that cell is admissible here.  That ratio
+is one of the candidates of the minimum, so the minimum is unchanged, and neighbouring regions
+mostly share their best cell: the walk prunes from its first block on.  (Started at the cap bound
+alone, the relaxed and textbook searches explored every block within ``cap (M - b)`` texels before
+their first cell lowered it.)  The walk is nearest bound first: the tile's own copy is searched
+before its neighbours, and a block's children are pushed in decreasing order of their bounds.
+
 Cost: a pruned walk of a few hundred blocks per region; a 1024 x 1024 bake takes seconds on two
-cores (``benchmarks/test_cone_bench.py`` prints it).
+cores (``benchmarks/test_cone_bench.py`` prints it; Bricks076C, 2 threads, load average 5.3:
+conservative 3.8 s, relaxed 7.8 s, textbook 3.7 s, against 3.8, 49 and 35 s before the warm start
+and the ordered walk, the maps bit-identical).
 """
 
 from __future__ import annotations
