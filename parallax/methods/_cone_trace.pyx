@@ -29,18 +29,35 @@ DEF TILE = 256
 #: Least -V.z a ray's descent is computed from (as the layered march's): no real view comes near it.
 cdef double MIN_DESCENT = 1e-290
 
-cdef extern from "parallax/methods/_distance_finish.h" nogil:
-    ctypedef struct parallax_finish_ctx:
+cdef extern from "parallax/methods/_cone_finish.h" nogil:
+    ctypedef struct parallax_cone_finish_ctx:
         const float* texels
-        int tw, th, repeat, mw, mh, md
-        double e_scale, tol_w, min_advance
-    void finish_pass "parallax_finish_pass"(
-        const parallax_finish_ctx* c, const void* map, int u8, int n, const double* ou,
-        const double* ov, const double* du, const double* dv, const double* dw, double* t,
-        const long long* off, const double* scale, const double* dist_in, double* done)
+        int tw, th, repeat
+        double tol_w, min_advance
+    void finish_pass "parallax_cone_finish_pass"(
+        const parallax_cone_finish_ctx* c, int n, const double* ou, const double* ov, const double* du,
+        const double* dv, const double* dw, double* t, const double* dist_in, double* done)
 
 cdef extern from *:
     ctypedef double* dbl_r "double * __restrict__"
+
+cdef extern from "parallax/methods/_cone_relaxed.h" nogil:
+    ctypedef struct parallax_relaxed_ctx:
+        const float* texels
+        int tw, th, repeat
+        const float* ratios
+        int rw, scale
+        double inv_T
+    void relaxed_pass "parallax_relaxed_pass"(
+        const parallax_relaxed_ctx* c, int n, const double* ou, const double* ov, const double* dx,
+        const double* dy, const double* dw, const double* ha, double* t, double* lo, double* a_lo, double* a_hi,
+        double* solid)
+    void relaxed_bisect "parallax_relaxed_bisect"(
+        const parallax_relaxed_ctx* c, int n, const double* ou, const double* ov, const double* dx,
+        const double* dy, const double* dw, double* lo, double* hi, double* a_lo, double* a_hi)
+
+#: Rays of one relaxed task: its pool starts with them all and shrinks as rays reach the solid.
+DEF CHUNK = 1024
 
 
 cdef struct ConeMap:
@@ -183,7 +200,7 @@ cdef void cone_tile(
     cdef double pdist[TILE]
     cdef double pdone[TILE]
     cdef int pidx[TILE]
-    cdef parallax_finish_ctx ctx
+    cdef parallax_cone_finish_ctx ctx
     cdef int r, k, n, left, pass_
     cdef Py_ssize_t i
     cdef Vec3 d
@@ -193,10 +210,6 @@ cdef void cone_tile(
     ctx.tw = hm.width
     ctx.th = hm.height
     ctx.repeat = hm.repeat
-    ctx.mw = 1
-    ctx.mh = 1
-    ctx.md = 1
-    ctx.e_scale = 0.0
     ctx.tol_w = tol_w
     ctx.min_advance = min_advance
     for r in range(count):
@@ -275,7 +288,7 @@ cdef void cone_tile(
                         record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r],
                                      sv[r], sw[r])
     elif finish > 0:
-        # The finish: exact in-cell steps (``_distance_finish.h``) with the cone step as the map step.
+        # The finish: exact in-cell steps (``_cone_finish.h``, the distance tracer's) with the cone step as the map step.
         n = 0
         for r in range(count):
             if desc[r] > 0.5:
@@ -295,7 +308,7 @@ cdef void cone_tile(
                 pt[k] = tt[r]
                 pdone[k] = 0.0
             cone_steps(n, pt, pou, pov, pdx, pdy, pdw, pha, su, sv, sw, sh, sc, pdist, cm, hm)
-            finish_pass(&ctx, NULL, 0, n, pou, pov, pdx, pdy, pdw, pt, NULL, NULL, pdist, pdone)
+            finish_pass(&ctx, n, pou, pov, pdx, pdy, pdw, pt, pdist, pdone)
             left = 0
             for k in range(n):
                 r = pidx[k]
@@ -329,6 +342,192 @@ cdef void cone_tile(
                              ov[r] + dy[r] * t, 1.0 + dw[r] * t)
         if path_base != NULL:
             path_len[i] = recorded[r] if recorded[r] < capacity else capacity
+
+
+cdef inline void pool_move(int dst, int src, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy, dbl_r dw, dbl_r ha, dbl_r tt,
+                           dbl_r lo, dbl_r alo, dbl_r ahi, int* idx) noexcept nogil:
+    ou[dst] = ou[src]
+    ov[dst] = ov[src]
+    dx[dst] = dx[src]
+    dy[dst] = dy[src]
+    dw[dst] = dw[src]
+    ha[dst] = ha[src]
+    tt[dst] = tt[src]
+    lo[dst] = lo[src]
+    alo[dst] = alo[src]
+    ahi[dst] = ahi[src]
+    idx[dst] = idx[src]
+
+
+cdef void relaxed_chunk(
+    const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
+    int* iterations_out, int* height_out, int* map_out, const HeightMap* hm, const parallax_relaxed_ctx* ctx,
+    double depth, int iterations, int binary_steps, double* path_base, int capacity, int* path_len,
+    Py_ssize_t start, int count,
+) noexcept nogil:
+    """Relaxed cone stepping for rays ``start .. start + count - 1`` (count <= CHUNK).
+
+    The descending rays start in one packed pool (struct-of-arrays); a pass steps every pooled ray
+    once (``parallax_relaxed_pass``), then the rays that reached the solid leave it by swap-remove,
+    so a pass costs only the rays still stepping.  Those rays then go, packed again, through the
+    bisections of their last step (``parallax_relaxed_bisect``), and answer the point where the
+    ray's line between the bracket's ends, through their heights above the surface, meets it (the
+    linear step of parallax occlusion mapping; no fetch).  A ray still above the surface after
+    ``iterations`` steps answers its last point."""
+    cdef double ou[CHUNK]
+    cdef double ov[CHUNK]
+    cdef double dx[CHUNK]
+    cdef double dy[CHUNK]
+    cdef double dw[CHUNK]
+    cdef double ha[CHUNK]
+    cdef double tt[CHUNK]
+    cdef double lo[CHUNK]
+    cdef double alo[CHUNK]
+    cdef double ahi[CHUNK]
+    cdef double solid[CHUNK]
+    cdef int idx[CHUNK]
+    # per ray (by r = i - start): where its steps ended
+    cdef double rt[CHUNK]
+    cdef double rlo[CHUNK]
+    cdef double ralo[CHUNK]
+    cdef double rahi[CHUNK]
+    cdef int rits[CHUNK]
+    cdef int rfound[CHUNK]
+    cdef int recorded[CHUNK]
+    cdef int r, k, n, pass_, b
+    cdef Py_ssize_t i
+    cdef Vec3 d
+    cdef double h, t, m, frac, descent
+    cdef double* ray_path
+    n = 0
+    for r in range(count):
+        i = start + r
+        recorded[r] = 0
+        rfound[r] = 0
+        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+        if d.z < 0.0:
+            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
+            ou[n] = uv0[2 * i]
+            ov[n] = uv0[2 * i + 1]
+            dx[n] = d.x
+            dy[n] = d.y
+            dw[n] = -descent / depth
+            ha[n] = sqrt(d.x * d.x + d.y * d.y)
+            tt[n] = 0.0
+            lo[n] = 0.0
+            alo[n] = 0.0
+            ahi[n] = 0.0
+            idx[n] = r
+            n += 1
+        else:
+            # Convention: a ray that never descends hits at t = 0 iff the entry point is solid.
+            t = uv0[2 * i]
+            m = uv0[2 * i + 1]
+            sample_tile(1, &t, &m, &h, hm.texels, hm.width, hm.height, hm.repeat)
+            ray_path = path_base + (i * capacity) * 3 if path_base != NULL else NULL
+            record_point(ray_path, capacity, &recorded[r], t, m, 1.0)
+            uv_out[2 * i] = uv0[2 * i]
+            uv_out[2 * i + 1] = uv0[2 * i + 1]
+            w_out[i] = 1.0
+            t_out[i] = 0.0
+            hit_out[i] = 1 if h >= 1.0 else 0
+            iterations_out[i] = 1
+            height_out[i] = 1
+            map_out[i] = 0
+            if path_base != NULL:
+                path_len[i] = recorded[r] if recorded[r] < capacity else capacity
+    # The cone steps: every pass on the packed rays still above the surface.
+    for pass_ in range(iterations):
+        if n == 0:
+            break
+        if path_base != NULL:
+            for k in range(n):
+                r = idx[k]
+                record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                             ou[k] + dx[k] * tt[k], ov[k] + dy[k] * tt[k], 1.0 + dw[k] * tt[k])
+        relaxed_pass(ctx, n, ou, ov, dx, dy, dw, ha, tt, lo, alo, ahi, solid)
+        # Rays in the solid leave by swap-remove (walking down, the ray moved into slot k was kept).
+        k = n - 1
+        while k >= 0:
+            if solid[k] > 0.5:
+                r = idx[k]
+                rt[r] = tt[k]
+                rlo[r] = lo[k]
+                ralo[r] = alo[k]
+                rahi[r] = ahi[k]
+                rits[r] = pass_ + 1
+                rfound[r] = 1
+                n -= 1
+                if k != n:
+                    pool_move(k, n, ou, ov, dx, dy, dw, ha, tt, lo, alo, ahi, idx)
+            k -= 1
+    for k in range(n):  # still above the surface after every step
+        r = idx[k]
+        rt[r] = tt[k]
+        rits[r] = iterations
+    # The bisections, on the rays in the solid, packed again; lo (free) and tt (solid) bracket the hit.
+    n = 0
+    for r in range(count):
+        if rfound[r]:
+            i = start + r
+            d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
+            ou[n] = uv0[2 * i]
+            ov[n] = uv0[2 * i + 1]
+            dx[n] = d.x
+            dy[n] = d.y
+            dw[n] = -descent / depth
+            tt[n] = rt[r]
+            lo[n] = rlo[r]
+            alo[n] = ralo[r]
+            ahi[n] = rahi[r]
+            idx[n] = r
+            n += 1
+    for b in range(binary_steps):
+        if path_base != NULL:
+            for k in range(n):
+                r = idx[k]
+                m = 0.5 * (lo[k] + tt[k])
+                record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                             ou[k] + dx[k] * m, ov[k] + dy[k] * m, 1.0 + dw[k] * m)
+        relaxed_bisect(ctx, n, ou, ov, dx, dy, dw, lo, tt, alo, ahi)
+    for k in range(n):
+        r = idx[k]
+        # alo > 0 >= ahi, unless the ray started in the solid (its bracket is [0, 0])
+        frac = alo[k] / (alo[k] - ahi[k]) if alo[k] > 0.0 else 0.0
+        rt[r] = lo[k] + (tt[k] - lo[k]) * frac
+    # Answers of the rays that descend (every one hits: the relief has a floor).
+    for r in range(count):
+        i = start + r
+        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+        if d.z < 0.0:
+            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
+            t = rt[r]
+            m = 1.0 - descent / depth * t
+            m = m if m > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
+            uv_out[2 * i] = <real>(uv0[2 * i] + d.x * t)
+            uv_out[2 * i + 1] = <real>(uv0[2 * i + 1] + d.y * t)
+            w_out[i] = <real>m
+            t_out[i] = <real>t
+            hit_out[i] = 1
+            b = binary_steps if rfound[r] else 0
+            iterations_out[i] = rits[r] + b
+            height_out[i] = rits[r] + b
+            map_out[i] = rits[r]
+            if path_base != NULL:
+                record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], uv0[2 * i] + d.x * t,
+                             uv0[2 * i + 1] + d.y * t, 1.0 - descent / depth * t)
+                path_len[i] = recorded[r] if recorded[r] < capacity else capacity
+
+
+cdef void relaxed_rays(const RayView* v, const Reals* x, const parallax_relaxed_ctx* ctx, int iterations,
+                       int binary_steps) noexcept:
+    """Every ray of ``v``, ``CHUNK`` per task, on ``v.num_threads`` threads."""
+    cdef Py_ssize_t c, n = v.n, chunks = (v.n + CHUNK - 1) // CHUNK
+    for c in prange(chunks, nogil=True, num_threads=v.num_threads, schedule="dynamic"):
+        relaxed_chunk(x.uv0, x.view, x.uv, x.w, x.t, v.hit, v.iterations, v.height_fetches, v.map_fetches, &v.hm,
+                      ctx, v.depth, iterations, binary_steps, v.path, v.capacity, v.path_len, c * CHUNK,
+                      <int>(CHUNK if n - c * CHUNK > CHUNK else n - c * CHUNK))
 
 
 cdef void cone_rays(const RayView* v, const Reals* x, const ConeMap* cm, int iterations, int finish,
@@ -372,7 +571,21 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
     cm.mode = mode
     cdef double tol_w = tolerance / (k.view.depth * T)
     cdef double min_advance = 1e-7 / T
-    if k.view.f64:
+    cdef parallax_relaxed_ctx rctx
+    if mode == MODE_RELAXED:
+        rctx.texels = k.view.hm.texels
+        rctx.tw = W
+        rctx.th = H
+        rctx.repeat = k.view.hm.repeat
+        rctx.ratios = cm.ratios
+        rctx.rw = cm.rw
+        rctx.scale = cm.scale
+        rctx.inv_T = cm.inv_T
+        if k.view.f64:
+            relaxed_rays(&k.view, &k.view.r64, &rctx, iterations, binary_steps)
+        else:
+            relaxed_rays(&k.view, &k.view.r32, &rctx, iterations, binary_steps)
+    elif k.view.f64:
         cone_rays(&k.view, &k.view.r64, &cm, iterations, finish, binary_steps, tol_w, min_advance)
     else:
         cone_rays(&k.view, &k.view.r32, &cm, iterations, finish, binary_steps, tol_w, min_advance)

@@ -1,0 +1,151 @@
+/* The passes of relaxed cone stepping (parallax/methods/_cone_trace.pyx, relaxed_cone.py): one step
+ * for every ray of a packed pool, struct-of-arrays, written in C for the reason of
+ * _tile_sampling.h: inside the Cython kernel gcc 12 does not vectorise the gathers, here (noinline,
+ * restrict-qualified arrays) it does.  Heights come from the same inline samplers as the tile
+ * sampler's, so they are the bilinear surface of bilinear_height, operation for operation.
+ */
+#ifndef PARALLAX_CONE_RELAXED_H
+#define PARALLAX_CONE_RELAXED_H
+
+#include "parallax/methods/_tile_sampling.h"
+
+typedef struct {
+    const float *texels; /* the height map, (th, tw) */
+    int tw, th, repeat;
+    const float *ratios; /* the cone map, (rh, rw) regions of `scale` cells, texels per unit w */
+    int rw, scale;
+    double inv_T; /* 1 / max(W, H): ratios to texture units per unit w */
+} parallax_relaxed_ctx;
+
+#if defined(__GNUC__) || defined(__clang__)
+#define PARALLAX_RELAXED_INLINE inline __attribute__((always_inline))
+#else
+#define PARALLAX_RELAXED_INLINE inline
+#endif
+
+/* The ratio of the region holding (u, v), nearest (the Cython region_ratio's cell, operation for
+ * operation): the region of the bilinear cell, wrapped for repeat, clamped and shifted by one for
+ * clamp.  repeat and scaled are constants at every call (one loop each: no branch in the loop); the
+ * region index is floor(i / scale) in doubles, exact for these integers (i < 2^31, scale <= 64), as
+ * gcc does not vectorise an integer division. */
+static PARALLAX_RELAXED_INLINE double parallax_relaxed_ratio(const float *ratios, int W, int H, int rw,
+                                                             double inv_scale, const int repeat, const int scaled,
+                                                             double u, double v) {
+    int i, j;
+    double x, y;
+    if (repeat) {
+        u = u - floor(u);
+        v = v - floor(v);
+        x = u * W - 0.5;
+        y = v * H - 0.5;
+        i = (int)floor(x);
+        j = (int)floor(y);
+        i = i < 0 ? W - 1 : i;
+        j = j < 0 ? H - 1 : j;
+        i = i > W - 1 ? W - 1 : i;
+        j = j > H - 1 ? H - 1 : j;
+    } else {
+        u = u >= -1.0 ? u : -1.0;
+        u = u <= 2.0 ? u : 2.0;
+        v = v >= -1.0 ? v : -1.0;
+        v = v <= 2.0 ? v : 2.0;
+        x = u * W - 0.5;
+        y = v * H - 0.5;
+        i = (int)floor(x);
+        j = (int)floor(y);
+        i = i < -1 ? -1 : (i > W - 1 ? W - 1 : i);
+        j = j < -1 ? -1 : (j > H - 1 ? H - 1 : j);
+        i = i + 1;
+        j = j + 1;
+    }
+    if (scaled) {
+        i = (int)floor(i * inv_scale);
+        j = (int)floor(j * inv_scale);
+    }
+    return ratios[j * rw + i];
+}
+
+/* One relaxed cone step for the n pooled rays at their parameters t: read h at the point (one
+ * bilinear height fetch) and the region's ratio (one map fetch).  A ray at or below the surface
+ * is in the solid: solid[k] = 1, its height above the surface (<= 0) into a_hi, t unchanged.  A ray
+ * above it remembers its point (lo = t, a_lo = its height above the surface) and steps to the edge
+ * of its relaxed cone, or by the least step when that is longer: to where the ray leaves its
+ * height-map cell or descends to the surface's height under the point, whichever is first. */
+static PARALLAX_RELAXED_INLINE void parallax_relaxed_one(
+    const float *texels, int W, int H, const float *ratios, int rw, double inv_scale, double inv_T, const int repeat,
+    const int scaled, double ou, double ov, double dx, double dy, double dw, double ha, double *t, double *lo,
+    double *a_lo, double *a_hi, double *solid) {
+    const double Wd = W, Hd = H;
+    double tk = *t;
+    double u = ou + dx * tk, v = ov + dy * tk, w = 1.0 + dw * tk;
+    double h = repeat ? parallax_height_repeat(texels, W, H, u, v) : parallax_height_clamp(texels, W, H, u, v);
+    double ratio = parallax_relaxed_ratio(ratios, W, H, rw, inv_scale, repeat, scaled, u, v) * inv_T;
+    double above = w - h;
+    double step = ratio * above / (ha - ratio * dw);
+    double x = u * Wd - 0.5, y = v * Hd - 0.5, ax = dx * Wd, ay = dy * Hd;
+    double ex = ax > 0.0 ? (floor(x) + 1.0 - x) / ax : (ax < 0.0 ? (x - (floor(-x) * -1.0 - 1.0)) / -ax : 1e300);
+    double ey = ay > 0.0 ? (floor(y) + 1.0 - y) / ay : (ay < 0.0 ? (y - (floor(-y) * -1.0 - 1.0)) / -ay : 1e300);
+    double low = ex < ey ? ex : ey;
+    double down = above / -dw; /* pooled rays descend: dw < 0 */
+    low = low < down ? low : down;
+    step = low > step ? low : step;
+    int in_solid = above <= 0.0;
+    *solid = in_solid ? 1.0 : 0.0;
+    *a_hi = in_solid ? above : *a_hi;
+    *lo = in_solid ? *lo : tk;
+    *a_lo = in_solid ? *a_lo : above;
+    *t = in_solid ? tk : tk + step;
+}
+
+PARALLAX_NOINLINE static void parallax_relaxed_pass(
+    const parallax_relaxed_ctx *c, int n, const double *PARALLAX_RESTRICT ou, const double *PARALLAX_RESTRICT ov,
+    const double *PARALLAX_RESTRICT dx, const double *PARALLAX_RESTRICT dy, const double *PARALLAX_RESTRICT dw,
+    const double *PARALLAX_RESTRICT ha, double *PARALLAX_RESTRICT t, double *PARALLAX_RESTRICT lo,
+    double *PARALLAX_RESTRICT a_lo, double *PARALLAX_RESTRICT a_hi, double *PARALLAX_RESTRICT solid) {
+    const float *texels = c->texels, *ratios = c->ratios;
+    const int W = c->tw, H = c->th, rw = c->rw;
+    const double inv_scale = 1.0 / c->scale, inv_T = c->inv_T;
+#define PARALLAX_RELAXED_LOOP(REPEAT, SCALED)                                                                  \
+    for (int k = 0; k < n; ++k)                                                                                \
+        parallax_relaxed_one(texels, W, H, ratios, rw, inv_scale, inv_T, REPEAT, SCALED, ou[k], ov[k], dx[k], \
+                             dy[k], dw[k], ha[k], &t[k], &lo[k], &a_lo[k], &a_hi[k], &solid[k]);
+    if (c->repeat) {
+        if (c->scale > 1) {
+            PARALLAX_RELAXED_LOOP(1, 1)
+        } else {
+            PARALLAX_RELAXED_LOOP(1, 0)
+        }
+    } else {
+        if (c->scale > 1) {
+            PARALLAX_RELAXED_LOOP(0, 1)
+        } else {
+            PARALLAX_RELAXED_LOOP(0, 0)
+        }
+    }
+#undef PARALLAX_RELAXED_LOOP
+}
+
+/* One bisection for the n pooled rays, each with its bracket [lo, hi] (lo free, hi in the solid)
+ * and the heights above the surface at both ends: one height fetch at the midpoint, which replaces
+ * the end on its side. */
+PARALLAX_NOINLINE static void parallax_relaxed_bisect(
+    const parallax_relaxed_ctx *c, int n, const double *PARALLAX_RESTRICT ou, const double *PARALLAX_RESTRICT ov,
+    const double *PARALLAX_RESTRICT dx, const double *PARALLAX_RESTRICT dy, const double *PARALLAX_RESTRICT dw,
+    double *PARALLAX_RESTRICT lo, double *PARALLAX_RESTRICT hi, double *PARALLAX_RESTRICT a_lo,
+    double *PARALLAX_RESTRICT a_hi) {
+    const float *texels = c->texels;
+    const int W = c->tw, H = c->th, repeat = c->repeat;
+    for (int k = 0; k < n; ++k) {
+        double m = 0.5 * (lo[k] + hi[k]);
+        double u = ou[k] + dx[k] * m, v = ov[k] + dy[k] * m, w = 1.0 + dw[k] * m;
+        double h = repeat ? parallax_height_repeat(texels, W, H, u, v) : parallax_height_clamp(texels, W, H, u, v);
+        double above = w - h;
+        int in_solid = above <= 0.0;
+        hi[k] = in_solid ? m : hi[k];
+        a_hi[k] = in_solid ? above : a_hi[k];
+        lo[k] = in_solid ? lo[k] : m;
+        a_lo[k] = in_solid ? a_lo[k] : above;
+    }
+}
+
+#endif
