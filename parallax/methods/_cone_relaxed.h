@@ -15,6 +15,7 @@ typedef struct {
     const float *ratios; /* the cone map, (rh, rw) regions of `scale` cells, texels per unit w */
     int rw, scale;
     double inv_T; /* 1 / max(W, H): ratios to texture units per unit w */
+    double least_w; /* the least descent of a step, in w */
 } parallax_relaxed_ctx;
 
 #if defined(__GNUC__) || defined(__clang__)
@@ -65,29 +66,38 @@ static PARALLAX_RELAXED_INLINE double parallax_relaxed_ratio(const float *ratios
     return ratios[j * rw + i];
 }
 
-/* One relaxed cone step for the n pooled rays at their parameters t: read h at the point (one
+/* One relaxed cone step for the n pooled rays at their parameters t (steps[k] counts the ray's
+ * steps: the reads of a ray not yet in the solid): read h at the point (one
  * bilinear height fetch) and the region's ratio (one map fetch).  A ray at or below the surface
  * is in the solid: solid[k] = 1, its height above the surface (<= 0) into a_hi, t unchanged.  A ray
  * above it remembers its point (lo = t, a_lo = its height above the surface) and steps to the edge
  * of its relaxed cone, or by the least step when that is longer: to where the ray leaves its
  * height-map cell or descends to the surface's height under the point, whichever is first. */
 static PARALLAX_RELAXED_INLINE void parallax_relaxed_one(
-    const float *texels, int W, int H, const float *ratios, int rw, double inv_scale, double inv_T, const int repeat,
-    const int scaled, double ou, double ov, double dx, double dy, double dw, double ha, double *t, double *lo,
-    double *a_lo, double *a_hi, double *solid) {
+    const float *texels, int W, int H, const float *ratios, int rw, double inv_scale, double inv_T, double least_w,
+    const int repeat, const int scaled, double ou, double ov, double dx, double dy, double dw, double ha, double iax,
+    double iay, double idw, double *t, double *lo, double *a_lo, double *a_hi, double *solid, double *steps) {
     const double Wd = W, Hd = H;
+    /* a ray found in the solid by an earlier pass may still sit in the pool (it is removed in
+     * batches): it stays where it is, and its repeated read is not one of its steps */
+    *steps += *solid > 0.5 ? 0.0 : 1.0;
     double tk = *t;
     double u = ou + dx * tk, v = ov + dy * tk, w = 1.0 + dw * tk;
     double h = repeat ? parallax_height_repeat(texels, W, H, u, v) : parallax_height_clamp(texels, W, H, u, v);
     double ratio = parallax_relaxed_ratio(ratios, W, H, rw, inv_scale, repeat, scaled, u, v) * inv_T;
     double above = w - h;
     double step = ratio * above / (ha - ratio * dw);
-    double x = u * Wd - 0.5, y = v * Hd - 0.5, ax = dx * Wd, ay = dy * Hd;
-    double ex = ax > 0.0 ? (floor(x) + 1.0 - x) / ax : (ax < 0.0 ? (x - (floor(-x) * -1.0 - 1.0)) / -ax : 1e300);
-    double ey = ay > 0.0 ? (floor(y) + 1.0 - y) / ay : (ay < 0.0 ? (y - (floor(-y) * -1.0 - 1.0)) / -ay : 1e300);
+    /* the cell's exit: the fraction of a cell to the next edge ahead (in (0, 1]) times the ray's
+     * parameter per cell (iax = 1 / |dx W|, infinite for dx = 0) */
+    double x = u * Wd - 0.5, y = v * Hd - 0.5;
+    double fx = dx > 0.0 ? floor(x) + 1.0 - x : x - (floor(-x) * -1.0 - 1.0);
+    double fy = dy > 0.0 ? floor(y) + 1.0 - y : y - (floor(-y) * -1.0 - 1.0);
+    double ex = fx * iax, ey = fy * iay;
     double low = ex < ey ? ex : ey;
-    double down = above / -dw; /* pooled rays descend: dw < 0 */
+    double down = above * idw; /* to the surface's height under the point (idw = 1 / -dw > 0) */
     low = low < down ? low : down;
+    double least = least_w * idw;
+    low = low > least ? low : least;
     step = low > step ? low : step;
     int in_solid = above <= 0.0;
     *solid = in_solid ? 1.0 : 0.0;
@@ -100,15 +110,18 @@ static PARALLAX_RELAXED_INLINE void parallax_relaxed_one(
 PARALLAX_NOINLINE static void parallax_relaxed_pass(
     const parallax_relaxed_ctx *c, int n, const double *PARALLAX_RESTRICT ou, const double *PARALLAX_RESTRICT ov,
     const double *PARALLAX_RESTRICT dx, const double *PARALLAX_RESTRICT dy, const double *PARALLAX_RESTRICT dw,
-    const double *PARALLAX_RESTRICT ha, double *PARALLAX_RESTRICT t, double *PARALLAX_RESTRICT lo,
-    double *PARALLAX_RESTRICT a_lo, double *PARALLAX_RESTRICT a_hi, double *PARALLAX_RESTRICT solid) {
+    const double *PARALLAX_RESTRICT ha, const double *PARALLAX_RESTRICT iax, const double *PARALLAX_RESTRICT iay,
+    const double *PARALLAX_RESTRICT idw, double *PARALLAX_RESTRICT t, double *PARALLAX_RESTRICT lo,
+    double *PARALLAX_RESTRICT a_lo, double *PARALLAX_RESTRICT a_hi, double *PARALLAX_RESTRICT solid,
+    double *PARALLAX_RESTRICT steps) {
     const float *texels = c->texels, *ratios = c->ratios;
     const int W = c->tw, H = c->th, rw = c->rw;
-    const double inv_scale = 1.0 / c->scale, inv_T = c->inv_T;
+    const double inv_scale = 1.0 / c->scale, inv_T = c->inv_T, least_w = c->least_w;
 #define PARALLAX_RELAXED_LOOP(REPEAT, SCALED)                                                                  \
     for (int k = 0; k < n; ++k)                                                                                \
-        parallax_relaxed_one(texels, W, H, ratios, rw, inv_scale, inv_T, REPEAT, SCALED, ou[k], ov[k], dx[k], \
-                             dy[k], dw[k], ha[k], &t[k], &lo[k], &a_lo[k], &a_hi[k], &solid[k]);
+        parallax_relaxed_one(texels, W, H, ratios, rw, inv_scale, inv_T, least_w, REPEAT, SCALED, ou[k], ov[k], \
+                             dx[k], dy[k], dw[k], ha[k], iax[k], iay[k], idw[k], &t[k], &lo[k], &a_lo[k], &a_hi[k], \
+                             &solid[k], &steps[k]);
     if (c->repeat) {
         if (c->scale > 1) {
             PARALLAX_RELAXED_LOOP(1, 1)

@@ -10,7 +10,7 @@ in texture units per unit of ``w`` and ``beta = -V.z / depth`` the ray's descent
 ``t``.  A ray at or below the surface does not move.
 """
 
-from libc.math cimport floor, sqrt
+from libc.math cimport floor, sqrt, fabs, INFINITY
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
@@ -47,11 +47,11 @@ cdef extern from "parallax/methods/_cone_relaxed.h" nogil:
         int tw, th, repeat
         const float* ratios
         int rw, scale
-        double inv_T
+        double inv_T, least_w
     void relaxed_pass "parallax_relaxed_pass"(
         const parallax_relaxed_ctx* c, int n, const double* ou, const double* ov, const double* dx,
-        const double* dy, const double* dw, const double* ha, double* t, double* lo, double* a_lo, double* a_hi,
-        double* solid)
+        const double* dy, const double* dw, const double* ha, const double* iax, const double* iay,
+        const double* idw, double* t, double* lo, double* a_lo, double* a_hi, double* solid, double* steps)
     void relaxed_bisect "parallax_relaxed_bisect"(
         const parallax_relaxed_ctx* c, int n, const double* ou, const double* ov, const double* dx,
         const double* dy, const double* dw, double* lo, double* hi, double* a_lo, double* a_hi)
@@ -344,19 +344,89 @@ cdef void cone_tile(
             path_len[i] = recorded[r] if recorded[r] < capacity else capacity
 
 
-cdef inline void pool_move(int dst, int src, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy, dbl_r dw, dbl_r ha, dbl_r tt,
-                           dbl_r lo, dbl_r alo, dbl_r ahi, int* idx) noexcept nogil:
-    ou[dst] = ou[src]
-    ov[dst] = ov[src]
-    dx[dst] = dx[src]
-    dy[dst] = dy[src]
-    dw[dst] = dw[src]
-    ha[dst] = ha[src]
-    tt[dst] = tt[src]
-    lo[dst] = lo[src]
-    alo[dst] = alo[src]
-    ahi[dst] = ahi[src]
-    idx[dst] = idx[src]
+cdef struct RelaxedPool:
+    # packed rays, struct-of-arrays: origin, direction (dw: w per unit t), |V.xy|, the reciprocals
+    # the pass steps with, the parameter and the bracket (lo free, tt solid, with the heights above
+    # the surface there), the flags and counts of the pass, the ray's index in its task.  Each array
+    # is 8 elements longer than a chunk: at a stride of exactly 8 KiB the 16 arrays' k-th elements
+    # share one L1 set (12 ways) and evict each other; the pad (64 bytes) spreads them over 16 sets
+    # (a pass with 1 step took 54 ms against 15 ms for cone's tile kernel before it, load 5).
+    double ou[CHUNK + 8]
+    double ov[CHUNK + 8]
+    double dx[CHUNK + 8]
+    double dy[CHUNK + 8]
+    double dw[CHUNK + 8]
+    double ha[CHUNK + 8]
+    double iax[CHUNK + 8]   # 1 / |dx W|: the ray's parameter per cell along u (inf: dx = 0)
+    double iay[CHUNK + 8]
+    double idw[CHUNK + 8]   # 1 / -dw
+    double tt[CHUNK + 8]
+    double lo[CHUNK + 8]
+    double alo[CHUNK + 8]
+    double ahi[CHUNK + 8]
+    double solid[CHUNK + 8]
+    double steps[CHUNK + 8]
+    int idx[CHUNK + 8]
+
+
+cdef inline void pool_copy(RelaxedPool* dst, int j, const RelaxedPool* src, int k) noexcept nogil:
+    """Pooled ray ``k`` of ``src`` into slot ``j`` of ``dst`` (the bisections need no ``ha`` or
+    reciprocals, but a copy of the lot keeps one move for both uses)."""
+    dst.ou[j] = src.ou[k]
+    dst.ov[j] = src.ov[k]
+    dst.dx[j] = src.dx[k]
+    dst.dy[j] = src.dy[k]
+    dst.dw[j] = src.dw[k]
+    dst.ha[j] = src.ha[k]
+    dst.iax[j] = src.iax[k]
+    dst.iay[j] = src.iay[k]
+    dst.idw[j] = src.idw[k]
+    dst.tt[j] = src.tt[k]
+    dst.lo[j] = src.lo[k]
+    dst.alo[j] = src.alo[k]
+    dst.ahi[j] = src.ahi[k]
+    dst.solid[j] = src.solid[k]
+    dst.steps[j] = src.steps[k]
+    dst.idx[j] = src.idx[k]
+
+
+cdef inline int pool_release(RelaxedPool* p, int n, RelaxedPool* b, int* nb) noexcept nogil:
+    """Move the rays of ``p`` that are in the solid to the end of ``b`` (swap-remove: walking down,
+    the ray moved into slot k was kept).  Returns how many stay in ``p``."""
+    cdef int k = n - 1
+    while k >= 0:
+        if p.solid[k] > 0.5:
+            pool_copy(b, nb[0], p, k)
+            nb[0] += 1
+            n -= 1
+            if k != n:
+                pool_copy(p, k, p, n)
+        k -= 1
+    return n
+
+
+cdef inline void answer_ray(real* uv_out, real* w_out, real* t_out, unsigned char* hit_out, int* iterations_out,
+                            int* height_out, int* map_out, double* path_base, int capacity, int* path_len,
+                            int* recorded, Py_ssize_t start, const RelaxedPool* q, int k, int bisections) noexcept nogil:
+    """The answer of pooled ray ``k`` of ``q``: its point at ``tt``, a hit, its counts."""
+    cdef int r = q.idx[k]
+    cdef Py_ssize_t i = start + r
+    cdef double t = q.tt[k]
+    cdef double w = 1.0 + q.dw[k] * t
+    cdef int steps = <int>q.steps[k]
+    w = w if w > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
+    uv_out[2 * i] = <real>(q.ou[k] + q.dx[k] * t)
+    uv_out[2 * i + 1] = <real>(q.ov[k] + q.dy[k] * t)
+    w_out[i] = <real>w
+    t_out[i] = <real>t
+    hit_out[i] = 1
+    iterations_out[i] = steps + bisections
+    height_out[i] = steps + bisections
+    map_out[i] = steps
+    if path_base != NULL:
+        record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], q.ou[k] + q.dx[k] * t,
+                     q.ov[k] + q.dy[k] * t, 1.0 + q.dw[k] * t)
+        path_len[i] = recorded[r] if recorded[r] < capacity else capacity
 
 
 cdef void relaxed_chunk(
@@ -367,57 +437,49 @@ cdef void relaxed_chunk(
 ) noexcept nogil:
     """Relaxed cone stepping for rays ``start .. start + count - 1`` (count <= CHUNK).
 
-    The descending rays start in one packed pool (struct-of-arrays); a pass steps every pooled ray
-    once (``parallax_relaxed_pass``), then the rays that reached the solid leave it by swap-remove,
-    so a pass costs only the rays still stepping.  Those rays then go, packed again, through the
-    bisections of their last step (``parallax_relaxed_bisect``), and answer the point where the
-    ray's line between the bracket's ends, through their heights above the surface, meets it (the
-    linear step of parallax occlusion mapping; no fetch).  A ray still above the surface after
-    ``iterations`` steps answers its last point."""
-    cdef double ou[CHUNK]
-    cdef double ov[CHUNK]
-    cdef double dx[CHUNK]
-    cdef double dy[CHUNK]
-    cdef double dw[CHUNK]
-    cdef double ha[CHUNK]
-    cdef double tt[CHUNK]
-    cdef double lo[CHUNK]
-    cdef double alo[CHUNK]
-    cdef double ahi[CHUNK]
-    cdef double solid[CHUNK]
-    cdef int idx[CHUNK]
-    # per ray (by r = i - start): where its steps ended
-    cdef double rt[CHUNK]
-    cdef double rlo[CHUNK]
-    cdef double ralo[CHUNK]
-    cdef double rahi[CHUNK]
-    cdef int rits[CHUNK]
-    cdef int rfound[CHUNK]
-    cdef int recorded[CHUNK]
-    cdef int r, k, n, pass_, b
+    The descending rays start in one packed pool ``p`` (struct-of-arrays); a pass steps every pooled
+    ray once (``parallax_relaxed_pass``, vectorised).  Rays that reach the solid stay put (their
+    passes change nothing and count no step) until they are an eighth of the pool, then leave for
+    the pool ``b`` in one batch (a removal after every pass cost more than the passes: its branch on
+    every ray mispredicts), so a pass runs mostly on rays still stepping.  The rays of ``b`` then go
+    through the bisections of their last step (``parallax_relaxed_bisect``), and answer the point
+    where the ray's line between the bracket's ends, through their heights above the surface, meets
+    it (the linear step of parallax occlusion mapping; no fetch).  A ray still above the surface
+    after ``iterations`` steps answers its last point."""
+    cdef int r, k, n = 0, nb = 0, pass_, j, dead, hits
     cdef Py_ssize_t i
     cdef Vec3 d
     cdef double h, t, m, frac, descent
     cdef double* ray_path
-    n = 0
+    cdef int recorded[CHUNK]
+    cdef RelaxedPool pool_p
+    cdef RelaxedPool pool_b
+    cdef RelaxedPool* p = &pool_p
+    cdef RelaxedPool* b = &pool_b
     for r in range(count):
         i = start + r
         recorded[r] = 0
-        rfound[r] = 0
         d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
         if d.z < 0.0:
             descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
-            ou[n] = uv0[2 * i]
-            ov[n] = uv0[2 * i + 1]
-            dx[n] = d.x
-            dy[n] = d.y
-            dw[n] = -descent / depth
-            ha[n] = sqrt(d.x * d.x + d.y * d.y)
-            tt[n] = 0.0
-            lo[n] = 0.0
-            alo[n] = 0.0
-            ahi[n] = 0.0
-            idx[n] = r
+            p.ou[n] = uv0[2 * i]
+            p.ov[n] = uv0[2 * i + 1]
+            p.dx[n] = d.x
+            p.dy[n] = d.y
+            p.dw[n] = -descent / depth
+            p.ha[n] = sqrt(d.x * d.x + d.y * d.y)
+            m = fabs(d.x * hm.width)
+            p.iax[n] = 1.0 / m if m > 0.0 else INFINITY
+            m = fabs(d.y * hm.height)
+            p.iay[n] = 1.0 / m if m > 0.0 else INFINITY
+            p.idw[n] = depth / descent
+            p.tt[n] = 0.0
+            p.lo[n] = 0.0
+            p.alo[n] = 0.0
+            p.ahi[n] = 0.0
+            p.solid[n] = 0.0
+            p.steps[n] = 0.0
+            p.idx[n] = r
             n += 1
         else:
             # Convention: a ray that never descends hits at t = 0 iff the entry point is solid.
@@ -436,88 +498,47 @@ cdef void relaxed_chunk(
             map_out[i] = 0
             if path_base != NULL:
                 path_len[i] = recorded[r] if recorded[r] < capacity else capacity
-    # The cone steps: every pass on the packed rays still above the surface.
+    # The cone steps.
+    dead = 0
     for pass_ in range(iterations):
-        if n == 0:
+        if n == dead:
             break
         if path_base != NULL:
             for k in range(n):
-                r = idx[k]
-                record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
-                             ou[k] + dx[k] * tt[k], ov[k] + dy[k] * tt[k], 1.0 + dw[k] * tt[k])
-        relaxed_pass(ctx, n, ou, ov, dx, dy, dw, ha, tt, lo, alo, ahi, solid)
-        # Rays in the solid leave by swap-remove (walking down, the ray moved into slot k was kept).
-        k = n - 1
-        while k >= 0:
-            if solid[k] > 0.5:
-                r = idx[k]
-                rt[r] = tt[k]
-                rlo[r] = lo[k]
-                ralo[r] = alo[k]
-                rahi[r] = ahi[k]
-                rits[r] = pass_ + 1
-                rfound[r] = 1
-                n -= 1
-                if k != n:
-                    pool_move(k, n, ou, ov, dx, dy, dw, ha, tt, lo, alo, ahi, idx)
-            k -= 1
-    for k in range(n):  # still above the surface after every step
-        r = idx[k]
-        rt[r] = tt[k]
-        rits[r] = iterations
-    # The bisections, on the rays in the solid, packed again; lo (free) and tt (solid) bracket the hit.
-    n = 0
-    for r in range(count):
-        if rfound[r]:
-            i = start + r
-            d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
-            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
-            ou[n] = uv0[2 * i]
-            ov[n] = uv0[2 * i + 1]
-            dx[n] = d.x
-            dy[n] = d.y
-            dw[n] = -descent / depth
-            tt[n] = rt[r]
-            lo[n] = rlo[r]
-            alo[n] = ralo[r]
-            ahi[n] = rahi[r]
-            idx[n] = r
-            n += 1
-    for b in range(binary_steps):
+                if p.solid[k] < 0.5:
+                    r = p.idx[k]
+                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                                 p.ou[k] + p.dx[k] * p.tt[k], p.ov[k] + p.dy[k] * p.tt[k], 1.0 + p.dw[k] * p.tt[k])
+        relaxed_pass(ctx, n, p.ou, p.ov, p.dx, p.dy, p.dw, p.ha, p.iax, p.iay, p.idw, p.tt, p.lo, p.alo, p.ahi,
+                     p.solid, p.steps)
+        hits = 0
+        for k in range(n):
+            hits = hits + (p.solid[k] > 0.5)
+        dead = hits
+        if 8 * dead >= n:
+            n = pool_release(p, n, b, &nb)
+            dead = 0
+    n = pool_release(p, n, b, &nb)
+    # The bisections of the rays in the solid (their bracket: lo free, tt solid).
+    for j in range(binary_steps):
         if path_base != NULL:
-            for k in range(n):
-                r = idx[k]
-                m = 0.5 * (lo[k] + tt[k])
+            for k in range(nb):
+                r = b.idx[k]
+                m = 0.5 * (b.lo[k] + b.tt[k])
                 record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
-                             ou[k] + dx[k] * m, ov[k] + dy[k] * m, 1.0 + dw[k] * m)
-        relaxed_bisect(ctx, n, ou, ov, dx, dy, dw, lo, tt, alo, ahi)
-    for k in range(n):
-        r = idx[k]
+                             b.ou[k] + b.dx[k] * m, b.ov[k] + b.dy[k] * m, 1.0 + b.dw[k] * m)
+        relaxed_bisect(ctx, nb, b.ou, b.ov, b.dx, b.dy, b.dw, b.lo, b.tt, b.alo, b.ahi)
+    for k in range(nb):
         # alo > 0 >= ahi, unless the ray started in the solid (its bracket is [0, 0])
-        frac = alo[k] / (alo[k] - ahi[k]) if alo[k] > 0.0 else 0.0
-        rt[r] = lo[k] + (tt[k] - lo[k]) * frac
+        frac = b.alo[k] / (b.alo[k] - b.ahi[k]) if b.alo[k] > 0.0 else 0.0
+        b.tt[k] = b.lo[k] + (b.tt[k] - b.lo[k]) * frac
     # Answers of the rays that descend (every one hits: the relief has a floor).
-    for r in range(count):
-        i = start + r
-        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
-        if d.z < 0.0:
-            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
-            t = rt[r]
-            m = 1.0 - descent / depth * t
-            m = m if m > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
-            uv_out[2 * i] = <real>(uv0[2 * i] + d.x * t)
-            uv_out[2 * i + 1] = <real>(uv0[2 * i + 1] + d.y * t)
-            w_out[i] = <real>m
-            t_out[i] = <real>t
-            hit_out[i] = 1
-            b = binary_steps if rfound[r] else 0
-            iterations_out[i] = rits[r] + b
-            height_out[i] = rits[r] + b
-            map_out[i] = rits[r]
-            if path_base != NULL:
-                record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], uv0[2 * i] + d.x * t,
-                             uv0[2 * i + 1] + d.y * t, 1.0 - descent / depth * t)
-                path_len[i] = recorded[r] if recorded[r] < capacity else capacity
+    for k in range(nb):
+        answer_ray(uv_out, w_out, t_out, hit_out, iterations_out, height_out, map_out, path_base, capacity,
+                   path_len, recorded, start, b, k, binary_steps)
+    for k in range(n):  # still above the surface after every step
+        answer_ray(uv_out, w_out, t_out, hit_out, iterations_out, height_out, map_out, path_base, capacity,
+                   path_len, recorded, start, p, k, 0)
 
 
 cdef void relaxed_rays(const RayView* v, const Reals* x, const parallax_relaxed_ctx* ctx, int iterations,
@@ -541,7 +562,7 @@ cdef void cone_rays(const RayView* v, const Reals* x, const ConeMap* cm, int ite
 
 
 def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, int mode, int iterations, int finish,
-               int binary_steps, double tolerance, int num_threads):
+               int binary_steps, double tolerance, double least_descent, int num_threads):
     """Cone stepping for every ray of ``rays`` (a ``RayBuffers``; the entry contract:
     ``_ray_common.pxd``).  ``ratios``: the cone map's values (``(Rh, Rw)`` regions of ``map_scale``
     cells, or the ``(H, W)`` texel-centre map of ``mode = 2``); ``mode``: 0 conservative, 1 relaxed,
@@ -550,10 +571,11 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
     cdef KernelRays k = kernel_rays("cone_trace", rays, heightfield, num_threads)
     cdef int W = k.view.hm.width, H = k.view.hm.height
     if not (0 <= mode <= 2) or not (0 <= iterations <= 1 << 20) or not (0 <= finish <= 1 << 20) \
-            or not (0 <= binary_steps <= 64) or not (map_scale >= 1) or not (tolerance > 0.0):
+            or not (0 <= binary_steps <= 64) or not (map_scale >= 1) or not (tolerance > 0.0) \
+            or not (0.0 <= least_descent <= 1.0):
         raise ValueError(f"cone_trace: need mode in 0..2, 0 <= iterations, finish <= 2^20, 0 <= binary_steps <= 64, "
-                         f"map_scale >= 1 and tolerance > 0, got {mode}, {iterations}, {finish}, {binary_steps}, "
-                         f"{map_scale}, {tolerance}")
+                         f"map_scale >= 1, tolerance > 0 and 0 <= least_descent <= 1, got {mode}, {iterations}, "
+                         f"{finish}, {binary_steps}, {map_scale}, {tolerance}, {least_descent}")
     cdef int cw = W if k.view.hm.repeat else W + 1
     cdef int ch = H if k.view.hm.repeat else H + 1
     cdef int want_w = W if mode == MODE_DUMMER else (cw + map_scale - 1) // map_scale
@@ -581,6 +603,7 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
         rctx.rw = cm.rw
         rctx.scale = cm.scale
         rctx.inv_T = cm.inv_T
+        rctx.least_w = least_descent
         if k.view.f64:
             relaxed_rays(&k.view, &k.view.r64, &rctx, iterations, binary_steps)
         else:

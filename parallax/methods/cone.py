@@ -135,7 +135,7 @@ class ConeStepParallax(ConeMapMethod):
     def kernel_options(self) -> dict:
         p = self.params
         return {"mode": 0 if p.safe else 2, "iterations": p.iterations, "finish": p.finish, "binary_steps": 0,
-                "tolerance": p.tolerance}
+                "tolerance": p.tolerance, "least_descent": 0.0}
 
     def record_capacity(self, heightfield: HeightField) -> int:
         """Every sampled point and the answer."""

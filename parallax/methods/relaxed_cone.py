@@ -71,6 +71,8 @@ class RelaxedConeParallax(ConeMapMethod):
     #: ``binary_steps`` at the default iterations (``binary``).
     SWEEP_ITERATIONS = (4, 8, 12, 16, 24, 32)
     SWEEP_BINARY = (0, 2, 4, 8)
+    #: The least descent of a cone step, in w (a fraction of the relief's depth; module docstring).
+    LEAST_DESCENT = 1.0 / 128.0
 
     @dataclass(frozen=True)
     class Params:
@@ -95,7 +97,7 @@ class RelaxedConeParallax(ConeMapMethod):
     def kernel_options(self) -> dict:
         p = self.params
         return {"mode": 1, "iterations": p.iterations, "finish": 0, "binary_steps": p.binary_steps,
-                "tolerance": 0.25}
+                "tolerance": 0.25, "least_descent": self.LEAST_DESCENT}
 
     def record_capacity(self, heightfield: HeightField) -> int:
         """Every sampled point and the answer."""

@@ -133,7 +133,8 @@ def test_hard_cases_stay_finite_terminate_and_the_safe_cones_never_overshoot(rel
 def test_the_kernel_refuses_a_map_of_the_wrong_shape():
     hf = bundled("rock_ambientcg", 16)
     rays = RayBuffers.allocate(np.full((3, 2), 0.5), np.tile([[0.3, 0.1, -0.9]], (3, 1)))
-    options = dict(map_scale=1, mode=0, iterations=4, finish=4, binary_steps=0, tolerance=0.25, num_threads=1)
+    options = dict(map_scale=1, mode=0, iterations=4, finish=4, binary_steps=0, tolerance=0.25, least_descent=0.0,
+                   num_threads=1)
     with pytest.raises(ValueError, match="cone_trace: the cone map must be 16x16"):
         cone_trace(rays, hf, ratios=np.ones((16, 15), np.float32), **options)
     with pytest.raises(ValueError, match="cone_trace: need mode in 0..2"):
