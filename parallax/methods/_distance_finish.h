@@ -49,13 +49,15 @@ typedef struct {
  *
  * The step: a safe map's value L bounds the free distance of every ray (of the map's directions)
  * from *every* point of its box, so when L > 0 the box holds no solid and the ray may go to where
- * it leaves the box and then L further: exit + L, with exit the ray parameter (du, dv, dw per unit
- * t) to the box's boundary.  L = 0 gives 0 (the box may hold solid).  Outside the tile (clamp) the
+ * it leaves the box and then L further: exit + L, with exit the ray parameter to the box's
+ * boundary.  (du, dv) give the direction's signs; ru, rv, rw are the reciprocals of the ray's speed
+ * across voxels, 1 / |du * mw| and so on per unit t (1e300 along an axis the ray does not move
+ * along; tile_speeds in _distance_trace.pyx), so no division is left in the step.  L = 0 gives 0 (the box may hold solid).  Outside the tile (clamp) the
  * value is not a box's, and the step is L alone. */
 static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const int u8, const int repeat, int mw,
                                                        int mh, int md, double e_scale, long long off, double scale,
                                                        double u, double v, double w, double du, double dv,
-                                                       double dw) {
+                                                       double ru, double rv, double rw) {
     int outside = !repeat & ((u < 0.0) | (u > 1.0) | (v < 0.0) | (v > 1.0));
     double uu = repeat ? u - floor(u) : u, vv = repeat ? v - floor(v) : v;
     double x = uu * mw, y = vv * mh, z = w * md;
@@ -75,11 +77,10 @@ static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const in
         q = ((const float *)map)[idx];
     }
     double L = q * (outside ? e_scale : scale);
-    /* the exit of box (mx, my, mz): the nearest of its faces ahead, in voxel units per unit t */
-    double ax = du * mw, ay = dv * mh, az = dw * md;
-    double ex = ax > 0.0 ? (mx + 1.0 - x) / ax : (ax < 0.0 ? (x - mx) / -ax : INFINITY);
-    double ey = ay > 0.0 ? (my + 1.0 - y) / ay : (ay < 0.0 ? (y - my) / -ay : INFINITY);
-    double ez = az > 0.0 ? (mz + 1.0 - z) / az : (az < 0.0 ? (z - mz) / -az : INFINITY);
+    /* the exit of box (mx, my, mz): the nearest of its faces ahead (the ray descends) */
+    double ex = (du > 0.0 ? mx + 1.0 - x : x - mx) * ru;
+    double ey = (dv > 0.0 ? my + 1.0 - y : y - my) * rv;
+    double ez = (z - mz) * rw;
     double ex_y = ex < ey ? ex : ey;
     double exit = ex_y < ez ? ex_y : ez;
     /* a point above the top layer (never reached: rays start at w = 1) or a non-finite one: no bonus */
@@ -163,14 +164,16 @@ static PARALLAX_ALWAYS_INLINE double parallax_finish_one(const float *texels, in
     return within ? t : t + adv;
 }
 
-/* One finish step for rays k < n, packed struct-of-arrays: t[k] and done[k] updated.  dist_in: the
+/* One finish step for rays k < n, packed struct-of-arrays: t[k] and done[k] updated (ru, rv, rw:
+ * the rays' reciprocal speeds across voxels, as parallax_box_step takes them).  dist_in: the
  * map distances when the caller has read them (the textbook maps' trilinear reads), else NULL and
  * the map is read nearest here (uint8 when u8, else float; off[k] the ray's map offset, scale[k]
  * its scale). */
 PARALLAX_NOINLINE static void parallax_finish_pass(
     const parallax_finish_ctx *c, const void *map, int u8, int n, const double *PARALLAX_RESTRICT ou,
     const double *PARALLAX_RESTRICT ov, const double *PARALLAX_RESTRICT du, const double *PARALLAX_RESTRICT dv,
-    const double *PARALLAX_RESTRICT dw, double *PARALLAX_RESTRICT t, const long long *PARALLAX_RESTRICT off,
+    const double *PARALLAX_RESTRICT dw, const double *PARALLAX_RESTRICT ru, const double *PARALLAX_RESTRICT rv,
+    const double *PARALLAX_RESTRICT rw, double *PARALLAX_RESTRICT t, const long long *PARALLAX_RESTRICT off,
     const double *PARALLAX_RESTRICT scale, const double *PARALLAX_RESTRICT dist_in, double *PARALLAX_RESTRICT done) {
     const float *texels = c->texels;
     const int tw = c->tw, th = c->th, mw = c->mw, mh = c->mh, md = c->md;
@@ -183,7 +186,7 @@ PARALLAX_NOINLINE static void parallax_finish_pass(
     }
 #define PARALLAX_NEAREST(U8, REPEAT)                                                                 \
     parallax_box_step(map, U8, REPEAT, mw, mh, md, e_scale, off[k], scale[k], ou[k] + t[k] * du[k],  \
-                      ov[k] + t[k] * dv[k], 1.0 + t[k] * dw[k], du[k], dv[k], dw[k])
+                      ov[k] + t[k] * dv[k], 1.0 + t[k] * dw[k], du[k], dv[k], ru[k], rv[k], rw[k])
     if (dist_in != NULL) {
         if (c->repeat) {
             PARALLAX_FINISH_LOOP(1, dist_in[k])

@@ -26,15 +26,16 @@ the map's values grow again or the crossing is found.
 ray would not move again, so a longer budget gives the same answer), then at most ``finish`` finish
 steps (each may end the ray early).  ``adaptive``: finish steps only, at most ``iterations``.
 
-Shape: chunks of rays per thread task, fed a tile of ``TILE`` at a time into two pools per thread
-(struct-of-arrays state): the *map pool* holds the rays in their map steps, the *finish pool* those
-in their finish.  A pool takes one step for all of its rays whenever it holds a tile's worth, and
-re-packs after each pass (finished rays swap-removed), so every pass runs on full vectors of rays
-that still need a step: a ray that reads 0 after 5 of its 16 map steps costs 5, not 16.  For
-``repeat`` without recording the map steps are branch-free and vectorise (``steps_repeat_*``),
-otherwise the same steps run in scalar form (``steps_general``); the finish pass is C
-(``_distance_finish.h``), which vectorises.  No ray's arithmetic depends on another's: every output
-is the same for any thread count, and the same as tracing the rays one at a time.
+Shape: chunks of rays per thread task, a tile of ``TILE`` at a time.  A tile's descending rays take
+their map steps together, step-major over struct-of-arrays state (:func:`map_phase`); every
+``COMPACT_EVERY`` steps the rays whose map phase has ended leave the tile, so a ray that reads 0
+after 5 of its 16 steps costs about 8, not 16.  For ``repeat`` without recording the steps are
+branch-free and vectorise (``steps_repeat_*``; the box step's divisions are replaced by the rays'
+reciprocal speeds, computed a tile at a time), otherwise the same steps run in scalar form
+(``steps_general``).  The rays then join the thread's finish pool (``Pool``), which takes one finish
+step for all of its rays whenever it holds a tile's worth and re-packs after each (finished rays
+swap-removed), so the finish pass (C, ``_distance_finish.h``) runs on full vectors.  No ray's
+arithmetic depends on another's: every output is the same for any thread count.
 
 Maps: ``maps`` is ``(M, D, H, W)``: map 0 is the Euclidean map (Donnelly's, and every refined
 method's fallback), maps ``1 .. M - 1`` are refined maps, each valid for the unit directions within
@@ -45,7 +46,7 @@ stay safe there, a refined map's bound does not).  Every map has its ``scale`` (
 stored unit).
 """
 
-from libc.math cimport floor
+from libc.math cimport floor, fabs
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height
@@ -60,7 +61,7 @@ ctypedef fused mapval:
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
     double box_step "parallax_box_step"(
         const void* map, int u8, int repeat, int mw, int mh, int md, double e_scale, long long off,
-        double scale, double u, double v, double w, double du, double dv, double dw)
+        double scale, double u, double v, double w, double du, double dv, double ru, double rv, double rw)
 
 
 cdef extern from *:
@@ -191,9 +192,20 @@ cdef inline int choose_map(const Selector* sel, Vec3 d) noexcept nogil:
 DEF TILE = 256
 
 
+cdef inline void count_reads(dbl_r live, dbl_r fetches, cdbl_r dstep, int count) noexcept nogil:
+    """After a map step: count the read of every ray still in its map phase, and end the phase of a
+    ray that read 0 (it would not move again; a ray whose phase has ended reads 0 again where it
+    stands).  A loop of its own: gcc 12 does not vectorise a loop that mixes a mask from a double
+    comparison with one from an int comparison (the step loops have int ones)."""
+    cdef int r
+    for r in range(count):
+        fetches[r] = fetches[r] + live[r]
+        live[r] = live[r] if dstep[r] > 0.0 else 0.0
+
+
 cdef inline void steps_repeat_nearest(
     const mapval* m, const VolumeMap* g, cdbl_r ou, cdbl_r ov, cdbl_r du, cdbl_r dv, cdbl_r dw,
-    dbl_r tt, cll_r off, cdbl_r sc, dbl_r dstep, int count,
+    cdbl_r ru, cdbl_r rv, cdbl_r rw, dbl_r tt, cll_r off, cdbl_r sc, dbl_r dstep, int count,
 ) noexcept nogil:
     """One map step for ``count`` pooled rays, ``repeat``, nearest reads, no recording: the box step
     of ``parallax_box_step`` (``_distance_finish.h``) with 32-bit indices, written out here so that
@@ -203,7 +215,7 @@ cdef inline void steps_repeat_nearest(
     cdef int r
     cdef int W = g.W, H = g.H
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, Wm1 = g.W - 1, Hm1 = g.H - 1, Dm1 = g.D - 1
-    cdef double t, u, v, w, px, py, pz, x, y, z, d, ax, ay, az, ex, ey, ez, ext
+    cdef double t, u, v, w, px, py, pz, x, y, z, d, ex, ey, ez, ext
     for r in range(count):
         t = tt[r]
         u = ou[r] + t * du[r]
@@ -230,13 +242,10 @@ cdef inline void steps_repeat_nearest(
         if z > Dm1:
             z = Dm1
         d = fetch32(m, <int>off[r] + (<int>z * H + <int>y) * W + <int>x) * sc[r]
-        # the box step: to the box's exit, then the value, when it is > 0
-        ax = du[r] * Wd
-        ay = dv[r] * Hd
-        az = dw[r] * Dd
-        ex = (x + 1.0 - px) / ax if ax > 0.0 else ((x - px) / ax if ax < 0.0 else 1e300)
-        ey = (y + 1.0 - py) / ay if ay > 0.0 else ((y - py) / ay if ay < 0.0 else 1e300)
-        ez = (z - pz) / az  # pooled rays descend (az < 0)
+        # the box step: to the box's exit, then the value, when it is > 0 (pooled rays descend)
+        ex = ((x + 1.0 - px) if du[r] > 0.0 else (px - x)) * ru[r]
+        ey = ((y + 1.0 - py) if dv[r] > 0.0 else (py - y)) * rv[r]
+        ez = (pz - z) * rw[r]
         ext = ex if ex < ey else ey
         ext = ext if ext < ez else ez
         ext = ext if ext > 0.0 and pz <= Dd else 0.0
@@ -311,16 +320,19 @@ cdef inline void steps_repeat_trilinear(
 
 cdef inline void steps_general(
     const mapval* base, const VolumeMap* g, const double* ou, const double* ov, const double* du,
-    const double* dv, const double* dw, double* tt, const long long* off, const double* sc,
-    double* dstep, int count, double e_scale,
+    const double* dv, const double* dw, const double* ru, const double* rv, const double* rw, double* tt,
+    const long long* off, const double* sc, double* dstep, int count, double e_scale, const double* live,
 ) noexcept nogil:
-    """One map step for ``count`` pooled rays, any addressing and read: the scalar form of the same
+    """One map step for ``count`` tile rays, any addressing and read: the scalar form of the same
     steps (nearest reads: the finish's box step, ``_distance_finish.h``; with ``clamp``, a point
-    outside the tile reads map 0)."""
+    outside the tile reads map 0); a ray whose phase has ended (``live`` 0) is skipped."""
     cdef int r
     cdef double t, u, v, w, ss, d
     cdef long long o
     for r in range(count):
+        if live[r] == 0.0:
+            dstep[r] = 0.0
+            continue
         t = tt[r]
         u = ou[r] + t * du[r]
         v = ov[r] + t * dv[r]
@@ -334,13 +346,14 @@ cdef inline void steps_general(
             d = trilinear(base, o, g, u, v, w) * ss
         else:
             d = box_step(base, mapval is not float, g.repeat, g.W, g.H, g.D, e_scale, off[r], sc[r], u, v, w,
-                         du[r], dv[r], dw[r])
+                         du[r], dv[r], ru[r], rv[r], rw[r])
         tt[r] = t + d
         dstep[r] = d
 
 
 cdef struct Ray:
     double u0, v0, du, dv, dw   # entry point and derivatives per unit physical length
+    double ru, rv, rw           # reciprocal speeds across voxels (:func:`tile_speeds`)
     long long off               # the ray's map, as an offset into the stack
     double scale
 
@@ -359,6 +372,9 @@ cdef inline Ray start_ray(const Selector* sel, const real* uv0, const real* view
     ray.dw = 0.0
     ray.off = 0
     ray.scale = 0.0
+    ray.ru = 1e300  # the reciprocal speeds come later, a tile at a time (:func:`tile_speeds`)
+    ray.rv = 1e300
+    ray.rw = 1e300
     if d.z < 0.0:
         ray.du = d.x
         ray.dv = d.y
@@ -402,16 +418,19 @@ cdef inline void write_answer(
         path_len[i] = recorded[0] if recorded[0] < capacity else capacity
 
 
-#: Pool capacity: a pool passes whenever it holds ``TILE`` rays, and between passes takes up to a
-#: tile's worth (``2 TILE``), or, the finish pool, all that one map pass releases (``3 TILE``).
-DEF POOL = 768
+#: Finish-pool capacity: it passes whenever it holds ``TILE`` rays, and between passes takes at most
+#: a tile's worth, so ``2 TILE`` would do; 8 more, because arrays 4 KiB apart share the L1 cache's
+#: sets, and the pool's fifteen arrays at 512 doubles each evicted one another (the map steps ran
+#: half as fast).
+DEF POOL = 520
 
 
 cdef struct Pool:
     # Rays in one phase of the trace (the map steps, or the finish), packed at the front (finished
     # ones swap-removed after every pass, refilled from the input and the previous phase, so the
     # passes stay full and read contiguous state), struct of arrays: entry point, derivatives per
-    # unit physical length, ``t``, the ray's map (offset, scale); ``ray`` the ray's index,
+    # unit physical length and reciprocal speeds across voxels, ``t``, the ray's map (offset,
+    # scale); ``ray`` the ray's index,
     # ``steps`` its steps in this phase, ``map_fetches`` its map phase's reads, ``recorded`` its
     # recorded samples.
     double ou[POOL]
@@ -419,6 +438,9 @@ cdef struct Pool:
     double du[POOL]
     double dv[POOL]
     double dw[POOL]
+    double ru[POOL]
+    double rv[POOL]
+    double rw[POOL]
     double tt[POOL]
     double sc[POOL]
     long long off[POOL]
@@ -436,6 +458,9 @@ cdef inline void pool_add(Pool* p, int n, const Ray* ray, Py_ssize_t i, double t
     p.du[n] = ray.du
     p.dv[n] = ray.dv
     p.dw[n] = ray.dw
+    p.ru[n] = ray.ru
+    p.rv[n] = ray.rv
+    p.rw[n] = ray.rw
     p.tt[n] = t
     p.sc[n] = ray.scale
     p.off[n] = ray.off
@@ -452,6 +477,9 @@ cdef inline void pool_ray(const Pool* p, int k, Ray* ray) noexcept nogil:
     ray.du = p.du[k]
     ray.dv = p.dv[k]
     ray.dw = p.dw[k]
+    ray.ru = p.ru[k]
+    ray.rv = p.rv[k]
+    ray.rw = p.rw[k]
     ray.scale = p.sc[k]
     ray.off = p.off[k]
 
@@ -463,6 +491,9 @@ cdef inline void pool_move(Pool* p, int dst, int src) noexcept nogil:
     p.du[dst] = p.du[src]
     p.dv[dst] = p.dv[src]
     p.dw[dst] = p.dw[src]
+    p.ru[dst] = p.ru[src]
+    p.rv[dst] = p.rv[src]
+    p.rw[dst] = p.rw[src]
     p.tt[dst] = p.tt[src]
     p.sc[dst] = p.sc[src]
     p.off[dst] = p.off[src]
@@ -472,6 +503,102 @@ cdef inline void pool_move(Pool* p, int dst, int src) noexcept nogil:
     p.recorded[dst] = p.recorded[src]
 
 
+cdef struct Tile:
+    # One tile's rays in their map phase (at most ``TILE``), struct of arrays as in ``Pool``, in
+    # arrays of ``TILE`` so that the whole tile stays in the L1 cache while its steps run; ``live``
+    # 1.0 until a map read of 0 ends the ray's phase, ``fetches`` its map reads (doubles: the
+    # vectorised loops keep every lane the same width).
+    double ou[TILE]
+    double ov[TILE]
+    double du[TILE]
+    double dv[TILE]
+    double dw[TILE]
+    double ru[TILE]
+    double rv[TILE]
+    double rw[TILE]
+    double tt[TILE]
+    double sc[TILE]
+    long long off[TILE]
+    double live[TILE]
+    double fetches[TILE]
+    double dstep[TILE]
+    Py_ssize_t ray[TILE]
+    int recorded[TILE]
+
+
+cdef inline void tile_add(Tile* s, int n, const Ray* ray, Py_ssize_t i) noexcept nogil:
+    s.ou[n] = ray.u0
+    s.ov[n] = ray.v0
+    s.du[n] = ray.du
+    s.dv[n] = ray.dv
+    s.dw[n] = ray.dw
+    s.ru[n] = ray.ru
+    s.rv[n] = ray.rv
+    s.rw[n] = ray.rw
+    s.tt[n] = 0.0
+    s.sc[n] = ray.scale
+    s.off[n] = ray.off
+    s.live[n] = 1.0
+    s.fetches[n] = 0.0
+    s.ray[n] = i
+    s.recorded[n] = 0
+
+
+cdef inline void tile_ray(const Tile* s, int k, Ray* ray) noexcept nogil:
+    ray.u0 = s.ou[k]
+    ray.v0 = s.ov[k]
+    ray.du = s.du[k]
+    ray.dv = s.dv[k]
+    ray.dw = s.dw[k]
+    ray.ru = s.ru[k]
+    ray.rv = s.rv[k]
+    ray.rw = s.rw[k]
+    ray.scale = s.sc[k]
+    ray.off = s.off[k]
+
+
+cdef inline void tile_move(Tile* s, int dst, int src) noexcept nogil:
+    s.ou[dst] = s.ou[src]
+    s.ov[dst] = s.ov[src]
+    s.du[dst] = s.du[src]
+    s.dv[dst] = s.dv[src]
+    s.dw[dst] = s.dw[src]
+    s.ru[dst] = s.ru[src]
+    s.rv[dst] = s.rv[src]
+    s.rw[dst] = s.rw[src]
+    s.tt[dst] = s.tt[src]
+    s.sc[dst] = s.sc[src]
+    s.off[dst] = s.off[src]
+    s.live[dst] = s.live[src]
+    s.fetches[dst] = s.fetches[src]
+    s.ray[dst] = s.ray[src]
+    s.recorded[dst] = s.recorded[src]
+
+
+cdef inline void tile_speeds(Tile* s, int n, const VolumeMap* g) noexcept nogil:
+    """The reciprocal speeds across voxels of the tile's rays (``1 / |du W|`` and so on, voxels per
+    unit ``t``; 1e300 along an axis the ray does not move along), in one
+    loop that vectorises (a division a ray and axis: in the scalar set-up they cost more than the
+    map steps they serve)."""
+    cdef int k
+    cdef double Wd = g.W, Hd = g.H, Dd = g.D, a
+    for k in range(n):
+        a = fabs(s.du[k] * Wd)
+        s.ru[k] = 1.0 / a if a > 1e-300 else 1e300
+        a = fabs(s.dv[k] * Hd)
+        s.rv[k] = 1.0 / a if a > 1e-300 else 1e300
+        a = fabs(s.dw[k] * Dd)
+        s.rw[k] = 1.0 / a if a > 1e-300 else 1e300
+
+
+cdef inline void record_tile(const RayView* rv, Tile* s, int k) noexcept nogil:
+    """Append tile ray ``k``'s current point to its recorded path."""
+    cdef double t = s.tt[k]
+    if rv.path != NULL:
+        record_point(rv.path + s.ray[k] * rv.capacity * 3, rv.capacity, &s.recorded[k],
+                     s.ou[k] + t * s.du[k], s.ov[k] + t * s.dv[k], 1.0 + t * s.dw[k])
+
+
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
     ctypedef struct parallax_finish_ctx:
         const float* texels
@@ -479,8 +606,9 @@ cdef extern from "parallax/methods/_distance_finish.h" nogil:
         double e_scale, tol_w, min_advance
     void finish_pass "parallax_finish_pass"(
         const parallax_finish_ctx* c, const void* map, int u8, int n, const double* ou,
-        const double* ov, const double* du, const double* dv, const double* dw, double* t,
-        const long long* off, const double* scale, const double* dist_in, double* done)
+        const double* ov, const double* du, const double* dv, const double* dw, const double* ru,
+        const double* rv, const double* rw, double* t, const long long* off, const double* scale,
+        const double* dist_in, double* done)
 
 
 cdef inline void textbook_reads(
@@ -534,8 +662,8 @@ cdef inline int pool_pass(
             record_pool(rv, p, k)
     if g.trilinear:
         textbook_reads(m, g, p, ctx.e_scale, n, dist)
-    finish_pass(ctx, m, mapval is not float, n, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc,
-                dist if g.trilinear else NULL, done)
+    finish_pass(ctx, m, mapval is not float, n, p.ou, p.ov, p.du, p.dv, p.dw, p.ru, p.rv, p.rw, p.tt, p.off,
+                p.sc, dist if g.trilinear else NULL, done)
     for k in range(n):
         p.steps[k] = p.steps[k] + 1
     # Finished rays leave by swap-remove, the last pooled ray taking their slot: walking down, every
@@ -554,90 +682,100 @@ cdef inline int pool_pass(
     return kept
 
 
-cdef inline int map_pass(
-    const mapval* m, const VolumeMap* g, const Selector* sel, Pool* p, int n, int map_steps, Pool* f,
+#: Map steps a tile takes between compactions: a ray whose read was 0 stops costing after at most
+#: this many more (idle) steps, and the bookkeeping runs once per this many vector passes.
+DEF COMPACT_EVERY = 4
+
+
+cdef inline void leave_map_phase(Tile* s, int k, Pool* f, int* nf, int finish, const RayView* rv,
+                                 const Reals* x) noexcept nogil:
+    """Tile ray ``k`` ends its map phase: into the finish pool ``f``, or, without a finish,
+    answered where the map left it."""
+    cdef Ray ray
+    tile_ray(s, k, &ray)
+    if finish > 0:
+        pool_add(f, nf[0], &ray, s.ray[k], s.tt[k], <int>s.fetches[k], s.recorded[k])
+        nf[0] = nf[0] + 1
+    else:
+        record_tile(rv, s, k)
+        retire(rv, x, &ray, s.ray[k], s.tt[k], True, <int>s.fetches[k], 0, &s.recorded[k])
+
+
+cdef inline void map_phase(
+    const mapval* m, const VolumeMap* g, const Selector* sel, Tile* s, int n, int map_steps, Pool* f,
     int* nf, int finish, const RayView* rv, const Reals* x,
 ) noexcept nogil:
-    """One map step for the ``n`` rays of the map pool.  A ray whose read was 0 (it would not move
-    again) or whose ``map_steps`` are done leaves for the finish pool ``f`` (``nf`` rays; room for
-    all of them), or, without a finish, is answered where the map left it.  Returns how many remain.
-    Only live rays take steps, so a pass costs what the rays still in their map phase need."""
-    cdef double dstep[POOL]
-    cdef int k, kept
-    cdef Ray ray
-    if rv.path != NULL:
-        for k in range(n):
-            record_pool(rv, p, k)
-    if g.repeat and g.small and rv.path == NULL:
-        if g.trilinear:
-            steps_repeat_trilinear(m, g, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc, dstep, n)
-        else:
-            steps_repeat_nearest(m, g, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc, dstep, n)
-    else:
-        steps_general(m, g, p.ou, p.ov, p.du, p.dv, p.dw, p.tt, p.off, p.sc, dstep, n, sel.scales[0])
-    kept = n
-    for k in range(n - 1, -1, -1):
-        p.steps[k] = p.steps[k] + 1
-        p.map_fetches[k] = p.map_fetches[k] + 1
-        if dstep[k] > 0.0 and p.steps[k] < map_steps:
-            continue
-        pool_ray(p, k, &ray)
-        if finish > 0:
-            pool_add(f, nf[0], &ray, p.ray[k], p.tt[k], p.map_fetches[k], p.recorded[k])
-            nf[0] = nf[0] + 1
-        else:
-            record_pool(rv, p, k)  # no finish: the answer is where the map left it
-            retire(rv, x, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], 0, &p.recorded[k])
-        kept = kept - 1
-        if k != kept:
-            pool_move(p, k, kept)
-    return kept
+    """The map phase of one tile's ``n`` descending rays, which all start it together: at most
+    ``map_steps`` map steps each, a read of 0 ending a ray's phase (it would not move again).  The
+    steps run step-major over the tile's live rays; every ``COMPACT_EVERY`` steps the rays whose
+    phase has ended leave (swap-removed), so a ray costs about the steps it takes, not the
+    budget.  Every ray then goes on to the finish pool ``f`` (room for the whole tile), or is
+    answered."""
+    cdef int k, it, done = 0, batch, kept
+    cdef bint vector = g.repeat and g.small and rv.path == NULL
+    while n > 0 and done < map_steps:
+        batch = COMPACT_EVERY if done + COMPACT_EVERY <= map_steps else map_steps - done
+        for it in range(batch):
+            if rv.path != NULL:
+                for k in range(n):
+                    if s.live[k] != 0.0:
+                        record_tile(rv, s, k)
+            if vector and g.trilinear:
+                steps_repeat_trilinear(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.dstep, n)
+            elif vector:
+                steps_repeat_nearest(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.ru, s.rv, s.rw, s.tt, s.off, s.sc,
+                                     s.dstep, n)
+            else:
+                steps_general(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.ru, s.rv, s.rw, s.tt, s.off, s.sc, s.dstep,
+                              n, sel.scales[0], s.live)
+            count_reads(s.live, s.fetches, s.dstep, n)
+        done = done + batch
+        kept = n
+        for k in range(n - 1, -1, -1):
+            if s.live[k] != 0.0 and done < map_steps:
+                continue
+            leave_map_phase(s, k, f, nf, finish, rv, x)
+            kept = kept - 1
+            if k != kept:
+                tile_move(s, k, kept)
+        n = kept
+    for k in range(n):  # no map steps at all (``adaptive``): every ray goes straight on
+        leave_map_phase(s, k, f, nf, finish, rv, x)
 
 
 cdef void trace_chunk(
     const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g, const Selector* sel,
     const parallax_finish_ctx* ctx, int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
 ) noexcept nogil:
-    """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: each descending ray joins the map
-    pool (at most ``map_steps`` map steps; a branch-free body over contiguous data that the
-    compiler vectorises, gathers for the voxel reads, as ``docs/performance.md`` measures), then
-    the finish pool; each pool advances whenever it holds a full tile's worth, so every pass runs
-    on full vectors of rays that still need it."""
-    cdef Pool mp
+    """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: the tile's descending rays take
+    their map steps together (:func:`map_phase`: step-major, a branch-free body over contiguous data
+    that the compiler vectorises, gathers for the voxel reads, as ``docs/performance.md``
+    measures), then join the finish pool, which advances whenever it holds a full tile's worth, so
+    its passes run on full vectors of rays that still need a step."""
+    cdef Tile tp
     cdef Pool fp
     cdef Ray ray
-    cdef int r, count, nm = 0, nf = 0, recorded
+    cdef int r, count, nt, nf = 0, recorded
     cdef Py_ssize_t i, first
     first = start
     while first < stop:
         count = TILE if first + TILE <= stop else <int>(stop - first)
+        nt = 0
         for r in range(count):
             i = first + r
             ray = start_ray(sel, x.uv0, x.view, i, rv.depth)
             recorded = 0
             if not (ray.dw < 0.0):
                 retire(rv, x, &ray, i, 0.0, False, 0, 0, &recorded)
-            elif map_steps > 0:
-                pool_add(&mp, nm, &ray, i, 0.0, 0, 0)
-                nm = nm + 1
-            elif finish > 0:
-                pool_add(&fp, nf, &ray, i, 0.0, 0, 0)
-                nf = nf + 1
-            else:  # no step at all: the entry point
-                if rv.path != NULL:
-                    record_point(rv.path + i * rv.capacity * 3, rv.capacity, &recorded, ray.u0, ray.v0, 1.0)
-                retire(rv, x, &ray, i, 0.0, True, 0, 0, &recorded)
-        while nm >= TILE:
-            nm = map_pass(base, g, sel, &mp, nm, map_steps, &fp, &nf, finish, rv, x)
-            while nf >= TILE:
-                nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
+            else:
+                tile_add(&tp, nt, &ray, i)
+                nt = nt + 1
+        if nt > 0:
+            tile_speeds(&tp, nt, g)
+            map_phase(base, g, sel, &tp, nt, map_steps, &fp, &nf, finish, rv, x)
         while nf >= TILE:
             nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
         first = first + count
-    while nm > 0:
-        nm = map_pass(base, g, sel, &mp, nm, map_steps, &fp, &nf, finish, rv, x)
-        while nf >= TILE:
-            nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
     while nf > 0:
         nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
 
