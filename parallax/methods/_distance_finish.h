@@ -93,8 +93,8 @@ static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const in
  * the map's safe step at the ray's point (parallax_box_step, or the textbook map's distance). */
 static PARALLAX_ALWAYS_INLINE double parallax_finish_one(const float *texels, int Wt, int Ht, const int repeat,
                                                          double tol_w, double min_advance, double ou, double ov,
-                                                         double du, double dv, double dw, double t, double dist,
-                                                         double *done) {
+                                                         double du, double dv, double dw, double rcu, double rcv,
+                                                         double rcw, double t, double dist, double *done) {
     const double Wd = Wt, Hd = Ht;
     double u = ou + t * du, v = ov + t * dv, w = 1.0 + t * dw;
     double uu = repeat ? u - floor(u) : u, vv = repeat ? v - floor(v) : v;
@@ -129,9 +129,11 @@ static PARALLAX_ALWAYS_INLINE double parallax_finish_one(const float *texels, in
     double hx = h10 - h00, hy = h01 - h00, hxy = h00 - h10 - h01 + h11;
     double above = w - (h00 + hx * fx + hy * fy + hxy * fx * fy);
     /* where the ray leaves the cell (or, far below the floor, has surely hit) */
-    double tx = a > 0.0 ? (1.0 - fx) / a : (a < 0.0 ? fx / (-a) : INFINITY);
-    double ty = b > 0.0 ? (1.0 - fy) / b : (b < 0.0 ? fy / (-b) : INFINITY);
-    double tf = (w + 1.0) / (-dw);
+    /* rcu, rcv: 1 / |a|, 1 / |b| (cells per unit t), rcw: 1 / |dw|, from the rays' reciprocal
+     * speeds (parallax_finish_pass): no division here */
+    double tx = (a > 0.0 ? 1.0 - fx : (a < 0.0 ? fx : INFINITY)) * rcu;
+    double ty = (b > 0.0 ? 1.0 - fy : (b < 0.0 ? fy : INFINITY)) * rcv;
+    double tf = (w + 1.0) * rcw;
     double tau = tx < ty ? tx : ty;
     tau = tau < tf ? tau : tf;
     /* the first crossing of the patch: f(s) = qc + qb s + qa s^2, f(0) = above */
@@ -178,11 +180,13 @@ PARALLAX_NOINLINE static void parallax_finish_pass(
     const float *texels = c->texels;
     const int tw = c->tw, th = c->th, mw = c->mw, mh = c->mh, md = c->md;
     const double e_scale = c->e_scale, tol_w = c->tol_w, min_advance = c->min_advance;
+    /* a ray's speed across height cells from its speed across voxels (ru = 1 / |du * mw|) */
+    const double cell_u = (double)mw / tw, cell_v = (double)mh / th;
 #define PARALLAX_FINISH_LOOP(REPEAT, READ)                                                                 \
     for (int k = 0; k < n; ++k) {                                                                          \
         double d = READ;                                                                                   \
         t[k] = parallax_finish_one(texels, tw, th, REPEAT, tol_w, min_advance, ou[k], ov[k], du[k], dv[k], \
-                                   dw[k], t[k], d, &done[k]);                                              \
+                                   dw[k], ru[k] * cell_u, rv[k] * cell_v, rw[k] * md, t[k], d, &done[k]);  \
     }
 #define PARALLAX_NEAREST(U8, REPEAT)                                                                 \
     parallax_box_step(map, U8, REPEAT, mw, mh, md, e_scale, off[k], scale[k], ou[k] + t[k] * du[k],  \
