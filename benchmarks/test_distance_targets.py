@@ -15,6 +15,8 @@ maps baked beforehand, their bake time measured separately).  Printed per height
   (how many, their memory and bake time) and ``refined`` with the paper's map, against ``donnelly``:
   mean iterations and fetches and their ratios, mean hit error, kernel time;
 * ``refined`` (bins) at its fixed defaults, like ``donnelly``'s;
+* bins of +-5 degrees (``NARROW_BIN_ANGLE``, up to 64 of them) at the same tolerance: their count,
+  memory and ratios to ``donnelly``;
 * the overshoot count (a hit more than 0.5 texel beyond the exact first hit) of every run, which
   must be 0, and the textbook map's for comparison.
 
@@ -40,6 +42,8 @@ TEXTURES = Path(__file__).resolve().parent.parent / "scenes" / "textures"
 HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
                for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
 THREADS = 2
+#: The narrower bins measured beside the default (``bin_angle`` 10): where ``bins-iterations`` is met.
+NARROW_BIN_ANGLE = 5.0
 
 
 def _downsample(h, n):
@@ -109,6 +113,9 @@ def _report(name, rays, info, runs) -> str:
                  f"{info['bins_over_donnelly_fetches']:.3f}, kernel time {info['bins_over_donnelly_kernel_time']:.3f}; "
                  f"paper / donnelly iterations {info['paper_over_donnelly_iterations']:.3f}; textbook map overshoots "
                  f"on {info['textbook_overshoot']} rays")
+    lines.append(f"  bins of +-{NARROW_BIN_ANGLE:g} deg ({info['narrow_bins']} bins, {info['narrow_bins_MiB']:.1f} MiB) / "
+                 f"donnelly iterations {info['narrow_over_donnelly_iterations']:.3f}, fetches "
+                 f"{info['narrow_over_donnelly_fetches']:.3f}")
     return "\n".join(lines)
 
 
@@ -126,10 +133,11 @@ def test_distance_methods_on_the_bench_view(benchmark, smoke, name):
     donnelly = parallax.get("donnelly")
     bins = parallax.get("refined", **adaptive)
     paper = parallax.get("refined", omega="hemisphere", **adaptive)
+    narrow = parallax.get("refined", bin_angle=NARROW_BIN_ANGLE, max_bins=64, **adaptive)
     runs = {key: _measure(method, hf, uv0, view, ex, repeat) for key, method in (
         ("donnelly", donnelly), ("refined bins", parallax.get("refined")),
         ("donnelly adaptive", parallax.get("donnelly", **adaptive)), ("refined bins adaptive", bins),
-        ("refined paper adaptive", paper))}
+        ("refined 5deg bins adaptive", narrow), ("refined paper adaptive", paper))}
     textbook = parallax.get("donnelly", safe=False, map_size=[256, 256, 16], finish=0).trace(hf, uv0, view,
                                                                                           num_threads=THREADS)
     d, rb, rp = runs["donnelly adaptive"], runs["refined bins adaptive"], runs["refined paper adaptive"]
@@ -140,6 +148,10 @@ def test_distance_methods_on_the_bench_view(benchmark, smoke, name):
         "bins_over_donnelly_iterations": rb["iterations"] / d["iterations"],
         "bins_over_donnelly_fetches": rb["fetches"] / d["fetches"],
         "bins_over_donnelly_kernel_time": rb["kernel_ms"] / d["kernel_ms"],
+        "narrow_bins": len(narrow.bins_for(view)),
+        "narrow_bins_MiB": sum(narrow.bin_map(hf, b.axis, b.half_angle).nbytes for b in narrow.bins_for(view)) / 2**20,
+        "narrow_over_donnelly_iterations": runs["refined 5deg bins adaptive"]["iterations"] / d["iterations"],
+        "narrow_over_donnelly_fetches": runs["refined 5deg bins adaptive"]["fetches"] / d["fetches"],
         "paper_over_donnelly_iterations": rp["iterations"] / d["iterations"],
         "textbook_overshoot": int(np.sum((textbook.t - ex.t) * hf.texel_scale > 0.5)),
         "runs": runs,
