@@ -161,4 +161,49 @@ PARALLAX_NOINLINE static void parallax_relaxed_bisect(
     }
 }
 
+/* A ray's direction state from its unit view (x, y, z): the setup's and the caller's redo share it. */
+static PARALLAX_RELAXED_INLINE void parallax_relaxed_start(double x, double y, double z, int W, int H, double depth,
+                                                           double min_descent, double *dx, double *dy, double *dw,
+                                                           double *ha, double *iax, double *iay, double *idw,
+                                                           double *desc) {
+    double descent = -z > min_descent ? -z : min_descent;
+    double ax = fabs(x * W), ay = fabs(y * H);
+    *dx = x;
+    *dy = y;
+    *dw = -descent / depth;
+    *ha = sqrt(x * x + y * y);
+    *iax = ax > 0.0 ? 1.0 / ax : INFINITY;
+    *iay = ay > 0.0 ? 1.0 / ay : INFINITY;
+    *idw = depth / descent;
+    *desc = z < 0.0 ? 1.0 : 0.0;
+}
+
+/* The pool's start for rays r < count of a task (uv0, view: the task's first ray), in ray order: the
+ * unit view (the fast path of unit_view in _ray_common.pxd, operation for operation; fast[r] = 0
+ * where its squared norm is outside [1e-280, 1e280] or not finite, and the caller redoes that ray),
+ * desc[r] = 1 when it descends, and the ray's state.  A loop of its own, so that the square roots
+ * and divisions of the rays go in vectors (scalar, they were a sixth of the kernel's time). */
+#define PARALLAX_RELAXED_SETUP(NAME, REAL)                                                                      \
+    PARALLAX_NOINLINE static void NAME(                                                                         \
+        int count, const REAL *PARALLAX_RESTRICT uv0, const REAL *PARALLAX_RESTRICT view, int W, int H,          \
+        double depth, double min_descent, double *PARALLAX_RESTRICT ou, double *PARALLAX_RESTRICT ov,            \
+        double *PARALLAX_RESTRICT dx, double *PARALLAX_RESTRICT dy, double *PARALLAX_RESTRICT dw,                \
+        double *PARALLAX_RESTRICT ha, double *PARALLAX_RESTRICT iax, double *PARALLAX_RESTRICT iay,              \
+        double *PARALLAX_RESTRICT idw, double *PARALLAX_RESTRICT fast, double *PARALLAX_RESTRICT desc) {        \
+        for (int r = 0; r < count; ++r) {                                                                        \
+            double vx = view[3 * r], vy = view[3 * r + 1], vz = view[3 * r + 2];                                 \
+            double n2 = vx * vx + vy * vy + vz * vz;                                                             \
+            fast[r] = (n2 >= 1e-280) & (n2 <= 1e280) ? 1.0 : 0.0;                                                \
+            double inv = 1.0 / sqrt(n2);                                                                         \
+            double x = vx * inv, y = vy * inv, z = vz * inv;                                                     \
+            parallax_relaxed_start(x, y, z, W, H, depth, min_descent, &dx[r], &dy[r], &dw[r], &ha[r], &iax[r],   \
+                                   &iay[r], &idw[r], &desc[r]);                                                  \
+            ou[r] = uv0[2 * r];                                                                                  \
+            ov[r] = uv0[2 * r + 1];                                                                              \
+        }                                                                                                        \
+    }
+
+PARALLAX_RELAXED_SETUP(parallax_relaxed_setup_f32, float)
+PARALLAX_RELAXED_SETUP(parallax_relaxed_setup_f64, double)
+
 #endif

@@ -55,9 +55,20 @@ cdef extern from "parallax/methods/_cone_relaxed.h" nogil:
     void relaxed_bisect "parallax_relaxed_bisect"(
         const parallax_relaxed_ctx* c, int n, const double* ou, const double* ov, const double* dx,
         const double* dy, const double* dw, double* lo, double* hi, double* a_lo, double* a_hi)
+    void relaxed_start "parallax_relaxed_start"(
+        double x, double y, double z, int W, int H, double depth, double min_descent, double* dx, double* dy,
+        double* dw, double* ha, double* iax, double* iay, double* idw, double* desc)
+    void relaxed_setup_f32 "parallax_relaxed_setup_f32"(
+        int count, const float* uv0, const float* view, int W, int H, double depth, double min_descent, double* ou,
+        double* ov, double* dx, double* dy, double* dw, double* ha, double* iax, double* iay, double* idw,
+        double* fast, double* desc)
+    void relaxed_setup_f64 "parallax_relaxed_setup_f64"(
+        int count, const double* uv0, const double* view, int W, int H, double depth, double min_descent,
+        double* ou, double* ov, double* dx, double* dy, double* dw, double* ha, double* iax, double* iay,
+        double* idw, double* fast, double* desc)
 
 #: Rays of one relaxed task: its pool starts with them all and shrinks as rays reach the solid.
-DEF CHUNK = 1024
+DEF CHUNK = 512
 
 
 cdef struct ConeMap:
@@ -456,23 +467,23 @@ cdef void relaxed_chunk(
     cdef RelaxedPool pool_b
     cdef RelaxedPool* p = &pool_p
     cdef RelaxedPool* b = &pool_b
+    # fast and desc borrow the bracket arrays of b (unused until the first release)
+    if real is float:
+        relaxed_setup_f32(count, &uv0[2 * start], &view[3 * start], hm.width, hm.height, depth, MIN_DESCENT, p.ou,
+                          p.ov, p.dx, p.dy, p.dw, p.ha, p.iax, p.iay, p.idw, b.lo, b.alo)
+    else:
+        relaxed_setup_f64(count, &uv0[2 * start], &view[3 * start], hm.width, hm.height, depth, MIN_DESCENT, p.ou,
+                          p.ov, p.dx, p.dy, p.dw, p.ha, p.iax, p.iay, p.idw, b.lo, b.alo)
     for r in range(count):
         i = start + r
         recorded[r] = 0
-        d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
-        if d.z < 0.0:
-            descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
-            p.ou[n] = uv0[2 * i]
-            p.ov[n] = uv0[2 * i + 1]
-            p.dx[n] = d.x
-            p.dy[n] = d.y
-            p.dw[n] = -descent / depth
-            p.ha[n] = sqrt(d.x * d.x + d.y * d.y)
-            m = fabs(d.x * hm.width)
-            p.iax[n] = 1.0 / m if m > 0.0 else INFINITY
-            m = fabs(d.y * hm.height)
-            p.iay[n] = 1.0 / m if m > 0.0 else INFINITY
-            p.idw[n] = depth / descent
+        if b.lo[r] < 0.5:  # a view that needs unit_view's scaled path (or is zero / not finite)
+            d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
+            relaxed_start(d.x, d.y, d.z, hm.width, hm.height, depth, MIN_DESCENT, &p.dx[r], &p.dy[r], &p.dw[r],
+                          &p.ha[r], &p.iax[r], &p.iay[r], &p.idw[r], &b.alo[r])
+        if b.alo[r] > 0.5:  # descends: into the pool (in place, n <= r)
+            if n != r:
+                pool_copy(p, n, p, r)
             p.tt[n] = 0.0
             p.lo[n] = 0.0
             p.alo[n] = 0.0
