@@ -8,6 +8,17 @@ the region's ratio ``c`` (nearest; Dummer's textbook map: bilinear), and go to t
 of ratio ``c`` with apex ``(p, h(p))``: ``t += c' (w - h) / (|V.xy| + c' beta)``, with ``c' = c / T``
 in texture units per unit of ``w`` and ``beta = -V.z / depth`` the ray's descent in ``w`` per unit
 ``t``.  A ray at or below the surface does not move.
+
+Two shapes.  ``cone`` (modes 0 and 2): tiles of ``TILE`` rays, every cone step on the whole tile,
+then the finish on a packed list of the rays still finishing (``_cone_finish.h``, the distance
+tracer's exact in-cell step).  ``relaxed_cone`` (mode 1): a task of ``CHUNK`` rays starts them all in
+one packed pool (struct-of-arrays, ``_cone_relaxed.h`` for the start, the step and the bisection: C
+loops that gcc vectorises, which it does not inside Cython); the rays that reach the solid leave it in
+batches, so a pass runs on rays that still step and a ray costs its own steps, not the budget.  No
+ray's arithmetic depends on another's: the outputs are the same for any thread count.  Measured
+(2026-12-16, bench view, load average 5-6, ``relaxed_cone`` at 24 steps and 1 bisection): the pool
+took its time from 2.6-2.85x ``layered``-32's to 1.6x, the padding of the pool's arrays (below) to
+1.2-1.3x.
 """
 
 from libc.math cimport floor, sqrt, fabs, INFINITY
@@ -67,7 +78,8 @@ cdef extern from "parallax/methods/_cone_relaxed.h" nogil:
         double* ou, double* ov, double* dx, double* dy, double* dw, double* ha, double* iax, double* iay,
         double* idw, double* fast, double* desc)
 
-#: Rays of one relaxed task: its pool starts with them all and shrinks as rays reach the solid.
+#: Rays of one relaxed task: its pool starts with them all and shrinks as rays reach the solid (256,
+#: 512 and 1024 measured the same; 512 keeps the two pools at 130 KiB of stack).
 DEF CHUNK = 512
 
 

@@ -15,7 +15,13 @@ under the point), which is also the test of whether the point is in the solid.  
 the distance to where the ray leaves its height-map cell or descends to the surface's height under
 it, whichever is first: near a slope that its cones cannot cross a ray would otherwise creep towards
 it geometrically and never enter (the end of every step is tested, so this least step can only miss
-a crossing inside one cell).
+a crossing inside one cell).  And a step descends at least ``LEAST_DESCENT`` (1/128) of the relief's
+depth, as a 128-layer march would: over a flat stretch the cone steps shrink geometrically (each
+covers about a third of the height left on the bench view), and this floor ends the approach once
+the ray is that close (it can miss a crossing that a 128-layer march misses).  Once a ray is in the
+solid its last step ``[lo, t]`` brackets the hit: ``binary_steps`` bisections halve it, and the
+answer is where the ray's line through the bracket's ends, at their heights above the surface, meets
+it (the linear step of parallax occlusion mapping; no fetch).
 
 Parameters
 ----------
@@ -23,11 +29,17 @@ Parameters
 ================  =====  =======  =========================================================================
 name              type   default  meaning
 ================  =====  =======  =========================================================================
-``iterations``    int    16       the most cone steps; a ray stops stepping at its first point in the solid
-``binary_steps``  int    6        bisections of the last step once a ray is in the solid (0 to 64); the
-                                  answer is the bracket's solid end
+``iterations``    int    24       the most cone steps; a ray stops stepping at its first point in the solid
+``binary_steps``  int    0        bisections of the last step once a ray is in the solid (0 to 64), before
+                                  the linear step between the bracket's ends
 ``map_scale``     int    1        cells (bilinear patches) per side of a cone-map region (1 to 64)
 ================  =====  =======  =========================================================================
+
+The defaults (2026-12-16, bench view, Bricks076C 1024 x 1024, ``benchmarks/test_cone_bench.py``):
+mean hit error 0.48 texel with 8.4 cone steps on average; 24 steps because a ray costs its own steps
+(the kernel's pool, ``_cone_trace.pyx``), so the budget only bounds the few that still creep.  One
+bisection: 0.39 texel for one more height fetch per ray; the former defaults (16 steps, 6
+bisections, the solid end as the answer) reached 0.98 texel with 14 fetches of the heights.
 
 Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md``)::
 
@@ -36,7 +48,7 @@ Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md`
     height = "textures/bricks_ambientcg/Bricks076C_height.png"
     depth = 0.08
     method = "relaxed_cone"
-    params = { iterations = 16, binary_steps = 6 }
+    params = { iterations = 24, binary_steps = 1 }
 
 Cost model: ``iterations`` = cone steps taken (each one bilinear height read, ``height_fetches``,
 and one cone-map read, ``map_fetches``) plus bisections (one height read each).  A ray that has not
@@ -61,7 +73,7 @@ __all__ = ["RelaxedConeParallax"]
 
 @register("relaxed_cone")
 class RelaxedConeParallax(ConeMapMethod):
-    """Relaxed cone stepping with a final binary search."""
+    """Relaxed cone stepping with a final search of the last step (bisections, then the linear step)."""
 
     display_name = "relaxed cone stepping"
     colour = "tab:pink"
@@ -72,14 +84,15 @@ class RelaxedConeParallax(ConeMapMethod):
     SWEEP_ITERATIONS = (4, 8, 12, 16, 24, 32)
     SWEEP_BINARY = (0, 2, 4, 8)
     #: The least descent of a cone step, in w (a fraction of the relief's depth; module docstring).
+    #: Bench view: 1/128 takes 8.4 steps at 0.48 texel, none 9.8 at 0.41, 1/64 7.8 at 0.66.
     LEAST_DESCENT = 1.0 / 128.0
 
     @dataclass(frozen=True)
     class Params:
         """See the module docstring's parameter table."""
 
-        iterations: int = field(default=16, metadata={"min": 1, "limit": ("MAX_STEPS", limits.MAX_STEPS)})
-        binary_steps: int = field(default=6, metadata={"min": 0, "max": 64})
+        iterations: int = field(default=24, metadata={"min": 1, "limit": ("MAX_STEPS", limits.MAX_STEPS)})
+        binary_steps: int = field(default=0, metadata={"min": 0, "max": 64})
         map_scale: int = field(default=1, metadata={"min": 1, "max": MAX_MAP_SCALE})
 
     @classmethod

@@ -155,3 +155,26 @@ def test_counters_follow_the_cost_model():
     np.testing.assert_array_equal(r.height_fetches[found], r.map_fetches[found] + 3)
     assert (r.height_fetches[~found] == 40).all() and (r.map_fetches[~found] == 40).all()
     np.testing.assert_array_equal(r.iterations, r.height_fetches)
+
+
+def test_relaxed_steps_descend_at_least_the_least_descent_and_recording_changes_nothing():
+    """The pool kernel with and without recording gives the same answers; the recorded points are the
+    cone steps' (each descending at least LEAST_DESCENT in w), the bisections' midpoints and the
+    answer, which lies in the last bracket, on the line between its ends."""
+    hf = bundled("bricks_ambientcg", 32)
+    uv0, view = random_rays(3000, 75.0, seed=3)
+    m = parallax.get("relaxed_cone", binary_steps=2)
+    plain = m.trace(hf, uv0, view, num_threads=2)
+    rec = m.trace(hf, uv0, view, record=True, num_threads=2)
+    for f in ("uv", "w", "t", "hit", "iterations", "height_fetches", "map_fetches"):
+        np.testing.assert_array_equal(getattr(plain, f), getattr(rec, f), err_msg=f)
+    least = type(m).LEAST_DESCENT
+    found = rec.height_fetches > rec.map_fetches
+    assert found.mean() > 0.9
+    for i in np.flatnonzero(found)[:500]:
+        p = rec.path[i]
+        k = rec.map_fetches[i]
+        assert len(p) == k + 2 + 1, i  # the steps, 2 midpoints, the answer
+        assert (np.diff(p[:k, 2]) <= -least * (1 - 1e-12)).all(), i
+        # the last step's end was in the solid, the answer at or above its height
+        assert p[-1][2] >= p[k - 1][2] - 1e-12
