@@ -107,6 +107,55 @@ static PARALLAX_RELAXED_INLINE void parallax_relaxed_one(
     *t = in_solid ? tk : tk + step;
 }
 
+/* parallax_relaxed_one for repeat addressing and map_scale 1 (the defaults), with the reads and the
+ * cell's exit from one set of cell coordinates: the texel indices and weights are those of
+ * parallax_height_repeat (so the height is the same, bit for bit), the region is the bilinear cell
+ * (i0, j0), and the exit's fraction of a cell comes from the same weights (1 - fx ahead along +x, fx
+ * along -x, a whole cell on its left edge), where the general step recomputes them from the
+ * unwrapped point (a few floors more per step). */
+static PARALLAX_RELAXED_INLINE void parallax_relaxed_one_repeat(
+    const float *texels, int W, int H, const float *ratios, double inv_T, double least_w, double ou, double ov,
+    double dx, double dy, double dw, double ha, double iax, double iay, double idw, double *t, double *lo,
+    double *a_lo, double *a_hi, double *solid, double *steps) {
+    *steps += *solid > 0.5 ? 0.0 : 1.0;
+    double tk = *t;
+    double u = ou + dx * tk, v = ov + dy * tk, w = 1.0 + dw * tk;
+    u = u - floor(u);
+    v = v - floor(v);
+    double x = u * W - 0.5, y = v * H - 0.5;
+    double x0 = floor(x), y0 = floor(y);
+    int i0 = (int)x0, j0 = (int)y0;
+    i0 = i0 < 0 ? W - 1 : i0;
+    j0 = j0 < 0 ? H - 1 : j0;
+    int i1 = i0 + 1, j1 = j0 + 1;
+    i1 = i1 >= W ? i1 - W : i1;
+    j1 = j1 >= H ? j1 - H : j1;
+    double fx = x - x0, fy = y - y0;
+    double h00 = texels[j0 * W + i0];
+    double h10 = texels[j0 * W + i1];
+    double h01 = texels[j1 * W + i0];
+    double h11 = texels[j1 * W + i1];
+    double h = (h00 * (1.0 - fx) + h10 * fx) * (1.0 - fy) + (h01 * (1.0 - fx) + h11 * fx) * fy;
+    double ratio = ratios[j0 * W + i0] * inv_T;
+    double above = w - h;
+    double step = ratio * above / (ha - ratio * dw);
+    double cx = dx > 0.0 ? 1.0 - fx : (fx > 0.0 ? fx : 1.0);
+    double cy = dy > 0.0 ? 1.0 - fy : (fy > 0.0 ? fy : 1.0);
+    double ex = cx * iax, ey = cy * iay;
+    double low = ex < ey ? ex : ey;
+    double down = above * idw;
+    low = low < down ? low : down;
+    double least = least_w * idw;
+    low = low > least ? low : least;
+    step = low > step ? low : step;
+    int in_solid = above <= 0.0;
+    *solid = in_solid ? 1.0 : 0.0;
+    *a_hi = in_solid ? above : *a_hi;
+    *lo = in_solid ? *lo : tk;
+    *a_lo = in_solid ? *a_lo : above;
+    *t = in_solid ? tk : tk + step;
+}
+
 PARALLAX_NOINLINE static void parallax_relaxed_pass(
     const parallax_relaxed_ctx *c, int n, const double *PARALLAX_RESTRICT ou, const double *PARALLAX_RESTRICT ov,
     const double *PARALLAX_RESTRICT dx, const double *PARALLAX_RESTRICT dy, const double *PARALLAX_RESTRICT dw,
@@ -126,7 +175,10 @@ PARALLAX_NOINLINE static void parallax_relaxed_pass(
         if (c->scale > 1) {
             PARALLAX_RELAXED_LOOP(1, 1)
         } else {
-            PARALLAX_RELAXED_LOOP(1, 0)
+            for (int k = 0; k < n; ++k)
+                parallax_relaxed_one_repeat(texels, W, H, ratios, inv_T, least_w, ou[k], ov[k], dx[k], dy[k], dw[k],
+                                            ha[k], iax[k], iay[k], idw[k], &t[k], &lo[k], &a_lo[k], &a_hi[k],
+                                            &solid[k], &steps[k]);
         }
     } else {
         if (c->scale > 1) {

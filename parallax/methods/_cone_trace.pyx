@@ -393,8 +393,7 @@ cdef struct RelaxedPool:
 
 
 cdef inline void pool_copy(RelaxedPool* dst, int j, const RelaxedPool* src, int k) noexcept nogil:
-    """Pooled ray ``k`` of ``src`` into slot ``j`` of ``dst`` (the bisections need no ``ha`` or
-    reciprocals, but a copy of the lot keeps one move for both uses)."""
+    """Pooled ray ``k`` of ``src`` into slot ``j`` of ``dst``."""
     dst.ou[j] = src.ou[k]
     dst.ov[j] = src.ov[k]
     dst.dx[j] = src.dx[k]
@@ -413,13 +412,28 @@ cdef inline void pool_copy(RelaxedPool* dst, int j, const RelaxedPool* src, int 
     dst.idx[j] = src.idx[k]
 
 
+cdef inline void bracket_copy(RelaxedPool* dst, int j, const RelaxedPool* src, int k) noexcept nogil:
+    """What the bisections and the answer need of pooled ray ``k`` of ``src``, into slot ``j`` of ``dst``."""
+    dst.ou[j] = src.ou[k]
+    dst.ov[j] = src.ov[k]
+    dst.dx[j] = src.dx[k]
+    dst.dy[j] = src.dy[k]
+    dst.dw[j] = src.dw[k]
+    dst.tt[j] = src.tt[k]
+    dst.lo[j] = src.lo[k]
+    dst.alo[j] = src.alo[k]
+    dst.ahi[j] = src.ahi[k]
+    dst.steps[j] = src.steps[k]
+    dst.idx[j] = src.idx[k]
+
+
 cdef inline int pool_release(RelaxedPool* p, int n, RelaxedPool* b, int* nb) noexcept nogil:
     """Move the rays of ``p`` that are in the solid to the end of ``b`` (swap-remove: walking down,
     the ray moved into slot k was kept).  Returns how many stay in ``p``."""
     cdef int k = n - 1
     while k >= 0:
         if p.solid[k] > 0.5:
-            pool_copy(b, nb[0], p, k)
+            bracket_copy(b, nb[0], p, k)
             nb[0] += 1
             n -= 1
             if k != n:
