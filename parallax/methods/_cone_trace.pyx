@@ -16,9 +16,11 @@ one packed pool (struct-of-arrays, ``_cone_relaxed.h`` for the start, the step a
 loops that gcc vectorises, which it does not inside Cython); the rays that reach the solid leave it in
 batches, so a pass runs on rays that still step and a ray costs its own steps, not the budget.  No
 ray's arithmetic depends on another's: the outputs are the same for any thread count.  Measured
-(2026-12-16, bench view, load average 5-6, ``relaxed_cone`` at 24 steps and 1 bisection): the pool
-took its time from 2.6-2.85x ``layered``-32's to 1.6x, the padding of the pool's arrays (below) to
-1.2-1.3x.
+(2026-12-16, bench view, 709k float32 rays, 2 threads, kernel alone, load average 5-7.5, so only
+ratios to ``layered``-32 in the same run mean anything): at 24 steps and 1 bisection the pool took
+the time from 2.6-2.85x ``layered``'s to 1.6x, the padding of the pool's arrays (below) to
+1.2-1.3x; at the defaults (24 steps, no bisection) the single-read repeat step brought it to
+0.95-1.15x (``benchmarks/test_cone_bench.py``: 1.11x at load 7.5).
 """
 
 from libc.math cimport floor, sqrt, fabs, INFINITY
@@ -145,52 +147,20 @@ cdef inline void cone_steps(int count, dbl_r tt, dbl_r ou, dbl_r ov, dbl_r dx, d
     else:
         for r in range(count):
             sc[r] = region_ratio(cm, hm.width, hm.height, hm.repeat, su[r], sv[r])
-    cdef double x, y, ax, ay, ex, ey, low
     for r in range(count):
         above = sw[r] - sh[r]
         c = sc[r] * cm.inv_T
         step[r] = c * above / (ha[r] - c * dw[r]) if above > 0.0 else 0.0
-    if cm.mode == MODE_RELAXED:
-        # The least step: to where the ray leaves its height-map cell, or descends to the surface's
-        # height under it, whichever comes first (a ray creeping down a slope its cones cannot
-        # cross goes on; the end point is tested next, and bisection follows).
-        for r in range(count):
-            above = sw[r] - sh[r]
-            x = su[r] * hm.width - 0.5
-            y = sv[r] * hm.height - 0.5
-            ax = dx[r] * hm.width
-            ay = dy[r] * hm.height
-            ex = (floor(x) + 1.0 - x) / ax if ax > 0.0 else ((x - (floor(-x) * -1.0 - 1.0)) / -ax if ax < 0.0 else 1e300)
-            ey = (floor(y) + 1.0 - y) / ay if ay > 0.0 else ((y - (floor(-y) * -1.0 - 1.0)) / -ay if ay < 0.0 else 1e300)
-            low = ex if ex < ey else ey
-            c = above / -dw[r] if dw[r] < 0.0 else 1e300
-            low = low if low < c else c
-            step[r] = low if (above > 0.0) & (low > step[r]) else step[r]
-
-
-cdef void relaxed_update(int count, dbl_r tt, dbl_r lo, dbl_r sw, dbl_r sh, dbl_r step, dbl_r active,
-                         dbl_r found, int* its) noexcept nogil:
-    """One relaxed step's state update, branch-free: an active ray in the solid stops (its bracket is
-    [lo, tt]); an active ray above it remembers its point in ``lo`` and steps."""
-    cdef int r
-    cdef bint on, solid
-    for r in range(count):
-        on = active[r] > 0.5
-        solid = on & (sw[r] <= sh[r])
-        its[r] = its[r] + 1 if on else its[r]
-        found[r] = 1.0 if solid else found[r]
-        lo[r] = tt[r] if on & (not solid) else lo[r]
-        tt[r] = tt[r] + step[r] if on & (not solid) else tt[r]
-        active[r] = 0.0 if solid else active[r]
 
 
 cdef void cone_tile(
     const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
     int* iterations_out, int* height_out, int* map_out, const HeightMap* hm, const ConeMap* cm, double depth,
-    int iterations, int finish, int binary_steps, double tol_w, double min_advance, double* path_base,
-    int capacity, int* path_len, Py_ssize_t start, int count,
+    int iterations, int finish, double tol_w, double min_advance, double* path_base, int capacity, int* path_len,
+    Py_ssize_t start, int count,
 ) noexcept nogil:
-    """Rays ``start .. start + count - 1`` (count <= TILE), step-major over struct-of-arrays state."""
+    """``cone``'s rays ``start .. start + count - 1`` (count <= TILE), step-major over struct-of-arrays
+    state."""
     cdef double ou[TILE]
     cdef double ov[TILE]
     cdef double dx[TILE]
@@ -198,15 +168,13 @@ cdef void cone_tile(
     cdef double dw[TILE]    # w per unit t (negative for a descending ray)
     cdef double ha[TILE]    # |V.xy|, texture units per unit t
     cdef double tt[TILE]    # the ray's parameter
-    cdef double lo[TILE]    # relaxed: the last free point before the solid one (bisection bracket)
     cdef double su[TILE]
     cdef double sv[TILE]
     cdef double sw[TILE]
     cdef double sh[TILE]
     cdef double sc[TILE]
     cdef double step[TILE]
-    cdef double active[TILE]  # 1.0: still stepping (flags as doubles, as in _layered.pyx)
-    cdef double found[TILE]   # relaxed: a solid point was found
+    cdef double active[TILE]  # 1.0: the ray descends and steps (flags as doubles, as in _layered.pyx)
     cdef double desc[TILE]    # the ray descends
     cdef int its[TILE]
     cdef int hf[TILE]
@@ -244,12 +212,10 @@ cdef void cone_tile(
         dy[r] = d.y
         ha[r] = sqrt(d.x * d.x + d.y * d.y)
         tt[r] = 0.0
-        lo[r] = 0.0
         its[r] = 0
         hf[r] = 0
         mf[r] = 0
         recorded[r] = 0
-        found[r] = 0.0
         if d.z < 0.0:
             descent = -d.z if -d.z > MIN_DESCENT else MIN_DESCENT
             dw[r] = -descent / depth
@@ -279,39 +245,11 @@ cdef void cone_tile(
                 if active[r] > 0.5:
                     record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r], sv[r],
                                  sw[r])
-        if cm.mode == MODE_RELAXED:
-            relaxed_update(count, tt, lo, sw, sh, step, active, found, its)
-        else:
-            for r in range(count):
-                tt[r] = tt[r] + step[r]
-                its[r] += 1
-        left = 0
         for r in range(count):
-            left = left + (active[r] > 0.5)
-        if left == 0:
-            break
-    if cm.mode == MODE_RELAXED:
-        # Bisection of [lo, tt] (lo free, tt solid); the answer is the bracket's solid end.
-        for pass_ in range(binary_steps):
-            for r in range(count):
-                t = 0.5 * (lo[r] + tt[r]) if found[r] > 0.5 else tt[r]
-                su[r] = ou[r] + dx[r] * t
-                sv[r] = ov[r] + dy[r] * t
-                sw[r] = 1.0 + dw[r] * t
-                step[r] = t
-            sample_tile(count, su, sv, sh, hm.texels, hm.width, hm.height, hm.repeat)
-            for r in range(count):
-                if found[r] > 0.5:
-                    hf[r] += 1
-                    if sw[r] <= sh[r]:
-                        tt[r] = step[r]
-                    else:
-                        lo[r] = step[r]
-                    if path_base != NULL:
-                        record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r],
-                                     sv[r], sw[r])
-    elif finish > 0:
-        # The finish: exact in-cell steps (``_cone_finish.h``, the distance tracer's) with the cone step as the map step.
+            tt[r] = tt[r] + step[r]
+            its[r] += 1
+    if finish > 0:
+        # The finish: exact in-cell steps (``_cone_finish.h``) with the cone step as the map step.
         n = 0
         for r in range(count):
             if desc[r] > 0.5:
@@ -589,12 +527,12 @@ cdef void relaxed_rays(const RayView* v, const Reals* x, const parallax_relaxed_
 
 
 cdef void cone_rays(const RayView* v, const Reals* x, const ConeMap* cm, int iterations, int finish,
-                    int binary_steps, double tol_w, double min_advance) noexcept:
+                    double tol_w, double min_advance) noexcept:
     """Every ray of ``v``, a tile of ``TILE`` per task, on ``v.num_threads`` threads."""
     cdef Py_ssize_t tile, n = v.n, tiles = (v.n + TILE - 1) // TILE
     for tile in prange(tiles, nogil=True, num_threads=v.num_threads, schedule="dynamic"):
         cone_tile(x.uv0, x.view, x.uv, x.w, x.t, v.hit, v.iterations, v.height_fetches, v.map_fetches, &v.hm, cm,
-                  v.depth, iterations, finish, binary_steps, tol_w, min_advance, v.path, v.capacity, v.path_len,
+                  v.depth, iterations, finish, tol_w, min_advance, v.path, v.capacity, v.path_len,
                   tile * TILE, <int>(TILE if n - tile * TILE > TILE else n - tile * TILE))
 
 
@@ -646,6 +584,6 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
         else:
             relaxed_rays(&k.view, &k.view.r32, &rctx, iterations, binary_steps)
     elif k.view.f64:
-        cone_rays(&k.view, &k.view.r64, &cm, iterations, finish, binary_steps, tol_w, min_advance)
+        cone_rays(&k.view, &k.view.r64, &cm, iterations, finish, tol_w, min_advance)
     else:
-        cone_rays(&k.view, &k.view.r32, &cm, iterations, finish, binary_steps, tol_w, min_advance)
+        cone_rays(&k.view, &k.view.r32, &cm, iterations, finish, tol_w, min_advance)
