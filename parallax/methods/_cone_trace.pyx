@@ -10,8 +10,8 @@ in texture units per unit of ``w`` and ``beta = -V.z / depth`` the ray's descent
 ``t``.  A ray at or below the surface does not move.
 
 Two shapes.  ``cone`` (modes 0 and 2): tiles of ``TILE`` rays, every cone step on the whole tile,
-then the finish on a packed list of the rays still finishing (``_cone_finish.h``, the distance
-tracer's exact in-cell step).  ``relaxed_cone`` (mode 1): a task of ``CHUNK`` rays starts them all in
+then the finish on a packed list of the rays still finishing (``_cone_finish.h``: the distance
+tracer's exact in-cell step, ``_cell_step.h``).  ``relaxed_cone`` (mode 1): a task of ``CHUNK`` rays starts them all in
 one packed pool (struct-of-arrays, ``_cone_relaxed.h`` for the start, the step and the bisection: C
 loops that gcc vectorises, which it does not inside Cython); the rays that reach the solid leave it in
 batches, so a pass runs on rays that still step and a ray costs its own steps, not the budget.  No

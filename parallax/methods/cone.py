@@ -6,8 +6,8 @@ holds no relief (:mod:`parallax.bakers.cone_step`, which proves it; after Bán, 
 Vad, "Robust Cone Step Mapping", EGSR 2024, who show that Dummer's cones from texel-centre heights,
 read bilinearly, are not safe).  The tracer steps to the cone's edge: the part of the ray inside a
 free cone is free, so a step never passes the surface and the method needs no final search.  Cone
-steps approach the surface geometrically; the finish (the distance tracer's exact in-cell step, in
-a copy of its own, ``parallax/methods/_cone_finish.h``) lands on it.  The kernel,
+steps approach the surface geometrically; the finish (the distance tracer's exact in-cell step,
+``parallax/methods/_cell_step.h``, called from ``_cone_finish.h``) lands on it.  The kernel,
 ``_cone_trace.pyx``, is shared with ``relaxed_cone``.
 
 Reads: the cone map nearest (the region holding the point), the apex height bilinear (the surface
