@@ -119,8 +119,9 @@ def lower_float32(box: np.ndarray) -> np.ndarray:
 #: Levels of the patch-maximum table per axis: interval boxes up to ``2^TABLE_LEVELS - 1`` patches
 #: a side are tested with four reads.
 TABLE_LEVELS = 6
-#: The most interval tests per voxel (module docstring, pass 2).
+#: The most interval tests per voxel, and the shortest interval tried (in voxels), of pass 2.
 INTERVAL_TESTS = 40
+INTERVAL_LEAST_STEP = 1.0 / 8.0
 #: Changes whenever the construction does, so maps cached by an older one are baked again.
 CONSTRUCTION = 2
 
@@ -258,7 +259,7 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     tbl, unit, a_lo, b_lo = table
     Hh, Wh = heightfield.shape
     cone_interval_volume(box32, tbl, unit, a_lo, b_lo, Wh, Hh, grid.du, grid.dv, grid.dz, a[0], a[1], a[2],
-                         chord, heightfield.addressing == "repeat", voxel / 8.0, INTERVAL_TESTS, value_range, out,
+                         chord, heightfield.addressing == "repeat", voxel * INTERVAL_LEAST_STEP, INTERVAL_TESTS, value_range, out,
                          resolve_threads(num_threads))
     dist = out.astype(np.float64)  # max(march, box), capped, rounded toward zero (the kernel)
     values, scale = quantise(dist, storage, value_range)
