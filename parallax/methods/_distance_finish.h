@@ -44,13 +44,14 @@ typedef struct {
  * it leaves the box and then L further: exit + L, with exit the ray parameter to the box's
  * boundary.  (du, dv) give the direction's signs; ru, rv, rw are the reciprocals of the ray's speed
  * across voxels, 1 / |du * mw| and so on per unit t (1e300 along an axis the ray does not move
- * along; tile_speeds in _distance_trace.pyx), so no division is left in the step.  L = 0 gives 0 (the box may hold solid).  Outside the tile (clamp) the
- * value is not a box's, and the step is L alone. */
+ * along; tile_speeds in _distance_trace.pyx), so no division is left in the step.  L = 0 gives 0
+ * (the box may hold solid).  Outside the tile (clamp) the value is not a box's, and the step is L
+ * alone. */
 static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const int u8, const int repeat, int mw,
                                                        int mh, int md, double e_scale, long long off, double scale,
                                                        double u, double v, double w, double du, double dv,
                                                        double ru, double rv, double rw) {
-    int outside = !repeat & ((u < 0.0) | (u > 1.0) | (v < 0.0) | (v > 1.0));
+    int outside = (!repeat) & ((u < 0.0) | (u > 1.0) | (v < 0.0) | (v > 1.0));
     double uu = repeat ? u - floor(u) : u, vv = repeat ? v - floor(v) : v;
     double x = uu * mw, y = vv * mh, z = w * md;
     double mx = floor(x), my = floor(y), mz = floor(z);
