@@ -44,7 +44,7 @@ typedef struct {
  * it leaves the box and then L further: exit + L, with exit the ray parameter to the box's
  * boundary.  (du, dv) give the direction's signs; ru, rv, rw are the reciprocals of the ray's speed
  * across voxels, 1 / |du * mw| and so on per unit t (1e300 along an axis the ray does not move
- * along; tile_speeds in _distance_trace.pyx), so no division is left in the step.  L = 0 gives 0
+ * along; pool_speeds in _distance_trace.pyx), so no division is left in the step.  L = 0 gives 0
  * (the box may hold solid).  Outside the tile (clamp) the value is not a box's, and the step is L
  * alone. */
 static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const int u8, const int repeat, int mw,

@@ -353,7 +353,7 @@ cdef inline void steps_general(
 
 cdef struct Ray:
     double u0, v0, du, dv, dw   # entry point and derivatives per unit physical length
-    double ru, rv, rw           # reciprocal speeds across voxels (:func:`tile_speeds`)
+    double ru, rv, rw           # reciprocal speeds across voxels (:func:`pool_speeds`)
     long long off               # the ray's map, as an offset into the stack
     double scale
 
@@ -372,7 +372,7 @@ cdef inline Ray start_ray(const Selector* sel, const real* uv0, const real* view
     ray.dw = 0.0
     ray.off = 0
     ray.scale = 0.0
-    ray.ru = 1e300  # the reciprocal speeds come later, a tile at a time (:func:`tile_speeds`)
+    ray.ru = 1e300  # the reciprocal speeds come later, a tile at a time (:func:`pool_speeds`)
     ray.rv = 1e300
     ray.rw = 1e300
     if d.z < 0.0:
@@ -418,10 +418,10 @@ cdef inline void write_answer(
         path_len[i] = recorded[0] if recorded[0] < capacity else capacity
 
 
-#: Finish-pool capacity: it passes whenever it holds ``TILE`` rays, and between passes takes at most
-#: a tile's worth, so ``2 TILE`` would do; 8 more, because arrays 4 KiB apart share the L1 cache's
-#: sets, and the pool's fifteen arrays at 512 doubles each evicted one another (the map steps ran
-#: half as fast).
+#: Pool capacity.  The finish pool passes whenever it holds ``TILE`` rays, and between passes takes
+#: at most a tile's worth, so ``2 TILE`` would do (a tile in its map phase is a pool too, holding at
+#: most ``TILE``); 8 more, because arrays 4 KiB apart share the L1 cache's sets, and the pool's
+#: fifteen arrays at 512 doubles each evicted one another (the map steps ran half as fast).
 DEF POOL = 520
 
 
@@ -503,100 +503,20 @@ cdef inline void pool_move(Pool* p, int dst, int src) noexcept nogil:
     p.recorded[dst] = p.recorded[src]
 
 
-cdef struct Tile:
-    # One tile's rays in their map phase (at most ``TILE``), struct of arrays as in ``Pool``, in
-    # arrays of ``TILE`` so that the whole tile stays in the L1 cache while its steps run; ``live``
-    # 1.0 until a map read of 0 ends the ray's phase, ``fetches`` its map reads (doubles: the
-    # vectorised loops keep every lane the same width).
-    double ou[TILE]
-    double ov[TILE]
-    double du[TILE]
-    double dv[TILE]
-    double dw[TILE]
-    double ru[TILE]
-    double rv[TILE]
-    double rw[TILE]
-    double tt[TILE]
-    double sc[TILE]
-    long long off[TILE]
-    double live[TILE]
-    double fetches[TILE]
-    double dstep[TILE]
-    Py_ssize_t ray[TILE]
-    int recorded[TILE]
-
-
-cdef inline void tile_add(Tile* s, int n, const Ray* ray, Py_ssize_t i) noexcept nogil:
-    s.ou[n] = ray.u0
-    s.ov[n] = ray.v0
-    s.du[n] = ray.du
-    s.dv[n] = ray.dv
-    s.dw[n] = ray.dw
-    s.ru[n] = ray.ru
-    s.rv[n] = ray.rv
-    s.rw[n] = ray.rw
-    s.tt[n] = 0.0
-    s.sc[n] = ray.scale
-    s.off[n] = ray.off
-    s.live[n] = 1.0
-    s.fetches[n] = 0.0
-    s.ray[n] = i
-    s.recorded[n] = 0
-
-
-cdef inline void tile_ray(const Tile* s, int k, Ray* ray) noexcept nogil:
-    ray.u0 = s.ou[k]
-    ray.v0 = s.ov[k]
-    ray.du = s.du[k]
-    ray.dv = s.dv[k]
-    ray.dw = s.dw[k]
-    ray.ru = s.ru[k]
-    ray.rv = s.rv[k]
-    ray.rw = s.rw[k]
-    ray.scale = s.sc[k]
-    ray.off = s.off[k]
-
-
-cdef inline void tile_move(Tile* s, int dst, int src) noexcept nogil:
-    s.ou[dst] = s.ou[src]
-    s.ov[dst] = s.ov[src]
-    s.du[dst] = s.du[src]
-    s.dv[dst] = s.dv[src]
-    s.dw[dst] = s.dw[src]
-    s.ru[dst] = s.ru[src]
-    s.rv[dst] = s.rv[src]
-    s.rw[dst] = s.rw[src]
-    s.tt[dst] = s.tt[src]
-    s.sc[dst] = s.sc[src]
-    s.off[dst] = s.off[src]
-    s.live[dst] = s.live[src]
-    s.fetches[dst] = s.fetches[src]
-    s.ray[dst] = s.ray[src]
-    s.recorded[dst] = s.recorded[src]
-
-
-cdef inline void tile_speeds(Tile* s, int n, const VolumeMap* g) noexcept nogil:
-    """The reciprocal speeds across voxels of the tile's rays (``1 / |du W|`` and so on, voxels per
-    unit ``t``; 1e300 along an axis the ray does not move along), in one
-    loop that vectorises (a division a ray and axis: in the scalar set-up they cost more than the
-    map steps they serve)."""
+cdef inline void pool_speeds(Pool* p, int n, const VolumeMap* g) noexcept nogil:
+    """The reciprocal speeds across voxels of the first ``n`` pooled rays (``1 / |du W|`` and so
+    on, voxels per unit ``t``; 1e300 along an axis the ray does not move along), in one loop that
+    vectorises (a division a ray and axis: in the scalar set-up they cost more than the map steps
+    they serve)."""
     cdef int k
     cdef double Wd = g.W, Hd = g.H, Dd = g.D, a
     for k in range(n):
-        a = fabs(s.du[k] * Wd)
-        s.ru[k] = 1.0 / a if a > 1e-300 else 1e300
-        a = fabs(s.dv[k] * Hd)
-        s.rv[k] = 1.0 / a if a > 1e-300 else 1e300
-        a = fabs(s.dw[k] * Dd)
-        s.rw[k] = 1.0 / a if a > 1e-300 else 1e300
-
-
-cdef inline void record_tile(const RayView* rv, Tile* s, int k) noexcept nogil:
-    """Append tile ray ``k``'s current point to its recorded path."""
-    cdef double t = s.tt[k]
-    if rv.path != NULL:
-        record_point(rv.path + s.ray[k] * rv.capacity * 3, rv.capacity, &s.recorded[k],
-                     s.ou[k] + t * s.du[k], s.ov[k] + t * s.dv[k], 1.0 + t * s.dw[k])
+        a = fabs(p.du[k] * Wd)
+        p.ru[k] = 1.0 / a if a > 1e-300 else 1e300
+        a = fabs(p.dv[k] * Hd)
+        p.rv[k] = 1.0 / a if a > 1e-300 else 1e300
+        a = fabs(p.dw[k] * Dd)
+        p.rw[k] = 1.0 / a if a > 1e-300 else 1e300
 
 
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
@@ -687,60 +607,70 @@ cdef inline int pool_pass(
 DEF COMPACT_EVERY = 4
 
 
-cdef inline void leave_map_phase(Tile* s, int k, Pool* f, int* nf, int finish, const RayView* rv,
+cdef inline void leave_map_phase(Pool* p, int k, int reads, Pool* f, int* nf, int finish, const RayView* rv,
                                  const Reals* x) noexcept nogil:
-    """Tile ray ``k`` ends its map phase: into the finish pool ``f``, or, without a finish,
-    answered where the map left it."""
+    """Tile ray ``k`` ends its map phase after ``reads`` map reads: into the finish pool ``f``, or,
+    without a finish, answered where the map left it."""
     cdef Ray ray
-    tile_ray(s, k, &ray)
+    pool_ray(p, k, &ray)
     if finish > 0:
-        pool_add(f, nf[0], &ray, s.ray[k], s.tt[k], <int>s.fetches[k], s.recorded[k])
+        pool_add(f, nf[0], &ray, p.ray[k], p.tt[k], reads, p.recorded[k])
         nf[0] = nf[0] + 1
     else:
-        record_tile(rv, s, k)
-        retire(rv, x, &ray, s.ray[k], s.tt[k], True, <int>s.fetches[k], 0, &s.recorded[k])
+        record_pool(rv, p, k)
+        retire(rv, x, &ray, p.ray[k], p.tt[k], True, reads, 0, &p.recorded[k])
 
 
 cdef inline void map_phase(
-    const mapval* m, const VolumeMap* g, const Selector* sel, Tile* s, int n, int map_steps, Pool* f,
+    const mapval* m, const VolumeMap* g, const Selector* sel, Pool* s, int n, int map_steps, Pool* f,
     int* nf, int finish, const RayView* rv, const Reals* x,
 ) noexcept nogil:
-    """The map phase of one tile's ``n`` descending rays, which all start it together: at most
-    ``map_steps`` map steps each, a read of 0 ending a ray's phase (it would not move again).  The
-    steps run step-major over the tile's live rays; every ``COMPACT_EVERY`` steps the rays whose
-    phase has ended leave (swap-removed), so a ray costs about the steps it takes, not the
-    budget.  Every ray then goes on to the finish pool ``f`` (room for the whole tile), or is
-    answered."""
+    """The map phase of one tile's ``n`` descending rays (``s``, a pool holding the tile), which all
+    start it together: at most ``map_steps`` map steps each, a read of 0 ending a ray's phase (it
+    would not move again).  The steps run step-major over the tile's live rays; every
+    ``COMPACT_EVERY`` steps the rays whose phase has ended leave (swap-removed), so a ray costs
+    about the steps it takes, not the budget.  Every ray then goes on to the finish pool ``f``
+    (room for the whole tile), or is answered.  ``live`` is 1.0 until a map read of 0 ends the
+    ray's phase, ``fetches`` counts its map reads (doubles: the vectorised loops keep every lane the
+    same width)."""
+    cdef double live[TILE]
+    cdef double fetches[TILE]
+    cdef double dstep[TILE]
     cdef int k, it, done = 0, batch, kept
     cdef bint vector = g.repeat and g.small and rv.path == NULL
+    for k in range(n):
+        live[k] = 1.0
+        fetches[k] = 0.0
     while n > 0 and done < map_steps:
         batch = COMPACT_EVERY if done + COMPACT_EVERY <= map_steps else map_steps - done
         for it in range(batch):
             if rv.path != NULL:
                 for k in range(n):
-                    if s.live[k] != 0.0:
-                        record_tile(rv, s, k)
+                    if live[k] != 0.0:
+                        record_pool(rv, s, k)
             if vector and g.trilinear:
-                steps_repeat_trilinear(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, s.dstep, n)
+                steps_repeat_trilinear(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.tt, s.off, s.sc, dstep, n)
             elif vector:
                 steps_repeat_nearest(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.ru, s.rv, s.rw, s.tt, s.off, s.sc,
-                                     s.dstep, n)
+                                     dstep, n)
             else:
-                steps_general(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.ru, s.rv, s.rw, s.tt, s.off, s.sc, s.dstep,
-                              n, sel.scales[0], s.live)
-            count_reads(s.live, s.fetches, s.dstep, n)
+                steps_general(m, g, s.ou, s.ov, s.du, s.dv, s.dw, s.ru, s.rv, s.rw, s.tt, s.off, s.sc, dstep,
+                              n, sel.scales[0], live)
+            count_reads(live, fetches, dstep, n)
         done = done + batch
         kept = n
         for k in range(n - 1, -1, -1):
-            if s.live[k] != 0.0 and done < map_steps:
+            if live[k] != 0.0 and done < map_steps:
                 continue
-            leave_map_phase(s, k, f, nf, finish, rv, x)
+            leave_map_phase(s, k, <int>fetches[k], f, nf, finish, rv, x)
             kept = kept - 1
             if k != kept:
-                tile_move(s, k, kept)
+                pool_move(s, k, kept)
+                live[k] = live[kept]
+                fetches[k] = fetches[kept]
         n = kept
     for k in range(n):  # no map steps at all (``adaptive``): every ray goes straight on
-        leave_map_phase(s, k, f, nf, finish, rv, x)
+        leave_map_phase(s, k, 0, f, nf, finish, rv, x)
 
 
 cdef void trace_chunk(
@@ -752,7 +682,7 @@ cdef void trace_chunk(
     that the compiler vectorises, gathers for the voxel reads, as ``docs/performance.md``
     measures), then join the finish pool, which advances whenever it holds a full tile's worth, so
     its passes run on full vectors of rays that still need a step."""
-    cdef Tile tp
+    cdef Pool tp  # the tile in its map phase
     cdef Pool fp
     cdef Ray ray
     cdef int r, count, nt, nf = 0, recorded
@@ -768,10 +698,10 @@ cdef void trace_chunk(
             if not (ray.dw < 0.0):
                 retire(rv, x, &ray, i, 0.0, False, 0, 0, &recorded)
             else:
-                tile_add(&tp, nt, &ray, i)
+                pool_add(&tp, nt, &ray, i, 0.0, 0, 0)
                 nt = nt + 1
         if nt > 0:
-            tile_speeds(&tp, nt, g)
+            pool_speeds(&tp, nt, g)
             map_phase(base, g, sel, &tp, nt, map_steps, &fp, &nf, finish, rv, x)
         while nf >= TILE:
             nf = pool_pass(base, g, ctx, &fp, nf, finish, rv, x)
