@@ -28,7 +28,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
 from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           record_point)
+                                           record_point, answer_level_ray)
 from parallax.methods._tile_sampling cimport sample_tile
 
 # Modes (the map's construction).
@@ -229,14 +229,7 @@ cdef void cone_tile(
             sample_tile(1, &ou[r], &ov[r], &h, hm.texels, hm.width, hm.height, hm.repeat)
             ray_path = path_base + (i * capacity) * 3 if path_base != NULL else NULL
             record_point(ray_path, capacity, &recorded[r], ou[r], ov[r], 1.0)
-            uv_out[2 * i] = <real>ou[r]
-            uv_out[2 * i + 1] = <real>ov[r]
-            w_out[i] = 1.0
-            t_out[i] = 0.0
-            hit_out[i] = 1 if h >= 1.0 else 0
-            iterations_out[i] = 1
-            height_out[i] = 1
-            map_out[i] = 0
+            answer_level_ray(i, ou[r], ov[r], h, uv_out, w_out, t_out, hit_out, iterations_out, height_out, map_out)
     # The cone steps.
     for pass_ in range(iterations):
         cone_steps(count, tt, ou, ov, dx, dy, dw, ha, su, sv, sw, sh, sc, step, cm, hm)
@@ -463,14 +456,8 @@ cdef void relaxed_chunk(
             sample_tile(1, &t, &m, &h, hm.texels, hm.width, hm.height, hm.repeat)
             ray_path = path_base + (i * capacity) * 3 if path_base != NULL else NULL
             record_point(ray_path, capacity, &recorded[r], t, m, 1.0)
-            uv_out[2 * i] = uv0[2 * i]
-            uv_out[2 * i + 1] = uv0[2 * i + 1]
-            w_out[i] = 1.0
-            t_out[i] = 0.0
-            hit_out[i] = 1 if h >= 1.0 else 0
-            iterations_out[i] = 1
-            height_out[i] = 1
-            map_out[i] = 0
+            answer_level_ray(i, uv0[2 * i], uv0[2 * i + 1], h, uv_out, w_out, t_out, hit_out, iterations_out,
+                             height_out, map_out)
             if path_base != NULL:
                 path_len[i] = recorded[r] if recorded[r] < capacity else capacity
     # The cone steps.

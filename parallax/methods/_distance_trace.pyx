@@ -51,7 +51,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height
 from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           record_point)
+                                           record_point, answer_level_ray)
 
 ctypedef fused mapval:
     unsigned char
@@ -406,14 +406,8 @@ cdef inline void write_answer(
     else:
         h = bilinear_height(hm, ray.u0, ray.v0)
         record_point(ray_path, capacity, recorded, ray.u0, ray.v0, 1.0)
-        uv_out[2 * i] = <real>ray.u0
-        uv_out[2 * i + 1] = <real>ray.v0
-        w_out[i] = 1.0
-        t_out[i] = 0.0
-        hit_out[i] = 1 if h >= 1.0 else 0
-        iterations_out[i] = 1
-        height_fetches_out[i] = 1
-        map_fetches_out[i] = 0
+        answer_level_ray(i, ray.u0, ray.v0, h, uv_out, w_out, t_out, hit_out, iterations_out,
+                         height_fetches_out, map_fetches_out)
     if path_len != NULL:
         path_len[i] = recorded[0] if recorded[0] < capacity else capacity
 

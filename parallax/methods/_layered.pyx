@@ -9,7 +9,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
 from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           record_point)
+                                           record_point, answer_level_ray)
 from parallax.methods._tile_sampling cimport sample_tile
 
 # Refinement modes (the order of ``layered.REFINE_MODES``).
@@ -194,13 +194,7 @@ cdef void layered_tile(
             h = height_at(texels, W, H, repeat, ou[r], ov[r])
             ray_path = path_base + (i * capacity) * 3 if path_base != NULL else NULL
             record_point(ray_path, capacity, &recorded[r], ou[r], ov[r], 1.0)
-            uv_out[2 * i] = <real>ou[r]
-            uv_out[2 * i + 1] = <real>ov[r]
-            w_out[i] = 1.0
-            t_out[i] = 0.0
-            hit_out[i] = 1 if h >= 1.0 else 0
-            iterations_out[i] = 1
-            fetches_out[i] = 1
+            answer_level_ray(i, ou[r], ov[r], h, uv_out, w_out, t_out, hit_out, iterations_out, fetches_out, NULL)
     # The march: pass ``step`` takes sample ``step`` of every ray still above the surface.  Sample
     # ``n`` (w = 0) is at or below any surface, so every ray stops by its last layer.
     for step in range(longest + 1):

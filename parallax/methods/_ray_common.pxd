@@ -119,6 +119,23 @@ cdef inline void record_point(double* path, int capacity, int* k, double u, doub
     k[0] += 1
 
 
+cdef inline void answer_level_ray(Py_ssize_t i, double u, double v, double h, real* uv_out, real* w_out,
+                                  real* t_out, unsigned char* hit_out, int* iterations_out,
+                                  int* height_fetches_out, int* map_fetches_out) noexcept nogil:
+    """The answer of ray ``i`` that does not descend (the ray model's convention): it stays at its
+    entry point ``(u, v)``, ``w = 1``, ``t = 0``, and hits iff the height there, ``h`` (one height
+    fetch), is 1.  ``map_fetches_out`` may be NULL (a method without a map)."""
+    uv_out[2 * i] = <real>u
+    uv_out[2 * i + 1] = <real>v
+    w_out[i] = 1.0
+    t_out[i] = 0.0
+    hit_out[i] = 1 if h >= 1.0 else 0
+    iterations_out[i] = 1
+    height_fetches_out[i] = 1
+    if map_fetches_out != NULL:
+        map_fetches_out[i] = 0
+
+
 cdef struct Reals32:
     # The float arrays of the rays, float32 (``resolve``): in (N, 2), (N, 3); out (N, 2), (N,), (N,).
     const float* uv0
