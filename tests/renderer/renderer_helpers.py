@@ -22,3 +22,25 @@ method = "layered"
 shape = "plane"
 material = "m"
 """
+
+
+def tiny_bench_scene(albedo: str, height: str, method: str | None = None) -> str:
+    """Scene text: the bench view's camera (60° from the normal) on one plane, a 64 x 36 frame, so
+    that a trade-off sweep of it takes seconds; ``method``: the material's, else the default."""
+    method_line = f'method = "{method}"\n' if method else ""
+    return f"""format = 1
+description = "the bench view's camera on a small height map"
+[output]
+width = 64
+height = 36
+[camera]
+eye = [0.0, -0.9090142896287468, 0.5248196448143735]
+fov_y = 30.0
+[materials.m]
+albedo = "{albedo}"
+height = "{height}"
+depth = 0.08
+{method_line}[[objects]]
+shape = "plane"
+material = "m"
+"""

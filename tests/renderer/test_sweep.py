@@ -16,7 +16,7 @@ import pytest
 
 from renderer import sweep, tradeoff
 from renderer.cli import main
-from renderer_helpers import ROOT
+from renderer_helpers import ROOT, tiny_bench_scene
 
 #: 2 maps x 3 methods (offset: its two forms; layered: POM at 8 and 32 layers; donnelly: 4 and 16
 #: map steps + finish) and exact: 7 points a map, on a 64 x 36 frame, one timed render each.
@@ -293,22 +293,7 @@ def test_an_existing_cluster_by_its_address(maps, serial_dir, tmp_path, capsys):
     assert f"the cluster at {address}" in (tmp_path / "out" / "sweep.md").read_text()
 
 
-TINY_SCENE = """format = 1
-description = "the bench view's camera on a 64 x 64 map"
-[output]
-width = 64
-height = 36
-[camera]
-eye = [0.0, -0.9090142896287468, 0.5248196448143735]
-fov_y = 30.0
-[materials.m]
-albedo = "bricks.png"
-height = "bricks.png"
-depth = 0.08
-[[objects]]
-shape = "plane"
-material = "m"
-"""
+TINY_SCENE = tiny_bench_scene("bricks.png", "bricks.png")
 
 
 @pytest.mark.slow

@@ -10,30 +10,15 @@ import pytest
 import parallax
 from renderer import tradeoff
 from renderer.cli import main
-from renderer_helpers import SCENES
+from renderer_helpers import SCENES, tiny_bench_scene
 
 BENCH = SCENES / "bench.toml"
 TINY = ["--set", "output.width=64", "--set", "output.height=36"]
 
 
 # -- the sweep end to end --------------------------------------------------------------------------
-TINY_SCENE = """format = 1
-description = "the bench view's camera on a 64 x 64 height map with steep walls (fast bakes)"
-[output]
-width = 64
-height = 36
-[camera]
-eye = [0.0, -0.9090142896287468, 0.5248196448143735]
-fov_y = 30.0
-[materials.m]
-albedo = "albedo.png"
-height = "height.png"
-depth = 0.08
-method = "layered"
-[[objects]]
-shape = "plane"
-material = "m"
-"""
+# the bench view's camera on a 64 x 64 height map with steep walls (fast bakes)
+TINY_SCENE = tiny_bench_scene("albedo.png", "height.png", method="layered")
 
 
 @pytest.fixture(scope="module")
