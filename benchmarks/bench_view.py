@@ -11,11 +11,13 @@ fragments), as in the llvmpipe anchor figures (``docs/anchors/llvmpipe.toml``). 
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 import parallax
+from parallax.heightfield import load_height_image
 from renderer.pipeline import Pipeline
 from renderer.scene import load_scene
 
@@ -27,6 +29,23 @@ DEPTH = 0.08
 ROOT = Path(__file__).resolve().parent.parent
 BRICKS_HEIGHT = ROOT / "scenes" / "textures" / "bricks_ambientcg" / "Bricks076C_height.png"
 BRICKS_ALBEDO = ROOT / "scenes" / "textures" / "bricks_ambientcg" / "Bricks076C_diffuse.png"
+TEXTURES = ROOT / "scenes" / "textures"
+#: name -> (file, invert): every bundled height map, from scenes/textures/height_maps.toml.
+HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
+               for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
+#: Texels a side of a height map in a smoke run (``--benchmark-disable``).
+SMOKE_TEXELS = 64
+
+
+def load_heights(path, invert: bool = False, smoke: bool = False):
+    """A height image's heights in ``[0, 1]``; for a smoke run box-averaged down to
+    ``SMOKE_TEXELS`` a side (so that no full-resolution map is baked in CI)."""
+    h = load_height_image(path, invert=invert)
+    if not smoke:
+        return h
+    n = SMOKE_TEXELS
+    fy, fx = h.shape[0] // n, h.shape[1] // n
+    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
 def camera_distance() -> float:

@@ -21,27 +21,18 @@ import numpy as np
 import pytest
 
 import parallax
-from bench_view import BRICKS_HEIGHT, DEPTH, bench_rays
+from bench_view import BRICKS_HEIGHT, DEPTH, bench_rays, load_heights
 from parallax.bakers.cone import bake_cone, choose_bins
 from parallax.bakers.euclidean import bake_euclidean, resolve_map_size
-from parallax.heightfield import load_height_image
 
 THREADS = 2
 BIN_ANGLE = 10.0
-SMOKE_SIZE = 64
 
-
-
-def _downsample(h, n):
-    fy, fx = h.shape[0] // n, h.shape[1] // n
-    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module")
 def bricks(smoke):
-    heights = load_height_image(BRICKS_HEIGHT)
-    if smoke:
-        heights = _downsample(heights, SMOKE_SIZE)
+    heights = load_heights(BRICKS_HEIGHT, smoke=smoke)
     return parallax.HeightField(heights, DEPTH, name="Bricks076C")
 
 

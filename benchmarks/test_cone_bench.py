@@ -21,10 +21,9 @@ import time
 import numpy as np
 
 import parallax
-from bench_view import BRICKS_HEIGHT, DEPTH, bench_rays
+from bench_view import BRICKS_HEIGHT, DEPTH, bench_rays, load_heights
 from parallax import RayBuffers
 from parallax.bakers.cone_step import bake_cone_step
-from parallax.heightfield import load_height_image
 
 THREADS = 2
 SETTINGS = [
@@ -36,11 +35,6 @@ SETTINGS = [
     ("cone", {"iterations": 32, "finish": 0}),
     ("cone", {"safe": False, "iterations": 16, "finish": 0}),
 ]
-
-
-def _downsample(h, n):
-    fy, fx = h.shape[0] // n, h.shape[1] // n
-    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
 def _kernel_ms(methods, hf, uv32, view32, repeat):
@@ -59,9 +53,7 @@ def _kernel_ms(methods, hf, uv32, view32, repeat):
 
 def test_cone_methods_on_the_bench_view(benchmark, smoke, tmp_path, monkeypatch):
     monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
-    heights = load_height_image(BRICKS_HEIGHT)
-    if smoke:
-        heights = _downsample(heights, 64)
+    heights = load_heights(BRICKS_HEIGHT, smoke=smoke)
     hf = parallax.HeightField(heights, DEPTH, name="Bricks076C")
     uv0, view = bench_rays(4_000 if smoke else None)
     repeat = 1 if smoke else 7

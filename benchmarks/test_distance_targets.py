@@ -27,28 +27,17 @@ maps baked beforehand, their bake time measured separately).  Printed per height
 
 import math
 import time
-import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import parallax
-from bench_view import DEPTH, bench_rays
+from bench_view import DEPTH, HEIGHT_MAPS, TEXTURES, bench_rays, load_heights
 from parallax import RayBuffers
-from parallax.heightfield import load_height_image
 
-TEXTURES = Path(__file__).resolve().parent.parent / "scenes" / "textures"
-HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
-               for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
 THREADS = 2
 #: The narrower bins measured beside the default (``bin_angle`` 10): where ``bins-iterations`` is met.
 NARROW_BIN_ANGLE = 5.0
-
-
-def _downsample(h, n):
-    fy, fx = h.shape[0] // n, h.shape[1] // n
-    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
 def _kernel_ms(method, hf, uv32, view32, repeat):
@@ -122,9 +111,7 @@ def _report(name, rays, info, runs) -> str:
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
 def test_distance_methods_on_the_bench_view(benchmark, smoke, name):
     rel, invert = HEIGHT_MAPS[name]
-    heights = load_height_image(TEXTURES / rel, invert=invert)
-    if smoke:
-        heights = _downsample(heights, 64)
+    heights = load_heights(TEXTURES / rel, invert, smoke)
     hf = parallax.HeightField(heights, DEPTH, name=name)
     uv0, view = bench_rays(4_000 if smoke else None)
     repeat = 1 if smoke else 7

@@ -23,30 +23,18 @@ maps at the default resolution policy (``map_size = "auto"``, uint8), 100 000 ra
     python -m pytest benchmarks/test_refined_ratio.py --benchmark-enable -s
 """
 
-import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import parallax
-from bench_view import DEPTH, bench_rays
-from parallax.heightfield import load_height_image
+from bench_view import DEPTH, HEIGHT_MAPS, TEXTURES, bench_rays, load_heights
 from renderer.tradeoff import hit_errors
 
-TEXTURES = Path(__file__).resolve().parent.parent / "scenes" / "textures"
-#: name -> (file, invert): every bundled height map, from scenes/textures/height_maps.toml.
-HEIGHT_MAPS = {name: (entry["file"], entry["invert"])
-               for name, entry in tomllib.loads((TEXTURES / "height_maps.toml").read_text()).items()}
 THREADS = 2
 TOLERANCE = 0.25
 #: The most finish steps a ray may take; every ray must stop before.
 CAP = 4096
-
-
-def _downsample(h, n):
-    fy, fx = h.shape[0] // n, h.shape[1] // n
-    return h[: fy * n, : fx * n].reshape(n, fy, n, fx).mean(axis=(1, 3))
 
 
 def _stats(r, ex, hf) -> dict:
@@ -77,9 +65,7 @@ def _report(name, rays_n, info, stats) -> str:
 @pytest.mark.parametrize("name", sorted(HEIGHT_MAPS))
 def test_refined_over_donnelly(benchmark, smoke, name):
     rel, invert = HEIGHT_MAPS[name]
-    heights = load_height_image(TEXTURES / rel, invert=invert)
-    if smoke:
-        heights = _downsample(heights, 64)
+    heights = load_heights(TEXTURES / rel, invert, smoke)
     rays_n = 5_000 if smoke else 100_000
     hf = parallax.HeightField(heights, DEPTH, name=name)
     uv0, view = bench_rays(rays_n)
