@@ -66,6 +66,29 @@ static PARALLAX_RELAXED_INLINE double parallax_relaxed_ratio(const float *ratios
     return ratios[j * rw + i];
 }
 
+/* The end of a relaxed cone step, shared by both forms of it: the ray at tk, above the surface by
+ * ``above`` (texture units of w), with the cone step ``step`` and the parameters ``ex``, ``ey`` to its
+ * cell's exits.  In the solid (above <= 0): solid = 1, its height into a_hi, t unchanged.  Else it
+ * remembers its point (lo = tk, a_lo = above) and advances by the longer of the cone step and the
+ * least step: to the cell's exit or its descent to the surface's height under the point
+ * (idw = 1 / -dw > 0), whichever is first, and at least least_w of descent. */
+static PARALLAX_RELAXED_INLINE void parallax_relaxed_advance(double tk, double above, double step, double ex, double ey,
+                                                     double idw, double least_w, double *t, double *lo,
+                                                     double *a_lo, double *a_hi, double *solid) {
+    double low = ex < ey ? ex : ey;
+    double down = above * idw;
+    low = low < down ? low : down;
+    double least = least_w * idw;
+    low = low > least ? low : least;
+    step = low > step ? low : step;
+    int in_solid = above <= 0.0;
+    *solid = in_solid ? 1.0 : 0.0;
+    *a_hi = in_solid ? above : *a_hi;
+    *lo = in_solid ? *lo : tk;
+    *a_lo = in_solid ? *a_lo : above;
+    *t = in_solid ? tk : tk + step;
+}
+
 /* One relaxed cone step for the n pooled rays at their parameters t (steps[k] counts the ray's
  * steps: the reads of a ray not yet in the solid): read h at the point (one
  * bilinear height fetch) and the region's ratio (one map fetch).  A ray at or below the surface
@@ -92,19 +115,7 @@ static PARALLAX_RELAXED_INLINE void parallax_relaxed_one(
     double x = u * Wd - 0.5, y = v * Hd - 0.5;
     double fx = dx > 0.0 ? floor(x) + 1.0 - x : x - (floor(-x) * -1.0 - 1.0);
     double fy = dy > 0.0 ? floor(y) + 1.0 - y : y - (floor(-y) * -1.0 - 1.0);
-    double ex = fx * iax, ey = fy * iay;
-    double low = ex < ey ? ex : ey;
-    double down = above * idw; /* to the surface's height under the point (idw = 1 / -dw > 0) */
-    low = low < down ? low : down;
-    double least = least_w * idw;
-    low = low > least ? low : least;
-    step = low > step ? low : step;
-    int in_solid = above <= 0.0;
-    *solid = in_solid ? 1.0 : 0.0;
-    *a_hi = in_solid ? above : *a_hi;
-    *lo = in_solid ? *lo : tk;
-    *a_lo = in_solid ? *a_lo : above;
-    *t = in_solid ? tk : tk + step;
+    parallax_relaxed_advance(tk, above, step, fx * iax, fy * iay, idw, least_w, t, lo, a_lo, a_hi, solid);
 }
 
 /* parallax_relaxed_one for repeat addressing and map_scale 1 (the defaults), with the reads and the
@@ -141,19 +152,7 @@ static PARALLAX_RELAXED_INLINE void parallax_relaxed_one_repeat(
     double step = ratio * above / (ha - ratio * dw);
     double cx = dx > 0.0 ? 1.0 - fx : (fx > 0.0 ? fx : 1.0);
     double cy = dy > 0.0 ? 1.0 - fy : (fy > 0.0 ? fy : 1.0);
-    double ex = cx * iax, ey = cy * iay;
-    double low = ex < ey ? ex : ey;
-    double down = above * idw;
-    low = low < down ? low : down;
-    double least = least_w * idw;
-    low = low > least ? low : least;
-    step = low > step ? low : step;
-    int in_solid = above <= 0.0;
-    *solid = in_solid ? 1.0 : 0.0;
-    *a_hi = in_solid ? above : *a_hi;
-    *lo = in_solid ? *lo : tk;
-    *a_lo = in_solid ? *a_lo : above;
-    *t = in_solid ? tk : tk + step;
+    parallax_relaxed_advance(tk, above, step, cx * iax, cy * iay, idw, least_w, t, lo, a_lo, a_hi, solid);
 }
 
 PARALLAX_NOINLINE static void parallax_relaxed_pass(
