@@ -23,6 +23,7 @@ def main(methods: str) -> dict:
     for method in methods.split(","):
         for threads in (1, 2):
             pipeline = Pipeline(load_scene("scenes/bench.toml", method=method), num_threads=threads)
+            pipeline.counting = False  # as ``raster render`` without ``--counters`` (older trees: no effect)
             for _ in range(2):
                 pipeline.render()
             timings = [dict(pipeline.render().timings) for _ in range(11)]

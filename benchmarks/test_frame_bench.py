@@ -43,9 +43,16 @@ def _summary(runs) -> dict:
             "fragments": int(runs[0].fragments), "fragments_per_s": runs[0].fragments / (frame / 1e3)}
 
 
+def _pipeline(method, threads, smoke):
+    """``scene_pipeline`` counting nothing, as ``raster render`` without ``--counters`` renders."""
+    pipeline = scene_pipeline(SCENE, method, threads, smoke)
+    pipeline.counting = False
+    return pipeline
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_frame(benchmark, smoke, method):
-    pipeline = scene_pipeline(SCENE, method, THREADS, smoke)
+    pipeline = _pipeline(method, THREADS, smoke)
     pipeline.render()
     runs = []
 
@@ -69,7 +76,7 @@ def test_frame(benchmark, smoke, method):
 @pytest.mark.parametrize("method", ("offset", "layered"))
 def test_thread_scaling(benchmark, smoke, method):
     """1 -> 2 threads on the whole frame, measured alternately (a drifting load hits both alike)."""
-    one, two = scene_pipeline(SCENE, method, 1, smoke), scene_pipeline(SCENE, method, 2, smoke)
+    one, two = _pipeline(method, 1, smoke), _pipeline(method, 2, smoke)
     one.render(), two.render()
     rounds = 1 if smoke else ROUNDS
     t1, t2 = [], []

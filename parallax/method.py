@@ -44,6 +44,7 @@ from typing import ClassVar
 import numpy as np
 
 from raster import limits
+from raster._scatter import count_nonfinite
 from raster.counters import declare_counter
 from raster.threads import resolve_threads
 
@@ -137,23 +138,29 @@ class RayBuffers:
     path_len: np.ndarray | None = None
 
     @classmethod
-    def allocate(cls, uv0: np.ndarray, view: np.ndarray, record_capacity: int = 0) -> "RayBuffers":
+    def allocate(cls, uv0: np.ndarray, view: np.ndarray, record_capacity: int = 0, uv: np.ndarray | None = None,
+                 zero_counts: bool = True) -> "RayBuffers":
+        """Outputs for the rays ``uv0``, ``view``: ``uv`` is written into the given array when one is
+        passed (it may be ``uv0`` itself, for a kernel that allows it: ``ParallaxMethod.uv_in_place``);
+        the counts start at zero unless ``zero_counts`` is false (then their contents are undefined:
+        only for a kernel that assigns them and a caller that reads none)."""
         n = uv0.shape[0]
         dtype = uv0.dtype
         path = path_len = None
         if record_capacity > 0:
             path = np.zeros((n, record_capacity, 3), dtype=np.float64)
             path_len = np.zeros(n, dtype=np.int32)
+        counts = np.zeros if zero_counts else np.empty
         return cls(
             uv0=uv0,
             view=view,
-            uv=np.empty((n, 2), dtype=dtype),
+            uv=np.empty((n, 2), dtype=dtype) if uv is None else uv,
             w=np.empty(n, dtype=dtype),
             t=np.empty(n, dtype=dtype),
             hit=np.empty(n, dtype=np.uint8),
-            iterations=np.zeros(n, dtype=np.int32),
-            height_fetches=np.zeros(n, dtype=np.int32),
-            map_fetches=np.zeros(n, dtype=np.int32),
+            iterations=counts(n, dtype=np.int32),
+            height_fetches=counts(n, dtype=np.int32),
+            map_fetches=counts(n, dtype=np.int32),
             path=path,
             path_len=path_len,
         )
@@ -175,6 +182,13 @@ class ParallaxMethod:
     mode_styles: ClassVar[dict] = {}
     #: Parameters that make the method cheap enough for the benchmarks' smoke runs (tiny frames).
     smoke_params: ClassVar[dict] = {}
+    #: The kernel reads each ray's ``uv0`` before it writes that ray's ``uv`` and reads no other
+    #: ray's: :meth:`resolve` then lets it write the hits over the fragments' uv (no output buffer,
+    #: no copy back).  Off unless a method states it.
+    uv_in_place: ClassVar[bool] = False
+    #: The kernel assigns (never reads or increments) every count it reports: :meth:`resolve`
+    #: without counters then leaves the count buffers unzeroed (their contents are never read).
+    counts_assigned: ClassVar[bool] = False
 
     @dataclass(frozen=True)
     class Params:
@@ -249,14 +263,15 @@ class ParallaxMethod:
         view = _rays_array(view, 3, "view")
         if uv0.shape[0] != view.shape[0]:
             raise ValueError(f"trace: uv0 has {uv0.shape[0]} rays but view has {view.shape[0]}")
-        _check_finite(uv0, "uv0", "trace", "ray")
-        _check_finite(view, "view", "trace", "ray")
+        threads = resolve_threads(num_threads)
+        _check_finite(uv0, "uv0", "trace", "ray", threads)
+        _check_finite(view, "view", "trace", "ray", threads)
         capacity = self.record_capacity(heightfield) if record else 0
         rays = RayBuffers.allocate(uv0, view, capacity)
         if heightfield.flat:
             _identity(rays)
         else:
-            self.run(self.prepared(heightfield), heightfield, rays, resolve_threads(num_threads))
+            self.run(self.prepared(heightfield), heightfield, rays, threads)
         path = None
         if record:
             path = [rays.path[i, : rays.path_len[i]].copy() for i in range(uv0.shape[0])]
@@ -290,27 +305,34 @@ class ParallaxMethod:
         uv0, view = np.ascontiguousarray(uv0), np.ascontiguousarray(view)
         if uv0.ndim != 2 or uv0.shape[1] != 2 or view.ndim != 2 or view.shape[1] != 3 or len(uv0) != len(view):
             raise ValueError(f"resolve: fragments' uv must be (N, 2) and view (N, 3), got {uv0.shape} and {view.shape}")
-        _check_finite(uv0, "uv", "resolve", "fragment")
-        _check_finite(view, "view", "resolve", "fragment")
         threads = resolve_threads(num_threads)
-        rays = RayBuffers.allocate(uv0, view)
+        _check_finite(uv0, "uv", "resolve", "fragment", threads)
+        _check_finite(view, "view", "resolve", "fragment", threads)
+        # The hits go straight into the fragments' uv when the kernel allows it and uv0 is that
+        # buffer itself (no selection, and already C-contiguous: ascontiguousarray returned it).
+        in_place = self.uv_in_place and uv0 is fragments.uv and uv0.flags.writeable
+        rays = RayBuffers.allocate(uv0, view, uv=uv0 if in_place else None,
+                                   zero_counts=counters is not None or not self.counts_assigned)
         if heightfield.flat:
             _identity(rays)
         else:
             self.run(self.prepared(heightfield), heightfield, rays, threads)
-        if select is None:
-            fragments.uv[...] = rays.uv
-        else:
-            fragments.uv[select] = rays.uv
+        if not in_place:
+            if select is None:
+                fragments.uv[...] = rays.uv
+            else:
+                fragments.uv[select] = rays.uv
         if counters is not None:
             for name, values in (
                 (ITERATIONS, rays.iterations),
                 (HEIGHT_FETCHES, rays.height_fetches),
                 (MAP_FETCHES, rays.map_fetches),
             ):
-                if values.any() or name in counters:
+                # Counts are >= 0: a maximum of 0 means none (max is one vectorised pass; any()
+                # converts the int32 buffer to bool first).
+                if name in counters or (len(values) and values.max() > 0):
                     counters.add_at(name, pixel, values, num_threads=threads)
-            if not rays.hit.all():
+            if len(rays.hit) and rays.hit.min() == 0:
                 counters.add_at(MISSES, pixel, (rays.hit == 0).view(np.uint8), num_threads=threads)
         return rays.w, rays.hit.view(bool)  # the kernels store 0 or 1: a bool view, not a copy
 
@@ -336,15 +358,17 @@ def _rays_array(a, columns: int, label: str) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def _check_finite(arr: np.ndarray, label: str, where: str, item: str) -> None:
+def _check_finite(arr: np.ndarray, label: str, where: str, item: str, num_threads: int = 1) -> None:
     """``ValueError`` naming the first ray (fragment) whose ``label`` is NaN or infinite.
 
-    One vectorised pass per buffer: the float64 sum of the values is finite exactly when every value
-    is (NaN and infinity propagate through a sum), unless finite float64 values overflow it, which
-    the elementwise test then settles.  (A float32 buffer cannot overflow it.)  The search for the
-    culprit runs only when the test fails.
+    One parallel pass per buffer over the values' bits (:func:`raster._scatter.count_nonfinite`;
+    ``arr`` is C-contiguous float32 or float64).  The search for the culprit runs only when the
+    test fails.
     """
-    if math.isfinite(float(arr.sum(dtype=np.float64))) or np.isfinite(arr).all():
+    if arr.dtype in (np.float32, np.float64):
+        if count_nonfinite(arr.reshape(-1), num_threads) == 0:
+            return
+    elif np.isfinite(arr).all():  # another dtype (the kernel's entry check refuses it afterwards)
         return
     i = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
     bad = int((~np.isfinite(arr).all(axis=1)).sum())

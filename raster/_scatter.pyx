@@ -1,5 +1,6 @@
 # cython: language_level=3
-"""Scatter-add of per-fragment counts into per-pixel counter arrays (the hot part of counting)."""
+"""Scatter-add of per-fragment counts into per-pixel counter arrays (the hot part of counting), and
+the finiteness test of fragment buffers."""
 
 cimport cython
 from cython.parallel cimport prange
@@ -8,6 +9,10 @@ ctypedef fused count_t:
     int
     long long
     unsigned char
+
+ctypedef fused float_t:
+    float
+    double
 
 
 DEF CHUNK = 65536
@@ -79,3 +84,39 @@ def mark(const int[::1] pixel, unsigned char[::1] mask):
             n = N
     if n < N:
         raise IndexError(f"mark: pixel index {pixel[n]} outside a frame of {P} pixels")
+
+
+DEF FINITE_CHUNK = 65536
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def count_nonfinite(const float_t[::1] values, int num_threads=1):
+    """How many of ``values`` are NaN or infinite: the exponent field is all ones exactly for those.
+
+    One parallel pass over the bits (integer compares, which vectorise; NumPy's float64 sum of a
+    float32 buffer converts it first and runs on one thread: 1.5 ms for a frame's uv and view
+    against about 0.2 ms here).  The count is exact, so it is the same for every thread count.
+    """
+    cdef Py_ssize_t N = values.shape[0], chunks = (N + FINITE_CHUNK - 1) // FINITE_CHUNK, c, n, lo, hi
+    cdef Py_ssize_t bad = 0, chunk_bad
+    cdef const unsigned int* bits32
+    cdef const unsigned long long* bits64
+    if N == 0:
+        return 0
+    if float_t is float:
+        bits32 = <const unsigned int*>&values[0]
+    else:
+        bits64 = <const unsigned long long*>&values[0]
+    for c in prange(chunks, nogil=True, num_threads=num_threads, schedule="static"):
+        lo = c * FINITE_CHUNK
+        hi = lo + FINITE_CHUNK if lo + FINITE_CHUNK < N else N
+        chunk_bad = 0
+        if float_t is float:
+            for n in range(lo, hi):
+                chunk_bad = chunk_bad + ((bits32[n] & 0x7f800000u) == 0x7f800000u)
+        else:
+            for n in range(lo, hi):
+                chunk_bad = chunk_bad + ((bits64[n] & 0x7ff0000000000000ull) == 0x7ff0000000000000ull)
+        bad += chunk_bad
+    return bad

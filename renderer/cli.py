@@ -83,12 +83,17 @@ def _render(args) -> int:
                                                                          "counters JSON")
         heat_outs = [(counter, check_output(outputs, png, "png", "heat map")) for counter, png in args.heatmap]
         scene = load_scene(args.scene, overrides=args.set, method=args.method)
-        pipeline = Pipeline(scene, num_threads=args.threads)
-        runs = []
+        # Counted only when a counter is written: a frame that counts nothing allocates no counter arrays.
+        pipeline = Pipeline(scene, num_threads=args.threads, counters=counters_out is not None or bool(heat_outs))
+        timings = []
+        result = None
         for _ in tqdm(range(args.repeat), desc="renders", unit="render", disable=None if args.repeat > 1 else True,
                       leave=False):
-            runs.append(pipeline.render(progress=args.repeat == 1))
-        result = runs[-1]
+            # Only the last result is kept: a frame rendered while earlier ones are still held gets
+            # fresh buffers (a page fault per 4 KiB), which a render loop does not pay.
+            result = None
+            result = pipeline.render(progress=args.repeat == 1)
+            timings.append(dict(result.timings))
         for counter, _ in args.heatmap:
             if counter not in result.counters:
                 names = result.counters.names()
@@ -104,15 +109,16 @@ def _render(args) -> int:
     print(f"wrote {args.output} ({out.width}x{out.height}, {result.fragments.count} fragments, "
           f"{result.timings['total']:.0f} ms)")
     if args.repeat > 1:
-        print(_timings_table(runs))
+        print(_timings_table(timings))
     return 0
 
 
-def _timings_table(runs) -> str:
-    names = list(runs[0].timings)
-    lines = [f"{'stage':<14}{'min ms':>10}{'median ms':>12}{'max ms':>10}   ({len(runs)} renders)"]
+def _timings_table(timings) -> str:
+    """Min, median and max per stage over the renders' ``timings`` dicts (ms)."""
+    names = list(timings[0])
+    lines = [f"{'stage':<14}{'min ms':>10}{'median ms':>12}{'max ms':>10}   ({len(timings)} renders)"]
     for name in names:
-        v = np.array([r.timings[name] for r in runs])
+        v = np.array([t[name] for t in timings])
         lines.append(f"{name:<14}{v.min():>10.1f}{np.median(v):>12.1f}{v.max():>10.1f}")
     return "\n".join(lines)
 

@@ -175,12 +175,19 @@ def _build_mesh(obj) -> Mesh:
 
 
 class Pipeline:
-    """The stages a scene asks for, with the resources they read loaded once (renders may repeat)."""
+    """The stages a scene asks for, with the resources they read loaded once (renders may repeat).
 
-    def __init__(self, scene: Scene, num_threads: int | None = None):
+    ``counters``: bump the per-pixel cost counters (``RenderResult.counters``).  Without them a
+    render allocates no per-pixel counter arrays and keeps no per-fragment counts (the command line
+    counts only for ``--counters`` and ``--heatmap``); the result's counters then hold no counter,
+    only the covered pixels.  ``counting`` holds the choice and may be changed between renders.
+    """
+
+    def __init__(self, scene: Scene, num_threads: int | None = None, counters: bool = True):
         self.scene = scene
         self.plan = plan(scene)
         self.num_threads = num_threads
+        self.counting = bool(counters)
         file = str(scene.path)
         fx = scene.effects
         lighting = "lighting" in fx
@@ -241,7 +248,8 @@ class Pipeline:
     def render(self, progress: bool = False) -> RenderResult:
         """Run the plan's stages once (:mod:`renderer.stages`); ``progress`` shows a bar per stage."""
         plan, res = self.plan, self.resources
-        frame = stages.Frame(plan, Counters(*plan.frame), self.num_threads, {s: 0.0 for s in plan.stages})
+        frame = stages.Frame(plan, Counters(*plan.frame), self.num_threads, {s: 0.0 for s in plan.stages},
+                             counting=self.counting)
         bar = tqdm(total=len(plan.stages), desc=self.scene.path.name, unit="stage", leave=False,
                    disable=None if progress else True)
         t_start = time.perf_counter()
@@ -270,8 +278,9 @@ class Pipeline:
         return result
 
 
-def render_scene(path, overrides=(), method=None, num_threads=None, progress=False) -> RenderResult:
-    """Load, plan and render the scene file ``path`` once."""
-    return Pipeline(load_scene(path, overrides, method), num_threads=num_threads).render(progress=progress)
+def render_scene(path, overrides=(), method=None, num_threads=None, progress=False, counters=True) -> RenderResult:
+    """Load, plan and render the scene file ``path`` once (``counters``: as :class:`Pipeline`'s)."""
+    return Pipeline(load_scene(path, overrides, method), num_threads=num_threads,
+                    counters=counters).render(progress=progress)
 
 

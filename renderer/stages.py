@@ -48,6 +48,14 @@ class Frame:
     counters: Counters
     num_threads: int | None
     timings: dict = field(default_factory=dict)  # milliseconds per stage
+    counting: bool = True  # bump the per-pixel cost counters (a run that reads none skips them)
+
+    @property
+    def bumps(self) -> Counters | None:
+        """The counters the stages bump, or ``None`` when the run asked for none (the stages then
+        allocate no per-pixel arrays and keep no per-fragment counts; ``counters`` still gets the
+        covered pixels)."""
+        return self.counters if self.counting else None
 
     @contextmanager
     def stage(self, name: str):
@@ -131,11 +139,11 @@ def rasterize(frame: Frame, resources: Resources) -> list:
     with frame.stage("raster"):
         if not plan.per_object_raster:
             return [raster_rasterize(resources.items, resources.camera, W, H, attributes=plan.attributes,
-                                     cull_backfaces=cull, counters=frame.counters, num_threads=frame.num_threads)]
+                                     cull_backfaces=cull, counters=frame.bumps, num_threads=frame.num_threads)]
         parts = []
         for i, item in enumerate(resources.items):
             fr = raster_rasterize(item, resources.camera, W, H, attributes=plan.attributes, cull_backfaces=cull,
-                                  counters=frame.counters, num_threads=frame.num_threads)
+                                  counters=frame.bumps, num_threads=frame.num_threads)
             fr.object_id = np.full(fr.count, i, dtype=np.int32)  # rasterized alone: object i
             parts.append(fr)
         return parts
@@ -144,22 +152,27 @@ def rasterize(frame: Frame, resources: Resources) -> list:
 # -- surface: uv scale, parallax, silhouette, depth offset --------------------------------------------
 def resolve_surface(frame: Frame, resources: Resources, fr: Fragments) -> SurfaceBuffer:
     n = fr.count
+    # One material without object ids: every fragment's index is 0, a read-only broadcast view
+    # (no 4-byte-a-fragment buffer to fill).
     material = (resources.object_material[fr.object_id] if fr.object_id is not None
-                else np.zeros(n, dtype=np.int32))
-    w = np.ones(n, dtype=np.float32)
-    hit = np.ones(n, dtype=bool)
+                else np.broadcast_to(np.int32(0), (n,)))
+    w = hit = None
     groups = material_groups(resources, material)
     for m, sel in groups:
         res = resources.materials[m]
         _scale_uv(fr, res.spec.uv_scale, sel)
         if res.method is not None:
             with frame.stage("parallax"):
-                wm, hm = res.method.resolve(fr, res.heightfield, counters=frame.counters,
+                wm, hm = res.method.resolve(fr, res.heightfield, counters=frame.bumps,
                                             num_threads=frame.num_threads, select=sel)
-                if sel is None:
-                    w[...], hit[...] = wm, hm
+                if sel is None:  # every fragment: the method's own buffers, no copy
+                    w, hit = wm, hm
                 else:
+                    if w is None:
+                        w, hit = np.ones(n, dtype=np.float32), np.ones(n, dtype=bool)
                     w[sel], hit[sel] = wm, hm
+    if w is None:  # no parallax: every fragment at the polygon, a hit
+        w, hit = np.ones(n, dtype=np.float32), np.ones(n, dtype=bool)
     buffer = SurfaceBuffer(fr, material, w, hit)
     if "silhouette" in frame.plan.stages:
         with frame.stage("silhouette"):
@@ -192,7 +205,7 @@ def _silhouette_keep(frame: Frame, resources: Resources, buffer: SurfaceBuffer, 
         if res.method is None:
             continue
         idx = np.arange(n) if sel is None else sel
-        keep[idx] = fx_sil.keep_mask(fr.uv[idx], buffer.hit[idx], res.spec.addressing, fr.pixel[idx], frame.counters)
+        keep[idx] = fx_sil.keep_mask(fr.uv[idx], buffer.hit[idx], res.spec.addressing, fr.pixel[idx], frame.bumps)
     return keep
 
 
@@ -221,7 +234,7 @@ def merge_surfaces(frame: Frame, resources: Resources, buffers: list) -> Surface
         kept = [np.flatnonzero(b.keep) if b.keep is not None else np.arange(b.fragments.count) for b in buffers]
         pixel = np.concatenate([b.fragments.pixel[s] for b, s in zip(buffers, kept)])
         depth = np.concatenate([b.eye_depth[s] for b, s in zip(buffers, kept)])
-        order = fx_depth.nearest(pixel, depth, frame.counters)
+        order = fx_depth.nearest(pixel, depth, frame.bumps)
 
         def gather(arrays):
             return np.concatenate([a[s] for a, s in zip(arrays, kept)])[order]
@@ -271,7 +284,7 @@ def _albedo(frame: Frame, res, fr: Fragments, idx, pixel) -> np.ndarray:
         return np.broadcast_to(np.asarray(res.spec.colour, dtype=np.float32), (len(pixel), 3))
     uv = fr.uv[idx]
     if frame.plan.albedo_filter == "trilinear":
-        c = fx_mip.sample_albedo(tex, uv, fr.duv_dx[idx], fr.duv_dy[idx], pixel, frame.counters, frame.num_threads)
+        c = fx_mip.sample_albedo(tex, uv, fr.duv_dx[idx], fr.duv_dy[idx], pixel, frame.bumps, frame.num_threads)
     else:
         c = tex.sample(uv, filter="bilinear", num_threads=frame.num_threads)
     if c.shape[1] < 3:
@@ -285,9 +298,9 @@ def _lit(frame: Frame, resources: Resources, surface: Surface, res, idx, pixel, 
     with frame.stage("lighting"):
         uv = fr.uv[idx] if fr.uv is not None else None
         if res.normal_map is not None:
-            nt = fx_light.normals_from_map(res.normal_map, uv, pixel, frame.counters, threads)
+            nt = fx_light.normals_from_map(res.normal_map, uv, pixel, frame.bumps, threads)
         elif res.height_texture is not None:
-            nt = fx_light.normals_from_height(res.height_texture, res.heightfield.depth, uv, pixel, frame.counters,
+            nt = fx_light.normals_from_height(res.height_texture, res.heightfield.depth, uv, pixel, frame.bumps,
                                               threads)
         else:
             nt = None
@@ -304,7 +317,7 @@ def _lit(frame: Frame, resources: Resources, surface: Surface, res, idx, pixel, 
                 Lt = np.column_stack([np.sum(L * T, 1), np.sum(L * B, 1), np.sum(L * N, 1)])
                 Lt /= np.linalg.norm(Lt, axis=1, keepdims=True).clip(1e-12)
                 shadows.append(fx_shadow.visibility(res.method, res.heightfield, uv, surface.w[idx], Lt, shadow_params,
-                                                    pixel, frame.counters, threads))
+                                                    pixel, frame.bumps, threads))
     with frame.stage("lighting"):
         spec = res.spec
         return fx_light.shade(albedo, normal, position, resources.camera.eye, resources.scene.lights, spec.specular,

@@ -113,6 +113,9 @@ class ExactParallax(ParallaxMethod):
 
     display_name = "exact (the reference)"
     colour = "black"
+    # A ray reads its uv0 when its trace starts and stores its answer and both counts at the end.
+    uv_in_place = True
+    counts_assigned = True
 
     @classmethod
     def sweep(cls, quick: bool = False, map_xy=(256, 256)) -> list[SweepPoint]:

@@ -77,6 +77,10 @@ class LayeredParallax(ParallaxMethod):
 
     display_name = "layered (steep / POM / relief)"
     colour = "tab:blue"
+    # The kernel copies a tile's uv0 in its set-up, writes the answers at the end, and assigns both
+    # counts of every ray (the set-up's answer or the last loop's).
+    uv_in_place = True
+    counts_assigned = True
     mode_styles = {"none": ("v", ":"), "linear": ("o", "-"), "binary": ("s", "--")}
     #: The knob a trade-off sweeps: ``max_layers`` (with ``min_layers = max_layers / 4``, the
     #: defaults' ratio 8:32), for each ``refine`` mode.

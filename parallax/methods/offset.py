@@ -70,6 +70,9 @@ class OffsetParallax(ParallaxMethod):
 
     display_name = "offset-limited parallax"
     colour = "tab:gray"
+    # The kernel copies a block's uv0 before it writes the block's answers, and assigns both counts.
+    uv_in_place = True
+    counts_assigned = True
     mode_styles = {"limited": ("o", "-"), "classic": ("x", "-")}
 
     @classmethod

@@ -1,0 +1,95 @@
+"""``ParallaxMethod.resolve``'s buffers: hits written over the fragments' uv (``uv_in_place``) and
+unzeroed counts without counters (``counts_assigned``) give the answers of separate, zeroed
+buffers, for every thread count and for selections."""
+
+import numpy as np
+import pytest
+
+import parallax
+from parallax import HeightField
+from parallax.method import RayBuffers
+from raster import Counters, Fragments
+
+IN_PLACE = [name for name in ("offset", "layered", "exact") if parallax.get(name).uv_in_place]
+
+
+def rough_field():
+    rng = np.random.default_rng(3)
+    from scipy.ndimage import gaussian_filter
+
+    h = gaussian_filter(rng.random((32, 32)), 2.0, mode="wrap")
+    return HeightField((h - h.min()) / (h.max() - h.min()), 0.08)
+
+
+def fragments(n=3000, seed=2):
+    rng = np.random.default_rng(seed)
+    tilt, phi = rng.uniform(0, 1.4, n), rng.uniform(0, 2 * np.pi, n)
+    view = np.column_stack([np.sin(tilt) * np.cos(phi), np.sin(tilt) * np.sin(phi), -np.cos(tilt)])
+    view[:10, 2] = 0.3  # rays that do not descend: the convention's answer
+    uv = rng.uniform(-1, 2, (n, 2))
+    uv[10:20] = -0.0
+    return Fragments(width=64, height=(n + 63) // 64, pixel=np.arange(n, dtype=np.int32),
+                     uv=uv.astype(np.float32), view=view.astype(np.float32))
+
+
+def test_the_built_in_one_ray_at_a_time_methods_resolve_in_place():
+    assert set(IN_PLACE) == {"offset", "layered", "exact"}
+
+
+@pytest.mark.parametrize("name", IN_PLACE)
+@pytest.mark.parametrize("threads", [1, 2])
+def test_resolving_in_place_matches_separate_buffers(name, threads):
+    method, hf, fr = parallax.get(name), rough_field(), fragments()
+    uv0 = fr.uv.copy()
+    # The reference: the kernel on separate, zeroed output buffers.
+    ref = RayBuffers.allocate(uv0.copy(), fr.view.copy())
+    method.run(method.prepared(hf), hf, ref, threads)
+    assert not np.array_equal(ref.uv, uv0)  # the rays did move
+
+    buffer = fr.uv
+    counters = Counters(fr.width, fr.height)
+    w, hit = method.resolve(fr, hf, counters=counters, num_threads=threads)
+    assert fr.uv is buffer  # written over, not replaced
+    assert fr.uv.tobytes() == ref.uv.tobytes()  # bit for bit (the -0.0 entries too)
+    assert w.tobytes() == ref.w.tobytes() and np.array_equal(hit, ref.hit.astype(bool))
+    assert np.array_equal(counters["parallax/iterations"].reshape(-1)[: len(uv0)], ref.iterations)
+    assert np.array_equal(counters["parallax/height_fetches"].reshape(-1)[: len(uv0)], ref.height_fetches)
+
+    fr.uv[...] = uv0  # again, counting nothing: the counts are not zeroed and not read
+    w2, hit2 = method.resolve(fr, hf, counters=None, num_threads=threads)
+    assert fr.uv.tobytes() == ref.uv.tobytes() and w2.tobytes() == ref.w.tobytes()
+    assert np.array_equal(hit2, hit)
+
+
+@pytest.mark.parametrize("name", IN_PLACE)
+def test_a_selection_is_resolved_through_a_copy(name):
+    method, hf, fr = parallax.get(name), rough_field(), fragments()
+    uv0 = fr.uv.copy()
+    whole = fragments()
+    method.resolve(whole, hf, num_threads=2)
+    select = np.arange(0, fr.count, 3)
+    w, hit = method.resolve(fr, hf, num_threads=2, select=select)
+    assert len(w) == len(select)
+    assert fr.uv[select].tobytes() == whole.uv[select].tobytes()
+    rest = np.setdiff1d(np.arange(fr.count), select)
+    assert fr.uv[rest].tobytes() == uv0[rest].tobytes()  # untouched
+
+
+def test_non_contiguous_uv_is_resolved_through_a_copy():
+    method, hf, fr = parallax.get("offset"), rough_field(), fragments()
+    whole = fragments()
+    method.resolve(whole, hf)
+    wide = np.zeros((fr.count, 4), dtype=np.float32)
+    wide[:, :2] = fr.uv
+    fr.uv = wide[:, :2]  # a strided view: the kernel gets a contiguous copy, the hits come back
+    method.resolve(fr, hf)
+    assert np.array_equal(wide[:, :2], whole.uv)
+
+
+def test_a_non_finite_uv_is_refused_before_any_write():
+    method, hf, fr = parallax.get("offset"), rough_field(), fragments()
+    fr.uv[1234, 1] = np.nan
+    before = fr.uv.copy()
+    with pytest.raises(ValueError, match="fragment 1234"):
+        method.resolve(fr, hf, num_threads=2)
+    assert fr.uv.tobytes() == before.tobytes()
