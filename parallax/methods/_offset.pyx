@@ -25,17 +25,24 @@ cdef void offset_block(
     double* path_base, int capacity, int* path_len, Py_ssize_t start, int count,
 ) noexcept nogil:
     """Rays ``start .. start + count - 1`` (count <= BLOCK): their entry heights in one call of the
-    block sampler, then the offsets; per ray the arithmetic of the one-ray formulas."""
+    block sampler, then the offsets; per ray the arithmetic of the one-ray formulas.
+
+    The answers are computed without branches (a ray that does not descend selects its fixed
+    answer), in loops of their own, so that gcc vectorises them; recording, which only notebooks
+    ask for, has its own loop after them.
+    """
     cdef double u0[BLOCK]
     cdef double v0[BLOCK]
     cdef double h0[BLOCK]
     cdef double dx[BLOCK]
     cdef double dy[BLOCK]
     cdef double dz[BLOCK]
+    cdef double tt[BLOCK]
+    cdef double solid[BLOCK]  # 1.0 where the ray hits (a double flag: see the hit loop)
     cdef int r, recorded
     cdef Py_ssize_t i
     cdef Vec3 d
-    cdef double k, t
+    cdef double k
     cdef double* ray_path
     for r in range(count):
         i = start + r
@@ -47,39 +54,45 @@ cdef void offset_block(
         dz[r] = d.z
     sample_tile(count, u0, v0, h0, m.texels, m.width, m.height, m.repeat)
     for r in range(count):
-        i = start + r
         if dz[r] != dz[r]:  # marked by plain_unit_view: a tiny, huge or non-finite view
+            i = start + r
             d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
             dx[r] = d.x
             dy[r] = d.y
             dz[r] = d.z
+    # t: the ray parameter whose uv is the offset point, uv1 = uv0 + t * V.xy.  A ray that never
+    # descends (the convention) stays at its entry with w = 1, t = 0, and hits iff it is solid
+    # there: selected, not added (uv0 + 0 * V.xy would turn a -0.0 into +0.0).
+    if limit:
+        for r in range(count):
+            tt[r] = (reference - h0[r]) * depth if dz[r] < 0.0 else 0.0
+    else:
+        for r in range(count):
+            k = -dz[r]
+            k = k if k > MIN_COS else MIN_COS
+            tt[r] = (reference - h0[r]) * depth / k if dz[r] < 0.0 else 0.0
+    for r in range(count):
+        i = start + r
+        uv_out[2 * i] = <real>(u0[r] + tt[r] * dx[r] if dz[r] < 0.0 else u0[r])
+        uv_out[2 * i + 1] = <real>(v0[r] + tt[r] * dy[r] if dz[r] < 0.0 else v0[r])
+        w_out[i] = <real>(h0[r] if dz[r] < 0.0 else 1.0)
+        t_out[i] = <real>tt[r]
+        solid[r] = 1.0 if (dz[r] < 0.0) | (h0[r] >= 1.0) else 0.0
+    # The byte and int stores in a loop of their own: gcc vectorises no loop that mixes a double
+    # compare's mask with char stores.
+    for r in range(count):
+        i = start + r
+        hit[i] = <unsigned char>(solid[r] > 0.5)
         iterations[i] = 1
         height_fetches[i] = 1
-        recorded = 0
-        ray_path = path_base + i * capacity * 3 if path_base != NULL else NULL
-        record_point(ray_path, capacity, &recorded, u0[r], v0[r], 1.0)
-        if not dz[r] < 0.0:
-            # Convention: a ray that never descends hits at t = 0 iff the entry point is solid.
-            uv_out[2 * i] = <real>u0[r]
-            uv_out[2 * i + 1] = <real>v0[r]
-            w_out[i] = 1.0
-            t_out[i] = 0.0
-            hit[i] = 1 if h0[r] >= 1.0 else 0
-        else:
-            # t: the ray parameter whose uv is the offset point, uv1 = uv0 + t * V.xy.
-            t = (reference - h0[r]) * depth
-            if not limit:
-                k = -dz[r]
-                if k < MIN_COS:
-                    k = MIN_COS
-                t = t / k
-            uv_out[2 * i] = <real>(u0[r] + t * dx[r])
-            uv_out[2 * i + 1] = <real>(v0[r] + t * dy[r])
-            w_out[i] = <real>h0[r]
-            t_out[i] = <real>t
-            hit[i] = 1
-            record_point(ray_path, capacity, &recorded, u0[r] + t * dx[r], v0[r] + t * dy[r], h0[r])
-        if path_base != NULL:
+    if path_base != NULL:
+        for r in range(count):
+            i = start + r
+            recorded = 0
+            ray_path = path_base + i * capacity * 3
+            record_point(ray_path, capacity, &recorded, u0[r], v0[r], 1.0)
+            if dz[r] < 0.0:
+                record_point(ray_path, capacity, &recorded, u0[r] + tt[r] * dx[r], v0[r] + tt[r] * dy[r], h0[r])
             path_len[i] = recorded if recorded < capacity else capacity
 
 
