@@ -14,6 +14,7 @@ from libc.string cimport memcpy
 cdef extern from "raster/_vec4.h" nogil:
     void blend4 "raster_blend4"(const float* t00, const float* t10, const float* t01, const float* t11,
                                 float w00, float w10, float w01, float w11, float* out)
+    void prefetch "raster_prefetch"(const void* p)
     void blend4_add "raster_blend4_add"(const float* t00, const float* t10, const float* t01,
                                         const float* t11, float w00, float w10, float w01, float w11,
                                         float* acc)
@@ -305,6 +306,15 @@ cdef void bilinear_block(const Pyramid* p, const real* uv, Py_ssize_t count, flo
             o10[k] = (j0 * W + i1) * 4
             o01[k] = (j1 * W + i0) * 4
             o11[k] = (j1 * W + i1) * 4
+    # Every sample's four texels asked for before the first blend, so that the block's cache
+    # misses overlap instead of each blend waiting for its own (albedo pass of the bench view,
+    # 1 thread: 10.6-12.5 -> 5.2-5.9 ms; the two left texels alone: 5.3-6.8 ms, since the right
+    # ones are in the next cache line for one sample in four).
+    for k in range(count):
+        prefetch(L.texels + o00[k])
+        prefetch(L.texels + o01[k])
+        prefetch(L.texels + o10[k])
+        prefetch(L.texels + o11[k])
     for k in range(count):
         fx = wx[k]
         fy = wy[k]

@@ -11,6 +11,14 @@
 
 #include <string.h>
 
+/* A read prefetch of the cache line at p, kept in every cache level (a no-op where the compiler has
+ * no builtin). */
+#if defined(__GNUC__) || defined(__clang__)
+#define raster_prefetch(p) __builtin_prefetch((p), 0, 3)
+#else
+#define raster_prefetch(p) ((void)(p))
+#endif
+
 #if defined(__GNUC__) || defined(__clang__)
 
 typedef float raster_vec4 __attribute__((vector_size(16)));
