@@ -123,6 +123,11 @@ class RayBuffers:
     ``path`` (N, K, 3) float64 and ``path_len`` (N,) int32 receive at most ``K`` samples per ray.
     Every Cython kernel takes this object itself, as its first argument (the entry contract of
     ``parallax/methods/_ray_common.pxd``), and refuses any array that breaks these rules.
+
+    ``unread`` names outputs among ``t``, ``iterations``, ``height_fetches`` and ``map_fetches``
+    that the caller will not read (``resolve`` never reads ``t``, nor the counts without
+    counters): a kernel may leave them unwritten, which saves a frame's kernel up to 11 bytes of
+    stores a ray; every other output it writes as always.  A kernel that ignores it is correct.
     """
 
     uv0: np.ndarray
@@ -136,6 +141,7 @@ class RayBuffers:
     map_fetches: np.ndarray
     path: np.ndarray | None = None
     path_len: np.ndarray | None = None
+    unread: frozenset = frozenset()
 
     @classmethod
     def allocate(cls, uv0: np.ndarray, view: np.ndarray, record_capacity: int = 0, uv: np.ndarray | None = None,
@@ -313,6 +319,7 @@ class ParallaxMethod:
         in_place = self.uv_in_place and uv0 is fragments.uv and uv0.flags.writeable
         rays = RayBuffers.allocate(uv0, view, uv=uv0 if in_place else None,
                                    zero_counts=counters is not None or not self.counts_assigned)
+        rays.unread = _UNREAD_WITH_COUNTERS if counters is not None else _UNREAD_WITHOUT_COUNTERS
         if heightfield.flat:
             _identity(rays)
         else:
@@ -335,6 +342,11 @@ class ParallaxMethod:
             if len(rays.hit) and rays.hit.min() == 0:
                 counters.add_at(MISSES, pixel, (rays.hit == 0).view(np.uint8), num_threads=threads)
         return rays.w, rays.hit.view(bool)  # the kernels store 0 or 1: a bool view, not a copy
+
+
+#: What ``resolve`` does not read of a kernel's outputs (``RayBuffers.unread``).
+_UNREAD_WITH_COUNTERS = frozenset({"t"})
+_UNREAD_WITHOUT_COUNTERS = frozenset({"t", "iterations", "height_fetches", "map_fetches"})
 
 
 def _identity(rays: RayBuffers) -> None:

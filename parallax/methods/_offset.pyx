@@ -22,14 +22,15 @@ DEF BLOCK = 256
 cdef void offset_block(
     const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit,
     int* iterations, int* height_fetches, const HeightMap* m, double depth, bint limit, double reference,
-    double* path_base, int capacity, int* path_len, Py_ssize_t start, int count,
+    double* path_base, int capacity, int* path_len, bint store_t, bint store_counts, Py_ssize_t start, int count,
 ) noexcept nogil:
     """Rays ``start .. start + count - 1`` (count <= BLOCK): their entry heights in one call of the
     block sampler, then the offsets; per ray the arithmetic of the one-ray formulas.
 
     The answers are computed without branches (a ray that does not descend selects its fixed
     answer), in loops of their own, so that gcc vectorises them; recording, which only notebooks
-    ask for, has its own loop after them.
+    ask for, has its own loop after them.  ``t`` and the counts are stored only when
+    ``store_t`` / ``store_counts`` (``RayBuffers.unread``: a frame reads neither).
     """
     cdef double u0[BLOCK]
     cdef double v0[BLOCK]
@@ -76,15 +77,18 @@ cdef void offset_block(
         uv_out[2 * i] = <real>(u0[r] + tt[r] * dx[r] if dz[r] < 0.0 else u0[r])
         uv_out[2 * i + 1] = <real>(v0[r] + tt[r] * dy[r] if dz[r] < 0.0 else v0[r])
         w_out[i] = <real>(h0[r] if dz[r] < 0.0 else 1.0)
-        t_out[i] = <real>tt[r]
         solid[r] = 1.0 if (dz[r] < 0.0) | (h0[r] >= 1.0) else 0.0
-    # The byte and int stores in a loop of their own: gcc vectorises no loop that mixes a double
+    if store_t:
+        for r in range(count):
+            t_out[start + r] = <real>tt[r]
+    # The byte and int stores in loops of their own: gcc vectorises no loop that mixes a double
     # compare's mask with char stores.
     for r in range(count):
-        i = start + r
-        hit[i] = <unsigned char>(solid[r] > 0.5)
-        iterations[i] = 1
-        height_fetches[i] = 1
+        hit[start + r] = <unsigned char>(solid[r] > 0.5)
+    if store_counts:
+        for r in range(count):
+            iterations[start + r] = 1
+            height_fetches[start + r] = 1
     if path_base != NULL:
         for r in range(count):
             i = start + r
@@ -96,22 +100,27 @@ cdef void offset_block(
             path_len[i] = recorded if recorded < capacity else capacity
 
 
-cdef void offset_rays(const RayView* v, const Reals* x, bint limit, double reference) noexcept:
+cdef void offset_rays(const RayView* v, const Reals* x, bint limit, double reference, bint store_t,
+                      bint store_counts) noexcept:
     """Every ray of ``v``, in blocks of ``BLOCK``, on ``v.num_threads`` threads."""
     cdef Py_ssize_t b, n = v.n, blocks = (v.n + BLOCK - 1) // BLOCK
     for b in prange(blocks, nogil=True, num_threads=v.num_threads, schedule="static"):
         offset_block(x.uv0, x.view, x.uv, x.w, x.t, v.hit, v.iterations, v.height_fetches, &v.hm, v.depth, limit,
-                     reference, v.path, v.capacity, v.path_len, b * BLOCK,
+                     reference, v.path, v.capacity, v.path_len, store_t, store_counts, b * BLOCK,
                      <int>(BLOCK if n - b * BLOCK > BLOCK else n - b * BLOCK))
 
 
 def offset_kernel(rays, heightfield, *, bint limit, bint scale_bias, int num_threads):
     """Offset parallax for every ray of ``rays`` (a ``RayBuffers``; the entry contract:
     ``_ray_common.pxd``), in blocks of 256 (the entry heights of a block are one call of the
-    vectorised block sampler).  ``limit``, ``scale_bias``: ``offset.py``'s parameters."""
+    vectorised block sampler).  ``limit``, ``scale_bias``: ``offset.py``'s parameters.  Outputs
+    named in ``rays.unread`` (``t``, the two counts) are left unwritten."""
     cdef KernelRays k = kernel_rays("offset_kernel", rays, heightfield, num_threads)
     cdef double reference = 0.5 if scale_bias else 1.0
+    unread = getattr(rays, "unread", ())
+    cdef bint store_t = "t" not in unread
+    cdef bint store_counts = "iterations" not in unread or "height_fetches" not in unread
     if k.view.f64:
-        offset_rays(&k.view, &k.view.r64, limit, reference)
+        offset_rays(&k.view, &k.view.r64, limit, reference, store_t, store_counts)
     else:
-        offset_rays(&k.view, &k.view.r32, limit, reference)
+        offset_rays(&k.view, &k.view.r32, limit, reference, store_t, store_counts)

@@ -93,3 +93,19 @@ def test_a_non_finite_uv_is_refused_before_any_write():
     with pytest.raises(ValueError, match="fragment 1234"):
         method.resolve(fr, hf, num_threads=2)
     assert fr.uv.tobytes() == before.tobytes()
+
+
+def test_offset_leaves_the_unread_outputs_alone_and_writes_the_rest_as_always():
+    method, hf, fr = parallax.get("offset"), rough_field(), fragments()
+    ref = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
+    method.run(None, hf, ref, 2)
+    assert (ref.iterations == 1).all() and (ref.height_fetches == 1).all() and ref.t.any()
+    rays = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
+    rays.t[...] = -7.0
+    rays.iterations[...] = -7
+    rays.height_fetches[...] = -7
+    rays.unread = frozenset({"t", "iterations", "height_fetches", "map_fetches"})
+    method.run(None, hf, rays, 2)
+    assert (rays.t == -7.0).all() and (rays.iterations == -7).all() and (rays.height_fetches == -7).all()
+    for name in ("uv", "w", "hit"):
+        assert getattr(rays, name).tobytes() == getattr(ref, name).tobytes(), name
