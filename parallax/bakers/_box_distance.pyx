@@ -22,11 +22,12 @@ that are no smaller than the true ones, so both are the lower envelope of the pa
 ``(x - l_i)^2 + f_i`` (Felzenszwalb & Huttenlocher's linear-time algorithm) read at ``X1`` and at
 ``X0 - p``.  Exact, O(patches + queries) per row.
 
-``cone_march_volume``
----------------------
-The sphere march along a bin's axis that bounds the bin's free distance (``cone.py``).
+``cone_march_volume``, ``cone_interval_volume``
+----------------------------------------------
+The two passes that bound a bin's free distance (``cone.py``): the sphere march along the bin's
+axis, and the interval tests against the patches' maximum heights.
 
-Both run without the GIL over rows (or voxels) with ``prange``; rows are independent, so results
+All run without the GIL over rows (or layers) with ``prange``; rows are independent, so results
 are identical for any thread count.
 """
 
@@ -150,35 +151,73 @@ def box_distance_volume(
         free(rows); free(cols); free(fl); free(res); free(vs); free(zs)
 
 
-cdef inline double overlap_min(const float[:, :, ::1] box, double lx, double ly, double lz, int W, int H, int D,
-                               bint repeat) noexcept nogil:
-    """The least box distance over the voxels that a voxel-sized box with lower corner ``(lx, ly, lz)``
-    (voxel units) overlaps: a lower bound of that box's distance to the solid (the box lies in their
-    union).  -1 when the box leaves the map where no bound is known (below the floor, or outside the
-    tile with clamp addressing)."""
-    cdef double fx = floor(lx), fy = floor(ly), fz = floor(lz), best = INFINITY, b
-    cdef int nx = 2 if lx > fx else 1, ny = 2 if ly > fy else 1, nz = 2 if lz > fz else 1
-    cdef int a, c, e, ii, jj, kk
-    if not (lz >= 0.0):
-        return -1.0
-    for e in range(nz):
-        kk = <int>fz + e
-        if kk > D - 1:
-            kk = D - 1  # above the map: farther from the solid than the top layer's box
-        for c in range(ny):
-            for a in range(nx):
-                if repeat:
-                    ii = <int>((fx + a) - W * floor((fx + a) / W))
-                    jj = <int>((fy + c) - H * floor((fy + c) / H))
-                else:
-                    ii = <int>fx + a
-                    jj = <int>fy + c
-                    if ii < 0 or ii >= W or jj < 0 or jj >= H:
-                        return -1.0
-                b = box[kk, jj, ii]
-                if b < best:
-                    best = b
-    return best
+# The two passes of a bin's bake advance every free voxel of one row of the map together, one step
+# (or test) at a time over a compacted list of the row's unfinished voxels: a voxel's steps form a
+# chain of dependent loads and square roots, and a row of independent chains lets the processor
+# overlap them (voxel after voxel, the chains ran 2-3x slower).  Each voxel's result is the one its
+# own sequential march or search gives, so the order changes nothing.
+
+
+cdef void march_row(const float* box, int W, int H, int D, int k, int j, double du, double dv, double dz,
+                    double ax, double ay, double az, double chord, bint repeat, double stop_margin,
+                    int max_steps, double cap, float* out_row, double* s_row, int* live) noexcept nogil:
+    """The margin march of every voxel of row ``(k, j)`` (see ``cone_march_volume``) into ``out_row``."""
+    cdef const float* row = box + (<size_t>k * H + j) * W
+    cdef double idu = 1.0 / du, idv = 1.0 / dv, idz = 1.0 / dz, grow = 1.0 / (1.0 + chord)
+    cdef double cy = (j + 0.5) * dv, cz = (k + 0.5) * dz, s, px, py, pz, fx, fy, fz, ex, ey, ez, m
+    cdef int i, q, n = 0, kept, step, ni, nj, nk
+    cdef bint go
+    cdef float fs
+    for i in range(W):
+        s_row[i] = row[i]  # the march starts at the box distance: every ray is free up to it
+        if row[i] > 0.0:
+            live[n] = i
+            n = n + 1
+    for step in range(max_steps):
+        if n == 0:
+            break
+        kept = 0
+        for q in range(n):
+            i = live[q]
+            s = s_row[i]
+            px = (i + 0.5) * du + s * ax
+            py = cy + s * ay
+            pz = cz + s * az
+            fx = floor(px * idu)
+            fy = floor(py * idv)
+            fz = floor(pz * idz)
+            ex = px - (fx + 0.5) * du
+            ey = py - (fy + 0.5) * dv
+            ez = pz - (fz + 0.5) * dz
+            nk = <int>fz
+            if nk > D - 1:
+                nk = D - 1  # above the map: farther from the solid than the top layer's box
+            ni = <int>fx
+            nj = <int>fy
+            go = pz >= 0.0
+            if repeat:
+                ni = ni % W
+                ni = ni + W if ni < 0 else ni
+                nj = nj % H
+                nj = nj + H if nj < 0 else nj
+            elif ni < 0 or ni >= W or nj < 0 or nj >= H:
+                go = False  # clamp: no bound outside the tile; stop here (safe)
+            if go:
+                m = box[(<size_t>nk * H + nj) * W + ni] - sqrt(ex * ex + ey * ey + ez * ez) - s * chord
+                go = m > stop_margin
+            if go:
+                s_row[i] = s + m * grow
+                live[kept] = i
+                kept = kept + 1
+        n = kept
+    for i in range(W):
+        s = s_row[i]
+        if s > cap:
+            s = cap  # a cap only lowers a bound
+        fs = <float>s
+        if fs > s:
+            fs = nextafterf(fs, 0.0)
+        out_row[i] = fs
 
 
 def cone_march_volume(
@@ -203,69 +242,41 @@ def cone_march_volume(
     ``box`` (D, Hm, Wm): the Euclidean box distances (texture units) ``B``; ``du, dv, dz`` the voxel
     size (texture units; ``dz = depth / D``); ``(ax, ay, az)`` the bin's unit axis in physical
     tangent space (``az < 0``); ``chord = 2 sin(half_angle / 2)``, the most a unit direction of the
-    bin differs from the axis.  From the voxel centre ``c`` the march advances ``s`` by
+    bin differs from the axis.  From ``s = B`` of the voxel (centre ``c``) the march advances ``s`` by
     ``m / (1 + chord)`` while the margin ``m = B[n] - |c + s a - c_n| - s chord`` (``n`` the voxel
     holding ``c + s a``, ``c_n`` its centre) exceeds ``stop_margin``, at most ``max_steps`` times;
-    the result is the ``s`` reached (0 where the first margin is already too small).
+    the result is the ``s`` reached.
     """
     cdef int D = out.shape[0], H = out.shape[1], W = out.shape[2]
-    cdef int i, j, k, n, ni, nj, nk
-    cdef double cx, cy, cz, s, px, py, pz, fx, fy, fz, ex, ey, ez, m, mo
-    cdef float fs
+    cdef int k, j, t = 0
     if box.shape[0] != D or box.shape[1] != H or box.shape[2] != W:
         raise ValueError("cone_march_volume: box and out must have the same shape")
-    for k in prange(D, nogil=True, num_threads=num_threads, schedule="dynamic"):
-        for j in range(H):
-            for i in range(W):
-                cx = (i + 0.5) * du
-                cy = (j + 0.5) * dv
-                cz = (k + 0.5) * dz
-                s = 0.0
-                for n in range(max_steps):
-                    px = cx + s * ax
-                    py = cy + s * ay
-                    pz = cz + s * az
-                    if pz < 0.0:
-                        break
-                    fx = floor(px / du)
-                    fy = floor(py / dv)
-                    fz = floor(pz / dz)
-                    ex = px - (fx + 0.5) * du
-                    ey = py - (fy + 0.5) * dv
-                    ez = pz - (fz + 0.5) * dz
-                    nk = <int>fz
-                    if nk > D - 1:
-                        nk = D - 1
-                    if repeat:
-                        ni = <int>(fx - W * floor(fx / W))
-                        nj = <int>(fy - H * floor(fy / H))
-                    else:
-                        ni = <int>fx
-                        nj = <int>fy
-                        if ni < 0 or ni >= W or nj < 0 or nj >= H:
-                            break  # clamp: no bound outside the tile; stop here (safe)
-                    m = box[nk, nj, ni] - sqrt(ex * ex + ey * ey + ez * ez)
-                    mo = overlap_min(box, i + s * ax / du, j + s * ay / dv, k + s * az / dz, W, H, D, repeat)
-                    if mo > m:
-                        m = mo
-                    m = m - s * chord
-                    if not (m > stop_margin):
-                        break
-                    s = s + m / (1.0 + chord)
-                if s < box[k, j, i]:
-                    s = box[k, j, i]  # the box distance bounds every direction's free distance
-                if s > cap:
-                    s = cap  # a cap only lowers a bound
-                fs = <float>s
-                if fs > s:
-                    fs = nextafterf(fs, 0.0)
-                out[k, j, i] = fs
+    cdef double* s_rows = <double*>malloc(<size_t>num_threads * W * sizeof(double))
+    cdef int* lives = <int*>malloc(<size_t>num_threads * W * sizeof(int))
+    if s_rows == NULL or lives == NULL:
+        free(s_rows); free(lives)
+        raise MemoryError("cone_march_volume: row buffers")
+    try:
+        with nogil, parallel(num_threads=num_threads):
+            t = threadid()
+            for k in prange(D, schedule="dynamic"):
+                for j in range(H):
+                    march_row(&box[0, 0, 0], W, H, D, k, j, du, dv, dz, ax, ay, az, chord, repeat, stop_margin,
+                              max_steps, cap, &out[k, j, 0], &s_rows[<size_t>t * W], &lives[<size_t>t * W])
+    finally:
+        free(s_rows); free(lives)
 
 
-def quantise_sqrt_u8(const double[::1] dist, double value_range, unsigned char[::1] out, int num_threads):
+ctypedef fused real:
+    float
+    double
+
+
+def quantise_sqrt_u8(const real[::1] dist, double value_range, unsigned char[::1] out, int num_threads):
     """``out[i] = floor(255 sqrt(min(dist[i] / value_range, 1)))``, lowered while ``out^2 * scale``
     exceeds ``dist[i]`` (``scale = value_range / 255^2``): the uint8 code of
-    ``distance_map.quantise``, never above the distance.  Returns ``scale``."""
+    ``distance_map.quantise``, never above the distance.  ``dist``: float32 (a bin bake's values,
+    without a float64 copy of the volume) or float64.  Returns ``scale``."""
     cdef Py_ssize_t n = dist.shape[0], i
     cdef double scale = value_range / (255.0 * 255.0), x, q
     if out.shape[0] != n:
@@ -290,6 +301,110 @@ cdef inline int floor_log2(int n) noexcept nogil:
         n = n >> 1
         k = k + 1
     return k
+
+
+cdef inline bint interval_free(const unsigned short* table, int K, int Ph, int Pw, double height_unit, int a_lo,
+                               int b_lo, int Wh, int Hh, double x0, double y0, double z0, double du, double dv,
+                               double ax, double ay, double az, double chord, bint repeat, double s,
+                               double s2) noexcept nogil:
+    """True when every ray of the bin from voxel box ``[x0, x0 + du] x [y0, y0 + dv] x [z0, ...]`` is
+    free for ``s`` in ``[s, s2]``: the box ``Q`` (``C + s a`` swept over the interval, grown by
+    ``s2 chord``) is above the floor and above the largest patch maximum under its footprint (four
+    reads of the sparse table, see ``cone_interval_volume``)."""
+    cdef double r = s2 * chord, lo, hi, u0, u1, v0, v1, bottom = z0 + s2 * az - r
+    cdef int a0, a1, b0, b1, na, nb, kx, ky, m
+    cdef size_t plane
+    cdef unsigned short q, q2
+    if not (bottom > 0.0):
+        return False
+    lo = s * ax if s * ax < s2 * ax else s2 * ax
+    hi = s * ax if s * ax > s2 * ax else s2 * ax
+    u0 = (x0 + lo - r) * Wh
+    u1 = (x0 + du + hi + r) * Wh
+    lo = s * ay if s * ay < s2 * ay else s2 * ay
+    hi = s * ay if s * ay > s2 * ay else s2 * ay
+    v0 = (y0 + lo - r) * Hh
+    v1 = (y0 + dv + hi + r) * Hh
+    # patches whose squares [a + .5, a + 1.5] meet [u0, u1] (one more at most)
+    a0 = <int>floor(u0 - 1.5)
+    a1 = <int>floor(u1 - 0.5)
+    b0 = <int>floor(v0 - 1.5)
+    b1 = <int>floor(v1 - 0.5)
+    na = a1 - a0 + 1
+    nb = b1 - b0 + 1
+    if na > (1 << K) - 1 or nb > (1 << K) - 1:
+        return False
+    if repeat:  # wrap the lower corner into the tile (the table holds 2^K patches past its end)
+        if a0 < 0 or a0 >= Wh:  # rare: an integer division only then
+            m = a0 % Wh
+            m = m + Wh if m < 0 else m
+            a1 = a1 - a0 + m
+            a0 = m
+        if b0 < 0 or b0 >= Hh:
+            m = b0 % Hh
+            m = m + Hh if m < 0 else m
+            b1 = b1 - b0 + m
+            b0 = m
+    else:
+        a0 = a0 - a_lo
+        a1 = a1 - a_lo
+        b0 = b0 - b_lo
+        b1 = b1 - b_lo
+    if a0 < 0 or b0 < 0 or a1 >= Pw or b1 >= Ph:
+        return False
+    kx = floor_log2(na)
+    ky = floor_log2(nb)
+    plane = (<size_t>kx * K + ky) * Ph
+    a1 = a1 - (1 << kx) + 1
+    b1 = b1 - (1 << ky) + 1
+    q = table[(plane + b0) * Pw + a0]
+    q2 = table[(plane + b0) * Pw + a1]
+    q = q if q > q2 else q2
+    q2 = table[(plane + b1) * Pw + a0]
+    q = q if q > q2 else q2
+    q2 = table[(plane + b1) * Pw + a1]
+    q = q if q > q2 else q2
+    return q * height_unit < bottom
+
+
+cdef void interval_row(const float* box, const unsigned short* table, int K, int Ph, int Pw, double height_unit,
+                       int a_lo, int b_lo, int Wh, int Hh, int Wm, int Hm, int k, int j, double du, double dv,
+                       double dz, double ax, double ay, double az, double chord, bint repeat, double min_step,
+                       int max_tests, double cap, float* out_row) noexcept nogil:
+    """The interval tests of every voxel of row ``(k, j)`` (see ``cone_interval_volume``), in place.
+    Voxel after voxel: a voxel's tests are few (most stop at the probe), and a row-wide lockstep
+    like ``march_row``'s was measured slower here."""
+    cdef const float* row = box + (<size_t>k * Hm + j) * Wm
+    cdef double voxel = du if du < dv else dv, y0 = j * dv, z0 = k * dz, s, s2, delta
+    cdef int i, tests
+    cdef bint ok
+    cdef float fs
+    voxel = voxel if voxel < dz else dz
+    for i in range(Wm):
+        s = out_row[i]
+        if not (row[i] > 0.0 and s < cap and max_tests > 0):
+            continue
+        # the probe: one test of the shortest interval; a voxel that fails it (most of them: the
+        # march already reached the surface's reach) is done after one test, not a run of halvings
+        if not interval_free(table, K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, i * du, y0, z0, du, dv, ax, ay,
+                             az, chord, repeat, s, s + min_step):
+            continue
+        s = s + min_step
+        delta = 0.5 * s if 0.5 * s > voxel else voxel
+        tests = 1
+        while tests < max_tests and delta >= min_step and s < cap:
+            tests = tests + 1
+            s2 = s + delta
+            ok = interval_free(table, K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, i * du, y0, z0, du, dv, ax, ay,
+                               az, chord, repeat, s, s2)
+            s = s2 if ok else s
+            delta = 2.0 * delta if ok else 0.5 * delta
+        if s > cap:
+            s = cap
+        fs = <float>s
+        if fs > s:
+            fs = nextafterf(fs, 0.0)
+        out_row[i] = fs
 
 
 def cone_interval_volume(
@@ -323,84 +438,20 @@ def cone_interval_volume(
     centres ``a`` to ``a + 1``; wrapped for ``repeat``, where ``a_lo = b_lo = 0`` and the table
     holds ``Wh + 2^K`` patches a row); a code times ``height_unit`` is at least the patch's maximum
     physical height.  ``box``: the Euclidean box distances (a voxel with ``box = 0`` is left as it is).
+
+    Per voxel, from its value ``s``: a probe of ``[s, s + min_step]`` (a voxel that fails it keeps
+    ``s``), then tests of ``[s, s + delta]`` from ``delta = max(s / 2, voxel)``, doubling ``delta``
+    on success (``s`` moves to the interval's end) and halving it on failure, until ``delta <
+    min_step``, ``max_tests`` tests (the probe included) or the cap.
     """
     cdef int D = out.shape[0], Hm = out.shape[1], Wm = out.shape[2]
     cdef int K = table.shape[0], Ph = table.shape[2], Pw = table.shape[3]
-    cdef int i, j, k, tests, a0, a1, b0, b1, na, nb, kx, ky, m
-    cdef double s, s2, delta, r, lo, hi, u0, u1, v0, v1, bottom, hq, voxel
-    cdef unsigned short q, q2
-    cdef bint ok
-    cdef float fs
+    cdef int k, j
     if box.shape[0] != D or box.shape[1] != Hm or box.shape[2] != Wm:
         raise ValueError("cone_interval_volume: box and out must have the same shape")
     if table.shape[1] != K or K < 1 or K > 16:
         raise ValueError("cone_interval_volume: table must be (K, K, Ph, Pw)")
-    voxel = du if du < dv else dv
-    voxel = voxel if voxel < dz else dz
     for k in prange(D, nogil=True, num_threads=num_threads, schedule="dynamic"):
         for j in range(Hm):
-            for i in range(Wm):
-                if not (box[k, j, i] > 0.0):
-                    continue
-                s = out[k, j, i]
-                delta = 0.5 * s if 0.5 * s > voxel else voxel
-                tests = 0
-                while tests < max_tests and delta >= min_step and s < cap:
-                    tests = tests + 1
-                    s2 = s + delta
-                    r = s2 * chord
-                    bottom = k * dz + s2 * az - r
-                    ok = bottom > 0.0
-                    if ok:
-                        lo = s * ax if s * ax < s2 * ax else s2 * ax
-                        hi = s * ax if s * ax > s2 * ax else s2 * ax
-                        u0 = (i * du + lo - r) * Wh
-                        u1 = ((i + 1) * du + hi + r) * Wh
-                        lo = s * ay if s * ay < s2 * ay else s2 * ay
-                        hi = s * ay if s * ay > s2 * ay else s2 * ay
-                        v0 = (j * dv + lo - r) * Hh
-                        v1 = ((j + 1) * dv + hi + r) * Hh
-                        # patches whose squares [a + .5, a + 1.5] meet [u0, u1] (one more at most)
-                        a0 = <int>floor(u0 - 1.5)
-                        a1 = <int>floor(u1 - 0.5)
-                        b0 = <int>floor(v0 - 1.5)
-                        b1 = <int>floor(v1 - 0.5)
-                        na = a1 - a0 + 1
-                        nb = b1 - b0 + 1
-                        ok = na <= (1 << K) - 1 and nb <= (1 << K) - 1
-                    if ok:
-                        if repeat:
-                            m = <int>floor(<double>a0 / Wh)
-                            a0 = a0 - m * Wh
-                            a1 = a1 - m * Wh
-                            m = <int>floor(<double>b0 / Hh)
-                            b0 = b0 - m * Hh
-                            b1 = b1 - m * Hh
-                        else:
-                            a0 = a0 - a_lo
-                            a1 = a1 - a_lo
-                            b0 = b0 - b_lo
-                            b1 = b1 - b_lo
-                        ok = a0 >= 0 and b0 >= 0 and a1 < Pw and b1 < Ph
-                    if ok:
-                        kx = floor_log2(na)
-                        ky = floor_log2(nb)
-                        q = table[kx, ky, b0, a0]
-                        q2 = table[kx, ky, b0, a1 - (1 << kx) + 1]
-                        q = q if q > q2 else q2
-                        q2 = table[kx, ky, b1 - (1 << ky) + 1, a0]
-                        q = q if q > q2 else q2
-                        q2 = table[kx, ky, b1 - (1 << ky) + 1, a1 - (1 << kx) + 1]
-                        q = q if q > q2 else q2
-                        ok = q * height_unit < bottom
-                    if ok:
-                        s = s2
-                        delta = 2.0 * delta
-                    else:
-                        delta = 0.5 * delta
-                if s > cap:
-                    s = cap
-                fs = <float>s
-                if fs > s:
-                    fs = nextafterf(fs, 0.0)
-                out[k, j, i] = fs
+            interval_row(&box[0, 0, 0], &table[0, 0, 0, 0], K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, Wm, Hm, k,
+                         j, du, dv, dz, ax, ay, az, chord, repeat, min_step, max_tests, cap, &out[k, j, 0])

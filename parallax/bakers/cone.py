@@ -22,15 +22,15 @@ Write ``Y = X + s d = (X + s a) + s (d - a)`` with ``|d - a| <= chord = 2 sin(th
 lies within ``s chord`` of the box ``C + s a`` (``C`` moved along the axis).
 
 *1. The margin march* (``cone_march_volume``).  With ``B`` the Euclidean box distances (exact for
-the prisms, :func:`.euclidean.box_distances`), the distance from ``C + s a`` to the solid is at
-least ``B(C_n) - |c + s a - c_n|``, ``C_n`` the voxel holding ``c + s a`` (moving a box by ``e``
-changes its distance by at most ``|e|``), and at least the least ``B`` over the (at most eight)
-voxels that ``C + s a`` overlaps (it lies in their union).  With ``b(s)`` the larger of the two,
-the *margin* ``m(s) = b(s) - s chord`` is positive only where every such ``Y`` is free, and it falls
-by at most ``(1 + chord)`` per unit of ``s``.  The march advances ``s`` from 0 by
-``m(s) / (1 + chord)`` — each step provably keeps ``m >= 0`` over the interval it crosses — until
-the margin drops below a quarter of a voxel or 48 steps are taken, and keeps ``max(s, B(C))`` (both
-are safe).
+the prisms, :func:`.euclidean.box_distances`), every ray is free for ``s < B(C)`` (its points are
+within ``s`` of ``C``).  Beyond, the distance from ``C + s a`` to the solid is at least
+``b(s) = B(C_n) - |c + s a - c_n|``, ``C_n`` any voxel, here the one holding ``c + s a`` (a box
+moved by ``e`` is at most ``|e|`` nearer the solid).  The *margin* ``m(s) = b(s) - s chord`` is
+positive only where every such ``Y`` is free, and it falls by at most ``(1 + chord)`` per unit of
+``s``.  The march starts at ``s = B(C)`` and advances by ``m(s) / (1 + chord)`` — each step
+provably keeps ``m >= 0`` over the interval it crosses — until the margin drops below a quarter of
+a voxel or 48 steps are taken.  (A second bound, the least ``B`` over the voxels that ``C + s a``
+overlaps, was measured to buy 0.4 % of the iterations for 40 % of the bake time, and is not taken.)
 
 *2. Interval tests against the heights* (``cone_interval_volume``).  Near a surface the margin is
 only as good as the voxel-sized boxes of ``B``: a wall parallel to the axis, a texel from ``C``,
@@ -43,17 +43,19 @@ patches (:mod:`.euclidean`), so when the bottom is above the floor and above ``h
 patch ``P`` that meets ``Q``'s footprint, every ``Y`` of the interval is free.  The largest
 ``hmax_P`` over a rectangle of patches takes four reads of a 2-D sparse table
 (:func:`patch_max_table`; heights rounded *up* to 16 bits, so a maximum is never understated).
-Starting from the march's value, the pass tests ``[s, s + delta]``: on success ``s`` moves to its
-end and ``delta`` doubles, on failure ``delta`` halves, until ``delta`` is under an eighth of a
-voxel, 40 tests are made, or the value reaches its cap; the value is the ``s`` reached.  Every
+Starting from the march's value, the pass first probes ``[s, s + voxel / 8]``: a voxel that fails
+(three in four of the free voxels on Bricks076C: the march already reached the relief) keeps its
+value after one test.  Then it tests ``[s, s + delta]``: on success ``s`` moves to its end and
+``delta`` doubles, on failure ``delta`` halves, until ``delta`` is under an eighth of a voxel, 40
+tests are made, or the value reaches its cap; the value is the ``s`` reached.  Every
 accepted interval adjoins the previous ones, so the rays are free on all of ``[0, s)``.
 
 Values are capped at :data:`MAX_VALUE_DEPTHS` relief depths and rounded toward zero (float32, then
 the storage's rounding down): ``L >= E`` voxel by voxel.
 
-Cost: per voxel and bin, a march of a few to a few tens of map reads and a few tens of interval
-tests of four table reads (``_box_distance.pyx``, ``prange`` over layers, identical for any thread
-count).  Memory: one map of the Euclidean map's size per bin; while baking, the float32 box
+Cost: per voxel and bin, a march of a few map reads (at most 48) and a few interval tests of four
+table reads (``_box_distance.pyx``: a row's marches advance together, ``prange`` over layers,
+identical for any thread count).  Memory: one map of the Euclidean map's size per bin; while baking, the float32 box
 distances and the table (``TABLE_LEVELS^2`` uint16 planes of the padded patches: 81 MiB for a
 1024² height map), shared by every bin of one bake.
 
@@ -123,7 +125,7 @@ TABLE_LEVELS = 6
 INTERVAL_TESTS = 40
 INTERVAL_LEAST_STEP = 1.0 / 8.0
 #: Changes whenever the construction does, so maps cached by an older one are baked again.
-CONSTRUCTION = 2
+CONSTRUCTION = 3
 
 
 def patch_max_table(heightfield, levels: int = TABLE_LEVELS):
@@ -261,10 +263,9 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
     cone_interval_volume(box32, tbl, unit, a_lo, b_lo, Wh, Hh, grid.du, grid.dv, grid.dz, a[0], a[1], a[2],
                          chord, heightfield.addressing == "repeat", voxel * INTERVAL_LEAST_STEP, INTERVAL_TESTS, value_range, out,
                          resolve_threads(num_threads))
-    dist = out.astype(np.float64)  # max(march, box), capped, rounded toward zero (the kernel)
-    values, scale = quantise(dist, storage, value_range)
-    # mean over free voxels of dist / the same of E: where E is 0 the march stops at once and dist is
-    # 0 too, so the ratio of plain sums is that ratio, without a masked copy of 10 million voxels
+    values, scale = quantise(out, storage, value_range)  # out: at least box, capped, rounded toward zero
+    # mean over free voxels of the bin's values / the same of E: where E is 0 the bin's value is 0
+    # too, so the ratio of plain sums is that ratio, without a masked copy of 10 million voxels
     e_sum = float(box32.sum(dtype=np.float64))
     return DistanceMap(
         values=values,
@@ -277,6 +278,6 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
             "read": "nearest",
             "axis": [float(x) for x in a],
             "half_angle": float(half_angle),
-            "mean_over_euclidean": float(dist.sum() / e_sum) if e_sum > 0 else 1.0,
+            "mean_over_euclidean": float(out.sum(dtype=np.float64) / e_sum) if e_sum > 0 else 1.0,
         },
     )

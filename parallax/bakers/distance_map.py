@@ -74,13 +74,16 @@ def _check_archive(data: bytes) -> None:
 
 
 def quantise(dist: np.ndarray, storage: str, value_range: float) -> tuple[np.ndarray, float]:
-    """``(values, scale)`` storing ``dist`` (texture units, >= 0) as ``storage``, never overstating.
+    """``(values, scale)`` storing ``dist`` (texture units, >= 0; float32 or float64) as ``storage``,
+    never overstating.
 
     ``float32``: the distance rounded toward zero to float32, ``scale = 1``.
     ``uint8``: ``q = floor(255 * sqrt(min(dist / value_range, 1)))``, meaning ``q^2 * scale`` with
     ``scale = value_range / 255^2`` (module docstring).
     """
-    dist = np.asarray(dist, dtype=np.float64)
+    dist = np.asarray(dist)
+    if dist.dtype != np.float32 or storage != "uint8":  # the uint8 code reads float32 as it is
+        dist = dist.astype(np.float64, copy=False)
     if storage == "float32":
         values = dist.astype(np.float32)
         # float32 rounding to nearest may round up: step down one ulp where it did.
