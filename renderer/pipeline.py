@@ -145,6 +145,19 @@ class RenderResult:
         return self.frame8
 
 
+class _NoBar:
+    """The progress bar of a render that shows none."""
+
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+_NO_BAR = _NoBar()
+
+
 @dataclass
 class _Material:
     spec: object
@@ -226,15 +239,16 @@ class Pipeline:
         self.texture_scale = []
         for i, obj in enumerate(scene.objects):
             try:
-                mesh = _build_mesh(obj)
-                matrix = _model_matrix(obj)
+                # In world space once: the rasterizer would otherwise transform the mesh again for
+                # every frame (a few small NumPy calls, 0.4 ms of serial time right after the
+                # previous frame's kernels have emptied the caches).
+                world = _build_mesh(obj).transformed(_model_matrix(obj))
                 if self.plan.per_object_raster:
                     su, sv = scene.materials[obj.material].uv_scale
-                    world = mesh.transformed(matrix)
                     self.texture_scale.append(fx_depth.triangle_texture_scale(world, (su, sv)).astype(np.float64))
             except (MeshError, ValueError, OSError) as exc:
                 raise SceneError(f"{file}: objects[{i}]{'.obj' if obj.obj else ''}: {one_line(exc)}") from None
-            self.items.append((mesh, matrix))
+            self.items.append((world, None))
         c = scene.camera
         W, H = self.plan.frame
         try:
@@ -250,8 +264,9 @@ class Pipeline:
         plan, res = self.plan, self.resources
         frame = stages.Frame(plan, Counters(*plan.frame), self.num_threads, {s: 0.0 for s in plan.stages},
                              counting=self.counting)
-        bar = tqdm(total=len(plan.stages), desc=self.scene.path.name, unit="stage", leave=False,
-                   disable=None if progress else True)
+        # A bar only when shown: building even a disabled one costs a frame tens of microseconds.
+        bar = (tqdm(total=len(plan.stages), desc=self.scene.path.name, unit="stage", leave=False, disable=None)
+               if progress else _NO_BAR)
         t_start = time.perf_counter()
         parts = stages.rasterize(frame, res)
         bar.update(1)

@@ -73,7 +73,7 @@ class Resources:
 
     scene: object  # renderer.scene.Scene
     materials: list  # per material index: renderer.pipeline._Material
-    items: list  # (Mesh, model matrix) per object
+    items: list  # (world-space Mesh, None) per object: the rasterizer's items
     object_material: np.ndarray  # (objects,) int32 material index of each object
     texture_scale: list  # per object: (triangles,) texture units per world unit (depth_offset only)
     camera: object  # raster.Camera
