@@ -47,6 +47,14 @@ def _compiler_accepts(flags):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+#: Kernels measured faster with 512-bit vectors where the target has them (gcc otherwise prefers
+#: 256-bit ones on AVX-512 machines): the ray tracers' tile loops, whose gathers and selects fill the
+#: wider registers.  Measured on the bench view (docs/performance.md, "Distance maps and their
+#: tracer"); a kernel joins this list when a measurement shows it gains.
+WIDE_VECTOR_MODULES = ("parallax.methods._distance_trace", "parallax.methods._cone_trace")
+WIDE_VECTOR_FLAGS = ["-mprefer-vector-width=512"]
+
+
 def _flags():
     compile_args = ["-O3", "-fno-math-errno", "-fno-trapping-math"]
     link_args = []
@@ -56,17 +64,18 @@ def _flags():
         sys.exit(f"setup.py: RASTER_ARCH={arch!r} is not one of {sorted(arch_flags)}")
     if arch_flags[arch] and _compiler_accepts(arch_flags[arch]):
         compile_args += arch_flags[arch]
+    wide = arch == "native" and _compiler_accepts(arch_flags[arch] + WIDE_VECTOR_FLAGS)
     openmp = os.environ.get("RASTER_OPENMP", "auto")
     if openmp not in ("auto", "0"):
         sys.exit(f"setup.py: RASTER_OPENMP={openmp!r} is not 'auto' or '0'")
     if openmp == "auto" and _compiler_accepts(["-fopenmp"]):
         compile_args.append("-fopenmp")
         link_args.append("-fopenmp")
-    return compile_args, link_args
+    return compile_args, link_args, wide
 
 
 def _extensions():
-    compile_args, link_args = _flags()
+    compile_args, link_args, wide = _flags()
     only = [p for p in os.environ.get("RASTER_BUILD_ONLY", "").split(",") if p]
     extensions = []
     for pyx in sorted(glob.glob("raster/**/*.pyx", recursive=True) + glob.glob("parallax/**/*.pyx", recursive=True)):
@@ -80,7 +89,7 @@ def _extensions():
                 include_dirs=[numpy.get_include(), HERE],
                 depends=sorted(glob.glob(os.path.join(os.path.dirname(pyx), "*.h"))),  # rebuild on header edits
                 define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
-                extra_compile_args=compile_args,
+                extra_compile_args=compile_args + (WIDE_VECTOR_FLAGS if wide and module in WIDE_VECTOR_MODULES else []),
                 extra_link_args=link_args,
             )
         )
