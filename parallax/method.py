@@ -292,13 +292,17 @@ class ParallaxMethod:
             path=path,
         )
 
-    def resolve(self, fragments, heightfield: HeightField, counters=None, num_threads=None, select=None):
+    def resolve(self, fragments, heightfield: HeightField, counters=None, num_threads=None, select=None,
+                finite=frozenset()):
         """Resolve ``fragments`` in place: ``fragments.uv`` becomes the hit's uv.
 
         ``fragments`` must carry ``uv`` and ``view``.  ``select`` (an index array) restricts the
         work to some fragments (one object's).  Returns ``(w, hit)`` per resolved fragment.
         Bumps ``parallax/iterations``, ``parallax/height_fetches``, ``parallax/map_fetches`` and
-        ``parallax/misses`` in ``counters`` when given.
+        ``parallax/misses`` in ``counters`` when given.  ``finite``: the fields among ``uv`` and
+        ``view`` the caller knows to be finite (``fragments.finite``, which the rasterizer sets as
+        it writes them and the pipeline passes on), whose check pass is then skipped; every other
+        field is checked.  ``"uv"`` leaves ``fragments.finite`` once the hits are written.
         """
         if not isinstance(heightfield, HeightField):
             raise TypeError(f"resolve: expected a parallax.HeightField, got {type(heightfield).__name__}")
@@ -312,8 +316,10 @@ class ParallaxMethod:
         if uv0.ndim != 2 or uv0.shape[1] != 2 or view.ndim != 2 or view.shape[1] != 3 or len(uv0) != len(view):
             raise ValueError(f"resolve: fragments' uv must be (N, 2) and view (N, 3), got {uv0.shape} and {view.shape}")
         threads = resolve_threads(num_threads)
-        _check_finite(uv0, "uv", "resolve", "fragment", threads)
-        _check_finite(view, "view", "resolve", "fragment", threads)
+        if "uv" not in finite:
+            _check_finite(uv0, "uv", "resolve", "fragment", threads)
+        if "view" not in finite:
+            _check_finite(view, "view", "resolve", "fragment", threads)
         # The hits go straight into the fragments' uv when the kernel allows it and uv0 is that
         # buffer itself (no selection, and already C-contiguous: ascontiguousarray returned it).
         in_place = self.uv_in_place and uv0 is fragments.uv and uv0.flags.writeable
@@ -329,6 +335,8 @@ class ParallaxMethod:
                 fragments.uv[...] = rays.uv
             else:
                 fragments.uv[select] = rays.uv
+        if "uv" in getattr(fragments, "finite", ()):  # the rasterizer's values are gone
+            fragments.finite = fragments.finite - {"uv"}
         if counters is not None:
             for name, values in (
                 (ITERATIONS, rays.iterations),

@@ -517,15 +517,28 @@ cdef inline int run_end(const int* ids, int x, int width, int t) noexcept nogil:
     return x
 
 
-cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
-                          const float* zbuf, int width, int height, const double* edge, const int* tris,
-                          const Attributes* a, float* out_depth, double* scratch) noexcept nogil:
-    """Fragments of row ``y`` (numbered from ``f0``): their pixel indices and every requested attribute.
+cdef inline long long count_nonfinite32(const float* values, long long count) noexcept nogil:
+    """How many of ``values`` are NaN or infinite (the exponent field all ones): integer compares
+    on the bits, which vectorise."""
+    cdef const unsigned int* bits = <const unsigned int*>values
+    cdef long long k, bad = 0
+    for k in range(count):
+        bad = bad + ((bits[k] & 0x7f800000u) == 0x7f800000u)
+    return bad
+
+
+cdef long long interpolate_row(int y, long long f0, int* pixel, const int* tid,
+                               const float* zbuf, int width, int height, const double* edge, const int* tris,
+                               const Attributes* a, float* out_depth, double* scratch) noexcept nogil:
+    """Fragments of row ``y`` (numbered from ``f0``): their pixel indices and every requested
+    attribute; returns how many of the uv and view values it wrote are NaN or infinite.
 
     The row's z-buffer ids are cut into runs of consecutive pixels of one triangle; per run, the
     barycentrics go into ``scratch`` (3 x width doubles, this thread's) in one branch-free loop,
     then each requested attribute is one loop over the run with its vertex values held in
-    registers, so that gcc vectorises every loop.
+    registers, so that gcc vectorises every loop.  The count is taken over the row's uv and view
+    while they are still in the first-level cache: the parallax methods' finiteness check then
+    need not read them again from memory (``Fragments.finite``).
     """
     cdef long long f, n, k
     cdef int t, i0, i1, i2, x, x_end
@@ -644,6 +657,12 @@ cdef void interpolate_row(int y, long long f0, int* pixel, const int* tid,
                 a.out_triangle[f + k] = local
         f += n
         x = x_end
+    cdef long long bad = 0
+    if a.out_uv != NULL:
+        bad += count_nonfinite32(a.out_uv + 2 * f0, 2 * (f - f0))
+    if a.out_view != NULL:
+        bad += count_nonfinite32(a.out_view + 3 * f0, 3 * (f - f0))
+    return bad
 
 
 cdef inline float* fptr(float[::1] arr) noexcept:
@@ -669,11 +688,15 @@ def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] t
     matrix whose columns are the clip-space ``(x, y, w)`` of its vertices;
     ``e_i = edge[9t + 3i : 9t + 3i + 3] . (ndc_x, ndc_y, 1)`` is proportional to the
     perspective-correct barycentric ``b_i``, so ``b_i = e_i / sum(e)``.
+
+    Returns how many of the uv and view values written are NaN or infinite (0 for finite vertex
+    data, but for a uv beyond float32's range, say).
     """
     cdef Attributes a
     cdef int y
+    cdef long long nonfinite = 0
     if pixel.shape[0] == 0:
-        return
+        return 0
     a.uv = &uv[0] if uv.shape[0] > 0 else NULL
     a.view = &view[0] if view.shape[0] > 0 else NULL
     a.normal = &normal[0] if normal.shape[0] > 0 else NULL
@@ -704,11 +727,12 @@ def interpolate(int[::1] pixel, const long long[::1] row_start, const int[::1] t
     try:
         for y in prange(height, nogil=True, num_threads=threads, schedule="dynamic", chunksize=8):
             if row_start[y + 1] > row_start[y]:
-                interpolate_row(y, row_start[y], &pixel[0], &tid[0], &zbuf[0], width, height,
-                                &edge[0], &tris[0], &a, depth_ptr,
-                                scratch + threadid() * 3 * <Py_ssize_t>width)
+                nonfinite += interpolate_row(y, row_start[y], &pixel[0], &tid[0], &zbuf[0], width, height,
+                                             &edge[0], &tris[0], &a, depth_ptr,
+                                             scratch + threadid() * 3 * <Py_ssize_t>width)
     finally:
         free(scratch)
+    return nonfinite
 
 
 # -- vertex stage ---------------------------------------------------------------------------------

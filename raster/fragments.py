@@ -25,6 +25,11 @@ field               shape         dtype    meaning, units
 ``object_id``       (N,)          int32    index of the mesh in the list passed to ``rasterize``
 ``triangle_id``     (N,)          int32    triangle index within that mesh
 ==================  ============  =======  =====================================================
+
+``finite`` names the fields whose every value the rasterizer found finite as it wrote them (``uv``
+and ``view``; counted while they were still in cache).  It describes the values as written:
+code that writes into such a field in place removes its name (``Fragments.finite - {"uv"}``), and a
+consumer that relies on it (``ParallaxMethod.resolve(..., finite=...)``) is told so explicitly.
 """
 
 from __future__ import annotations
@@ -71,6 +76,8 @@ class Fragments:
     triangle_id: np.ndarray | None = None
     #: Which attribute groups were interpolated.
     attributes: tuple = field(default=())
+    #: Fields known to hold only finite values (see the module docstring).
+    finite: frozenset = field(default=frozenset())
 
     @property
     def count(self) -> int:

@@ -115,8 +115,9 @@ def _vertex_stage(items, camera, need):
 
 
 def _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads):
-    """``(pixel, depth, attribute buffers)`` of the visible fragments, in screen order: one
-    allocation per requested attribute, filled by one parallel pass over the visibility buffer."""
+    """``(pixel, depth, attribute buffers, finite)`` of the visible fragments, in screen order: one
+    allocation per requested attribute, filled by one parallel pass over the visibility buffer;
+    ``finite`` the fields among uv and view that hold no NaN or infinity (``Fragments.finite``)."""
     n = int(row_start[-1])
     pixel = np.empty(n, dtype=np.int32)
 
@@ -134,14 +135,16 @@ def _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads):
     }
     depth = np.empty(n, np.float32) if "depth" in want else None
     flat = lambda a, dtype: np.zeros(0, dtype) if a is None else a.reshape(-1)  # noqa: E731
-    _raster.interpolate(
+    nonfinite = _raster.interpolate(
         pixel, row_start, tid, zbuf, width, height, vs["edge"].reshape(-1), vs["tris"].reshape(-1),
         vs["tri_object"], vs["tri_local"],
         *(vs[k].reshape(-1) if (k in need) else np.zeros(0) for k in ("uv", "view", "normal", "tangent", "bitangent", "position")),
         flat(depth, np.float32), *(flat(out[k], np.float32) for k in ("uv", "duv_dx", "duv_dy", "view", "normal", "tangent", "bitangent", "position")),
         flat(out["object_id"], np.int32), flat(out["triangle_id"], np.int32), threads,
     )
-    return pixel, depth, out
+    # The kernel counted the non-finite uv and view values it wrote (while they were in cache).
+    finite = frozenset(k for k in ("uv", "view") if out[k] is not None) if nonfinite == 0 else frozenset()
+    return pixel, depth, out, finite
 
 
 def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",), cull_backfaces: bool = False,
@@ -195,8 +198,9 @@ def rasterize(meshes, camera: Camera, width: int, height: int, attributes=("uv",
     row_start = np.zeros(height + 1, dtype=np.int64)  # where each row's fragments start
     _raster.visibility(vs["clip"], vs["tris"], bool(cull_backfaces), width, height, zbuf, tid, overdraw,
                        row_start, threads)
-    pixel, depth, out = _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads)
+    pixel, depth, out, finite = _interpolate(vs, need, want, row_start, tid, zbuf, width, height, threads)
     if counters is not None:
         # Accumulates, so that a frame rasterized in several passes (one per object) covers them all.
         counters.mark_covered(pixel)
-    return Fragments(width=width, height=height, pixel=pixel, depth=depth, attributes=attributes, **out)
+    return Fragments(width=width, height=height, pixel=pixel, depth=depth, attributes=attributes, finite=finite,
+                     **out)

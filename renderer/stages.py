@@ -163,8 +163,9 @@ def resolve_surface(frame: Frame, resources: Resources, fr: Fragments) -> Surfac
         _scale_uv(fr, res.spec.uv_scale, sel)
         if res.method is not None:
             with frame.stage("parallax"):
+                # The rasterizer's uv and view need no second finiteness pass (Fragments.finite).
                 wm, hm = res.method.resolve(fr, res.heightfield, counters=frame.bumps,
-                                            num_threads=frame.num_threads, select=sel)
+                                            num_threads=frame.num_threads, select=sel, finite=fr.finite)
                 if sel is None:  # every fragment: the method's own buffers, no copy
                     w, hit = wm, hm
                 else:
@@ -189,6 +190,7 @@ def _scale_uv(fr: Fragments, uv_scale, sel) -> None:
     if fr.uv is None or (su, sv) == (1.0, 1.0):
         return
     scale = np.array([su, sv], dtype=np.float32)
+    fr.finite = fr.finite - {"uv"}  # a product may overflow: checked again where it matters
     for arr in (fr.uv, fr.duv_dx, fr.duv_dy):
         if arr is not None:
             if sel is None:
@@ -245,6 +247,7 @@ def merge_surfaces(frame: Frame, resources: Resources, buffers: list) -> Surface
             if isinstance(value, np.ndarray):
                 value = np.ascontiguousarray(gather([getattr(b.fragments, f.name) for b in buffers]))
             columns[f.name] = value
+        columns["finite"] = frozenset.intersection(*(b.fragments.finite for b in buffers))
         fr = Fragments(**columns)
         # The merged buffer's depth is the offset depth, as window depth in [0, 1].
         near, far = resources.camera.near, resources.camera.far
