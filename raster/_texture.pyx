@@ -105,11 +105,14 @@ cdef inline void bilinear4(const Level* L, double u, double v, bint repeat, floa
 cdef inline int encode_index(float x, float top) noexcept nogil:
     """Index into an encoding table of ``top + 1`` entries: ``x`` clamped to [0, 1] (NaN to 0), rounded.
 
-    Branch-free (two selects), so a loop over a block of channels vectorises.
+    Branch-free (two selects), so a loop over a block of channels vectorises; in single precision
+    throughout, eight lanes to a 256-bit vector: ``x * top`` is a float of at most 65535, whose
+    ulp is at most 2^-8, so adding 0.5 is exact in float as in double (the same index).
     """
-    x = x if x > 0.0 else 0.0  # NaN fails the comparison: 0
-    x = x if x < 1.0 else 1.0
-    return <int>(x * top + 0.5)
+    cdef float zero = 0.0, one = 1.0, half = 0.5
+    x = x if x > zero else zero  # NaN fails the comparison: 0
+    x = x if x < one else one
+    return <int>(x * top + half)
 
 
 cdef inline unsigned char encode(float x, const unsigned char* table, float top) noexcept nogil:

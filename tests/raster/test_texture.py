@@ -175,3 +175,23 @@ def test_background_bytes_are_the_kernels_encoding():
     image = raster.albedo_to_srgb8(fr, Texture(np.ones((2, 2, 3))), background=(0.0, 0.5, 7.0))
     # linear 0.5 is sRGB 0.7354 -> byte 188; anything above 1 saturates.
     assert image[0, 0].tolist() == [0, round(linear_to_srgb(0.5) * 255), 255] == [0, 188, 255]
+
+
+def test_encoding_rounds_as_the_double_formula_at_every_tie():
+    """The encoders' table index, round(clamp(x) * 65535), computed in single precision, against
+    the same formula in double at the values whose product lies next to a half (the only place a
+    rounding could differ), their float neighbours, and the clamps."""
+    from raster import _texture
+    from raster.texture import SRGB8_LUT
+
+    rng = np.random.default_rng(4)
+    k = rng.integers(0, 65535, 20000)
+    x = ((k + 0.5) / 65535.0).astype(np.float32)
+    v = np.concatenate([x, np.nextafter(x, np.float32(0)), np.nextafter(x, np.float32(2)),
+                        np.array([0.0, 1.0, -0.5, 3.0, np.nan, np.inf, -np.inf], np.float32)])
+    colours = np.ascontiguousarray(np.repeat(v[:, None], 3, axis=1))
+    out = np.empty_like(colours, dtype=np.uint8)
+    _texture.encode_scatter(np.arange(len(v), dtype=np.int32), colours, SRGB8_LUT, np.zeros(0, np.uint8), out, 2)
+    clamped = np.nan_to_num(np.clip(v, 0.0, 1.0), nan=0.0).astype(np.float32)
+    index = np.floor((clamped * np.float32(65535)).astype(np.float64) + 0.5).astype(np.int64)
+    assert np.array_equal(out, np.repeat(SRGB8_LUT[index][:, None], 3, axis=1))
