@@ -115,6 +115,46 @@ cdef void bisect_pass(int count, dbl_r sc, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r d
         hi[r] = mid if ((refined[r] > 0.5) & (mid > h)) else hi[r]
 
 
+cdef inline void swap_double(double* a, int i, int j) noexcept nogil:
+    cdef double x = a[i]
+    a[i] = a[j]
+    a[j] = x
+
+
+cdef inline void swap_int(int* a, int i, int j) noexcept nogil:
+    cdef int x = a[i]
+    a[i] = a[j]
+    a[j] = x
+
+
+cdef int compact_tile(int live, dbl_r active, dbl_r ou, dbl_r ov, dbl_r dx, dbl_r dy, dbl_r sc, dbl_r pw,
+                      dbl_r ph, dbl_r fw, dbl_r fh, int_r layers, int_r its, int_r recorded,
+                      int_r slot_ray) noexcept nogil:
+    """Move the rays still marching among slots ``0 .. live - 1`` to the front (every state array
+    of ``layered_tile`` that outlives a pass swaps along); returns how many there are.  Only the
+    order of the slots changes, never a value."""
+    cdef int r, k = 0
+    for r in range(live):
+        if active[r] > 0.5:
+            if r != k:
+                swap_double(active, k, r)
+                swap_double(ou, k, r)
+                swap_double(ov, k, r)
+                swap_double(dx, k, r)
+                swap_double(dy, k, r)
+                swap_double(sc, k, r)
+                swap_double(pw, k, r)
+                swap_double(ph, k, r)
+                swap_double(fw, k, r)
+                swap_double(fh, k, r)
+                swap_int(layers, k, r)
+                swap_int(its, k, r)
+                swap_int(recorded, k, r)
+                swap_int(slot_ray, k, r)
+            k += 1
+    return k
+
+
 cdef void layered_tile(
     const real* uv0, const real* view, real* uv_out, real* w_out, real* t_out, unsigned char* hit_out,
     int* iterations_out, int* fetches_out, const HeightMap* m, double depth, int min_layers, int max_layers,
@@ -124,12 +164,14 @@ cdef void layered_tile(
 
     The tile's state lives in small arrays (struct of arrays) and each pass of the inner loops
     advances every ray of the tile by one sample: branch-free bodies over contiguous data (the
-    shape ``docs/performance.md`` recommends).  A ray that has stopped keeps computing (its results are
-    masked), so per ray the arithmetic is the sequential march's, bit for bit: sample ``k`` of
-    ``n`` layers at ``w = (n - k) / n``, stop at the first ``w <= h``, then refine.  Recording,
-    when asked for, reads the same arrays afterwards.  Bench view, 709k rays, 2 threads: 32
-    layers with linear refinement 43 -> 32 ms, with 5 bisections 73 -> 38 ms, against the
-    per-ray loop this replaced.
+    shape ``docs/performance.md`` recommends).  A ray that has stopped is masked until a quarter of
+    the rays still marching have stopped; then the rays still marching are moved to the front of
+    the arrays (slot ``k`` holds ray ``slot_ray[k]``) and the passes run over them alone (on the
+    bench view 41 % of a tile's march samples were those of rays that had stopped).  Per ray the
+    arithmetic is the sequential march's, bit for bit: sample ``k`` of ``n`` layers at
+    ``w = (n - k) / n``, stop at the first ``w <= h``, then refine.  Recording, when asked for,
+    reads the same arrays afterwards.  Bench view, 709k rays, 2 threads: 32 layers with linear
+    refinement 43 -> 32 ms, with 5 bisections 73 -> 38 ms, against the per-ray loop this replaced.
     """
     cdef double ou[TILE]
     cdef double ov[TILE]
@@ -155,6 +197,8 @@ cdef void layered_tile(
     cdef double active[TILE]
     cdef double was[TILE]
     cdef double refined[TILE]
+    cdef int slot_ray[TILE]  # the ray (offset from ``start``) whose state slot k holds
+    cdef int live = count    # every ray still marching is in a slot below ``live``
     cdef const float* texels = m.texels
     cdef int W = m.width, H = m.height
     cdef bint repeat = m.repeat
@@ -167,6 +211,7 @@ cdef void layered_tile(
     # Set-up, per ray.  A ray that does not descend is answered here (one fetch at its entry).
     for r in range(count):
         i = start + r
+        slot_ray[r] = r
         d = unit_view(view[3 * i], view[3 * i + 1], view[3 * i + 2])
         ou[r] = uv0[2 * i]
         ov[r] = uv0[2 * i + 1]
@@ -197,15 +242,24 @@ cdef void layered_tile(
             answer_level_ray(i, ou[r], ov[r], h, uv_out, w_out, t_out, hit_out, iterations_out, fetches_out, NULL)
     # The march: pass ``step`` takes sample ``step`` of every ray still above the surface.  Sample
     # ``n`` (w = 0) is at or below any surface, so every ray stops by its last layer.
+    left = 0
+    for r in range(count):
+        left = left + (active[r] > 0.5)
     for step in range(longest + 1):
-        march_pass(count, step, layers, sc, ou, ov, dx, dy, su, sv, sw, sh, was, active, fw, fh, pw, ph, its,
+        if left <= live - live // 4:
+            live = compact_tile(live, active, ou, ov, dx, dy, sc, pw, ph, fw, fh, layers, its, recorded,
+                                slot_ray)
+        if live == 0:
+            break
+        march_pass(live, step, layers, sc, ou, ov, dx, dy, su, sv, sw, sh, was, active, fw, fh, pw, ph, its,
                    texels, W, H, repeat)
         if path_base != NULL:
-            for r in range(count):
+            for r in range(live):
                 if was[r] > 0.5:
-                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r], su[r], sv[r], sw[r])
+                    record_point(path_base + ((start + slot_ray[r]) * capacity) * 3, capacity, &recorded[r],
+                                 su[r], sv[r], sw[r])
         left = 0  # an int count (a double sum would be a serial chain: no reassociation)
-        for r in range(count):
+        for r in range(live):
             left = left + (active[r] > 0.5)
         if left == 0:
             break
@@ -224,7 +278,7 @@ cdef void layered_tile(
                 its[r] += 1
                 if path_base != NULL:
                     t = (1.0 - fw[r]) * sc[r]
-                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                    record_point(path_base + ((start + slot_ray[r]) * capacity) * 3, capacity, &recorded[r],
                                  ou[r] + dx[r] * t, ov[r] + dy[r] * t, fw[r])
     elif refine == REFINE_BINARY:
         # Relief mapping: bisect [lo, hi] (hi above the surface, lo in the solid); return lo.
@@ -236,7 +290,7 @@ cdef void layered_tile(
             if path_base != NULL:
                 for r in range(count):
                     if refined[r] > 0.5:
-                        record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                        record_point(path_base + ((start + slot_ray[r]) * capacity) * 3, capacity, &recorded[r],
                                      su[r], sv[r], sw[r])
         for r in range(count):
             if refined[r] > 0.5:
@@ -245,11 +299,11 @@ cdef void layered_tile(
                 fetches[r] += binary_steps
                 if path_base != NULL:
                     t = (1.0 - fw[r]) * sc[r]
-                    record_point(path_base + ((start + r) * capacity) * 3, capacity, &recorded[r],
+                    record_point(path_base + ((start + slot_ray[r]) * capacity) * 3, capacity, &recorded[r],
                                  ou[r] + dx[r] * t, ov[r] + dy[r] * t, fw[r])
     # Answers of the rays that descend.
     for r in range(count):
-        i = start + r
+        i = start + slot_ray[r]
         if sc[r] > 0.0:
             t = (1.0 - fw[r]) * sc[r]
             uv_out[2 * i] = <real>(ou[r] + dx[r] * t)
