@@ -461,6 +461,117 @@ def test_the_interval_pass_only_raises_bin_values_and_raises_many(addressing, mo
     assert np.mean(both[free] > march_only[free] * 1.05) > 0.1
 
 
+def _march_reference(box, du, dv, dz, a, chord, repeat, stop, steps):
+    """The margin march of ``cone.py``, voxel after voxel in plain Python (the kernel advances a
+    row's voxels together): from s = B, step m / (1 + chord) while m > stop."""
+    D, H, W = box.shape
+    out = np.zeros(box.shape)
+    for k, j, i in np.ndindex(D, H, W):
+        s = float(box[k, j, i])
+        if not s > 0:
+            continue
+        c = np.array([(i + 0.5) * du, (j + 0.5) * dv, (k + 0.5) * dz])
+        for _ in range(steps):
+            p = c + s * a
+            if p[2] < 0:
+                break
+            f = np.floor(p / [du, dv, dz])
+            e = p - (f + 0.5) * [du, dv, dz]
+            ni, nj, nk = int(f[0]), int(f[1]), min(int(f[2]), D - 1)
+            if repeat:
+                ni, nj = ni % W, nj % H
+            elif not (0 <= ni < W and 0 <= nj < H):
+                break
+            m = box[nk, nj, ni] - math.sqrt(e @ e) - s * chord
+            if not m > stop:
+                break
+            s += m / (1 + chord)
+        out[k, j, i] = s
+    return out
+
+
+def _interval_reference(box, out, table, unit, a_lo, b_lo, Wh, Hh, du, dv, dz, a, chord, repeat, least, tests):
+    """The interval search of ``cone.py`` in plain Python: a probe of [s, s + least], then doubling
+    and halving ``delta``; an interval is free when the swept, grown box is above the floor and the
+    largest patch maximum under it (the table's four reads)."""
+    K = table.shape[0]
+    voxel = min(du, dv, dz)
+
+    def free(x0, y0, z0, s, s2):
+        r = s2 * chord
+        bottom = z0 + s2 * a[2] - r
+        if not bottom > 0:
+            return False
+        u0 = (x0 + min(s * a[0], s2 * a[0]) - r) * Wh
+        u1 = (x0 + du + max(s * a[0], s2 * a[0]) + r) * Wh
+        v0 = (y0 + min(s * a[1], s2 * a[1]) - r) * Hh
+        v1 = (y0 + dv + max(s * a[1], s2 * a[1]) + r) * Hh
+        a0, a1 = math.floor(u0 - 1.5), math.floor(u1 - 0.5)
+        b0, b1 = math.floor(v0 - 1.5), math.floor(v1 - 0.5)
+        na, nb = a1 - a0 + 1, b1 - b0 + 1
+        if na > (1 << K) - 1 or nb > (1 << K) - 1:
+            return False
+        if repeat:
+            a1, a0 = a1 - a0 + a0 % Wh, a0 % Wh
+            b1, b0 = b1 - b0 + b0 % Hh, b0 % Hh
+        else:
+            a0, a1, b0, b1 = a0 - a_lo, a1 - a_lo, b0 - b_lo, b1 - b_lo
+        if a0 < 0 or b0 < 0 or a1 >= table.shape[3] or b1 >= table.shape[2]:
+            return False
+        kx, ky = na.bit_length() - 1, nb.bit_length() - 1
+        block = table[kx, ky, [b0, b0, b1 - (1 << ky) + 1, b1 - (1 << ky) + 1],
+                      [a0, a1 - (1 << kx) + 1, a0, a1 - (1 << kx) + 1]]
+        return int(block.max()) * unit < bottom
+
+    res = out.astype(np.float64).copy()
+    for k, j, i in np.ndindex(*box.shape):
+        s = float(out[k, j, i])
+        if not box[k, j, i] > 0 or not free(i * du, j * dv, k * dz, s, s + least):
+            continue
+        s += least
+        delta, n = max(0.5 * s, voxel), 1
+        while n < tests and delta >= least:
+            n += 1
+            if free(i * du, j * dv, k * dz, s, s + delta):
+                s, delta = s + delta, 2 * delta
+            else:
+                delta *= 0.5
+        res[k, j, i] = s
+    return res
+
+
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+def test_bin_bake_passes_equal_their_plain_reference(addressing):
+    """The two kernels of a bin bake (``cone_march_volume``: a row's marches advanced together;
+    ``cone_interval_volume``) against the construction written out voxel by voxel above, on a small
+    real relief: equal up to the float32 rounding toward zero of the kernels' values."""
+    from parallax.bakers._box_distance import cone_interval_volume, cone_march_volume
+    from parallax.bakers.cone import lower_float32
+
+    hf = bundled("bricks_ambientcg", 24, depth=0.3, addressing=addressing)
+    grid = map_grid(hf, (12, 12, 8))
+    box = lower_float32(box_distances(hf, grid, 1))
+    a = lattice_axis(3, 2, 10.0)
+    chord = 2 * math.sin(math.radians(10.0) / 2)
+    voxel = min(grid.du, grid.dv, grid.dz)
+    repeat = addressing == "repeat"
+    cap = 16 * hf.depth
+    march = np.empty(box.shape, np.float32)
+    cone_march_volume(box, grid.du, grid.dv, grid.dz, *a, chord, repeat, voxel / 4, 48, cap, march, 2)
+    expected = np.minimum(_march_reference(box, grid.du, grid.dv, grid.dz, a, chord, repeat, voxel / 4, 48), cap)
+    np.testing.assert_allclose(march, expected, rtol=1e-6, atol=0)
+    assert np.all(march <= expected) and np.all(march >= box)
+    table, unit, a_lo, b_lo = patch_max_table(hf, levels=4)
+    H, W = hf.shape
+    out = march.copy()
+    cone_interval_volume(box, table, unit, a_lo, b_lo, W, H, grid.du, grid.dv, grid.dz, *a, chord, repeat,
+                         voxel / 8, 40, cap, out, 2)
+    expected = np.minimum(_interval_reference(box, march, table, unit, a_lo, b_lo, W, H, grid.du, grid.dv, grid.dz,
+                                              a, chord, repeat, voxel / 8, 40), cap)
+    np.testing.assert_allclose(out, expected, rtol=1e-6, atol=0)
+    assert np.all(out <= expected) and np.count_nonzero(out > march) >= 20  # the search is exercised
+
+
 def test_patch_max_table_answers_rectangle_maxima():
     """Every level of the sparse table against the maximum over its block, by NumPy, for both
     addressings; codes never below 65535 times the patch's largest texel."""
