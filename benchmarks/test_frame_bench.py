@@ -5,7 +5,7 @@ The frame-time targets (``docs/performance.md``, "Targets": ``offset-limited``, 
 here, against the llvmpipe anchors (``docs/anchors/llvmpipe.toml``).  One benchmark per method at
 its default parameters (``layered``: 32 layers, linear refinement), rendered through the
 pipeline exactly as ``raster render scenes/bench.toml --method M --threads 2`` renders it, plus one
-that alternates 1- and 2-thread frames of ``offset`` and ``layered`` (their speed-up).
+that alternates blocks of 1- and 2-thread frames of ``offset`` and ``layered`` (their speed-up).
 
 ``extra_info`` holds, per benchmark: the median of each stage over the timed frames (ms), the median
 frame, the overhead (the frame minus its parallax stage: rasterization, albedo, composition and
@@ -75,20 +75,38 @@ def test_frame(benchmark, smoke, method):
 
 @pytest.mark.parametrize("method", ("offset", "layered"))
 def test_thread_scaling(benchmark, smoke, method):
-    """1 -> 2 threads on the whole frame, measured alternately (a drifting load hits both alike)."""
-    one, two = _pipeline(method, 1, smoke), _pipeline(method, 2, smoke)
-    one.render(), two.render()
-    rounds = 1 if smoke else ROUNDS
-    t1, t2 = [], []
+    """1 -> 2 threads on the whole frame, measured alternately (a drifting load hits both alike), as
+    ``test_raster_bench.test_thread_scaling`` measures the raster frame: blocks of ``BLOCK`` frames
+    with one thread count, alternating, the first frame of each block dropped (and reported): a frame
+    right after a switch pays for waking the second core and refilling its caches, which a renderer
+    that keeps its thread count never does (2026-12-16: a 2-thread offset frame after 15 ms idle
+    took 10.3 ms against 7.7-8.5 back to back).
 
-    def both():
-        t1.append(one.render().timings["total"])
-        t2.append(two.render().timings["total"])
+    One pipeline renders both, its thread count switched between blocks: two pipelines would hold
+    two copies of every texture and height map (20 MB for the bench view), and alternating between
+    them measures the caches refilling (the 2-thread offset frame 9.2 ms instead of 7.2)."""
+    pipeline = _pipeline(method, 2, smoke)
+    pipeline.render()
+    blocks, block = (1, 2) if smoke else (8, 6)
+    times = {1: [], 2: []}
+    first = {1: [], 2: []}
+
+    def alternate():
+        for _ in range(blocks):
+            for threads in (1, 2):
+                pipeline.num_threads = threads
+                for k in range(block):
+                    (first if k == 0 else times)[threads].append(pipeline.render().timings["total"])
 
     benchmark.group = "frame/threads"
-    benchmark.pedantic(both, rounds=rounds, iterations=1, warmup_rounds=0)
-    speedup = float(np.median(t1) / np.median(t2))
-    benchmark.extra_info.update(method=method, smoke=smoke, one_thread_ms=float(np.median(t1)),
-                                two_threads_ms=float(np.median(t2)), speedup=speedup)
-    print(f"\n{method:<9} 1 thread {np.median(t1):6.1f} ms, 2 threads {np.median(t2):6.1f} ms: {speedup:.2f}x")
+    benchmark.pedantic(alternate, rounds=1, iterations=1, warmup_rounds=0)
+    one, two = float(np.median(times[1])), float(np.median(times[2]))
+    speedup = one / two
+    benchmark.extra_info.update(method=method, smoke=smoke, one_thread_ms=one, two_threads_ms=two, speedup=speedup,
+                                speedup_of_fastest=float(np.min(times[1]) / np.min(times[2])),
+                                switch_ms_1_thread=float(np.median(first[1])),
+                                switch_ms_2_threads=float(np.median(first[2])))
+    print(f"\n{method:<9} 1 thread {one:6.1f} ms, 2 threads {two:6.1f} ms: {speedup:.2f}x "
+          f"(fastest frames {np.min(times[1]) / np.min(times[2]):.2f}x; first frame after a switch "
+          f"{np.median(first[1]):.1f} / {np.median(first[2]):.1f} ms)")
     assert speedup > 0
