@@ -1,8 +1,8 @@
 """Whole frames of the bench view, per method: the stage medians and fragments per second.
 
 The frame-time targets (``docs/performance.md``, "Targets": ``offset-limited``, ``layered-32``,
-``donnelly-16``, ``exact``, and the overhead of a frame outside its parallax stage) are measured
-here, against the llvmpipe anchors (``docs/anchors/llvmpipe.toml``).  One benchmark per method at
+``donnelly-16``, ``donnelly-stage``, ``relaxed-cone-stage``, ``exact``, and the overhead of a frame
+outside its parallax stage) are measured here, against the llvmpipe anchors (``docs/anchors/llvmpipe.toml``).  One benchmark per method at
 its default parameters (``layered``: 32 layers, linear refinement), rendered through the
 pipeline exactly as ``raster render scenes/bench.toml --method M --threads 2`` renders it, plus one
 that alternates blocks of 1- and 2-thread frames of ``offset`` and ``layered`` (their speed-up).
@@ -24,7 +24,7 @@ import pytest
 from bench_view import scene_pipeline
 
 SCENE = Path(__file__).resolve().parent.parent / "scenes" / "bench.toml"
-METHODS = ("offset", "layered", "donnelly", "refined", "exact")
+METHODS = ("offset", "layered", "donnelly", "refined", "relaxed_cone", "cone", "exact")
 ROUNDS = 15
 THREADS = 2
 
