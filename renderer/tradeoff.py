@@ -5,11 +5,12 @@ the frame's own rays exactly (the reference hits), then, for every point of ever
 (:func:`sweep_points`), measures
 
 * **time**: the median of ``repeat`` full renders through :class:`~renderer.pipeline.Pipeline`
-  (after one warm-up render that also loads or bakes the maps), ms per frame, ``threads`` threads;
-  the parallax stage's own median too;
+  (after one warm-up render that also loads or bakes the maps), ms per frame, ``threads`` threads,
+  counting nothing (as ``raster render`` without ``--counters``); the parallax stage's own median
+  too;
 * **cost**: mean and 95th percentile, over covered pixels, of ``parallax/iterations`` and of the
-  fetches (``parallax/height_fetches + parallax/map_fetches``) per fragment, from the render's
-  counters (divided by ``supersampling**2``: the counters of a supersampled frame are summed per
+  fetches (``parallax/height_fetches + parallax/map_fetches``) per fragment, from the counters of one
+  more render (divided by ``supersampling**2``: the counters of a supersampled frame are summed per
   output pixel);
 * **accuracy at ray level**: the frame's rays (the fragments' ``uv`` and tangent-space ``view``
   before parallax, from one rasterization of the scene's geometry with the pipeline's camera and
@@ -312,10 +313,20 @@ def measure(pipeline, point: SweepPoint, rays, references, exact_srgb, repeat: i
     _use_method(pipeline, point.method, point.params)
     bake, mib = _prepared_info(pipeline, rays, threads)  # loads or bakes the maps before any timed render
     pipeline.render()  # warm-up
-    runs = [pipeline.render() for _ in range(repeat)]
-    total = np.array([r.timings["total"] for r in runs])
-    par = np.array([r.timings.get("parallax", 0.0) for r in runs])
-    last = runs[-1]
+    # The timed renders count nothing, as `raster render` without --counters renders, and only their
+    # timings are kept (holding every result would time page faults of fresh buffers); one more,
+    # counted render gives the counters and the image.
+    counting, pipeline.counting = pipeline.counting, False
+    total, par = [], []
+    try:
+        for _ in range(repeat):
+            timings = pipeline.render().timings
+            total.append(timings["total"])
+            par.append(timings.get("parallax", 0.0))
+    finally:
+        pipeline.counting = counting
+    total, par = np.array(total), np.array(par)
+    last = pipeline.render()
     per = last.plan.supersampling ** 2
     it = _counter_sample(last, "parallax/iterations", per)
     hf_ = _counter_sample(last, "parallax/height_fetches", per)

@@ -272,8 +272,9 @@ def build_markdown(per_scene, meta) -> str:
            f"min. Load average (1 min) before / after: {meta['load_before']} / {meta['load_after']} — "
            "the machine was shared with other work, so times carry that noise (see the discussion).",
            "- Time: median of N full renders through the pipeline (N per scene below) after one warm-up render, "
-           "2 threads, ms per frame including rasterization, albedo and composition; `parallax ms` in the tables "
-           "is the parallax stage alone.",
+           "2 threads, ms per frame including rasterization, albedo and composition, counting nothing (as `raster "
+           "render` without `--counters`; iterations and fetches come from one more, counted render); `parallax ms` "
+           "in the tables is the parallax stage alone.",
            "- Accuracy at ray level: the frame's own rays (fragment uv and tangent-space view before parallax), "
            "traced in float64 by each point and by `exact`; hit error = 3-D distance of the hit points in texels "
            "(u, v × texel_scale; w × depth × texel_scale), mean and p95 over every ray; overshoot = hit more than "
