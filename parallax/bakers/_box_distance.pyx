@@ -151,11 +151,12 @@ def box_distance_volume(
         free(rows); free(cols); free(fl); free(res); free(vs); free(zs)
 
 
-# The two passes of a bin's bake advance every free voxel of one row of the map together, one step
-# (or test) at a time over a compacted list of the row's unfinished voxels: a voxel's steps form a
-# chain of dependent loads and square roots, and a row of independent chains lets the processor
-# overlap them (voxel after voxel, the chains ran 2-3x slower).  Each voxel's result is the one its
-# own sequential march or search gives, so the order changes nothing.
+# The margin march of a bin's bake advances every free voxel of one row of the map together, one
+# step at a time over a compacted list of the row's unfinished voxels: a voxel's steps form a chain
+# of dependent loads and square roots, and a row of independent chains lets the processor overlap
+# them (voxel after voxel, the march ran 1.5x slower).  Each voxel's result is the one its own
+# sequential march gives, so the order changes nothing.  The interval search stays voxel after
+# voxel: most voxels stop at its first test, and the same lockstep was measured slower there.
 
 
 cdef void march_row(const float* box, int W, int H, int D, int k, int j, double du, double dv, double dz,
@@ -195,11 +196,13 @@ cdef void march_row(const float* box, int W, int H, int D, int k, int j, double 
             ni = <int>fx
             nj = <int>fy
             go = pz >= 0.0
-            if repeat:
-                ni = ni % W
-                ni = ni + W if ni < 0 else ni
-                nj = nj % H
-                nj = nj + H if nj < 0 else nj
+            if repeat:  # wrap into the tile (rare: an integer division only then)
+                if ni < 0 or ni >= W:
+                    ni = ni % W
+                    ni = ni + W if ni < 0 else ni
+                if nj < 0 or nj >= H:
+                    nj = nj % H
+                    nj = nj + H if nj < 0 else nj
             elif ni < 0 or ni >= W or nj < 0 or nj >= H:
                 go = False  # clamp: no bound outside the tile; stop here (safe)
             if go:
@@ -371,9 +374,8 @@ cdef void interval_row(const float* box, const unsigned short* table, int K, int
                        int a_lo, int b_lo, int Wh, int Hh, int Wm, int Hm, int k, int j, double du, double dv,
                        double dz, double ax, double ay, double az, double chord, bint repeat, double min_step,
                        int max_tests, double cap, float* out_row) noexcept nogil:
-    """The interval tests of every voxel of row ``(k, j)`` (see ``cone_interval_volume``), in place.
-    Voxel after voxel: a voxel's tests are few (most stop at the probe), and a row-wide lockstep
-    like ``march_row``'s was measured slower here."""
+    """The interval tests of every voxel of row ``(k, j)`` (see ``cone_interval_volume``), in place,
+    voxel after voxel (the comment above ``march_row`` says why)."""
     cdef const float* row = box + (<size_t>k * Hm + j) * Wm
     cdef double voxel = du if du < dv else dv, y0 = j * dv, z0 = k * dz, s, s2, delta
     cdef int i, tests
