@@ -49,8 +49,8 @@ def _compiler_accepts(flags):
 
 #: Kernels measured faster with 512-bit vectors where the target has them (gcc otherwise prefers
 #: 256-bit ones on AVX-512 machines): the ray tracers' tile loops, whose gathers and selects fill the
-#: wider registers.  Measured on the bench view (docs/performance.md, "Distance maps and their
-#: tracer"); a kernel joins this list when a measurement shows it gains.
+#: wider registers.  Measured on the bench view (docs/performance.md, "Distance maps, fourth
+#: session: bin bakes and wider vectors"); a kernel joins this list when a measurement shows it gains.
 WIDE_VECTOR_MODULES = ("parallax.methods._distance_trace", "parallax.methods._cone_trace")
 WIDE_VECTOR_FLAGS = ["-mprefer-vector-width=512"]
 

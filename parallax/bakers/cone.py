@@ -55,9 +55,9 @@ the storage's rounding down): ``L >= E`` voxel by voxel.
 
 Cost: per voxel and bin, a march of a few map reads (at most 48) and a few interval tests of four
 table reads (``_box_distance.pyx``: a row's marches advance together, ``prange`` over layers,
-identical for any thread count).  Memory: one map of the Euclidean map's size per bin; while baking, the float32 box
-distances and the table (``TABLE_LEVELS^2`` uint16 planes of the padded patches: 81 MiB for a
-1024² height map), shared by every bin of one bake.
+identical for any thread count).  Memory: one map of the Euclidean map's size per bin; while baking,
+the float32 box distances and the table (``TABLE_LEVELS^2`` uint16 planes of the padded patches: 81
+MiB for a 1024² height map), shared by every bin of one bake.
 
 Choosing bins (``choose_bins``)
 -------------------------------
