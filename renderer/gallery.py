@@ -16,6 +16,9 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
+
+from raster.io import write_png
 
 from .pipeline import render_scene
 
@@ -28,8 +31,6 @@ THUMB_WIDTH = 320
 
 def thumbnail(frame: np.ndarray, width: int = THUMB_WIDTH) -> np.ndarray:
     """``frame`` (H, W, 3) uint8 scaled to ``width`` pixels wide (Lanczos), the aspect kept."""
-    from PIL import Image
-
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(f"thumbnail: expected an (H, W, 3) uint8 frame, got {frame.shape} {frame.dtype}")
     height = max(1, round(frame.shape[0] * width / frame.shape[1]))
@@ -48,8 +49,6 @@ def main(argv=None) -> int:
             parser.error(f"--scenes: no scene file scenes/NAME.toml for {', '.join(unknown)} "
                          f"(bundled: {', '.join(names)})")
         names = wanted
-    from raster.io import write_png
-
     GALLERY.mkdir(parents=True, exist_ok=True)
     for name in names:
         result = render_scene(SCENES / f"{name}.toml", counters=False)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from renderer import gallery
 
@@ -33,8 +34,6 @@ def test_every_gallery_image_in_the_readme_is_a_bundled_scene_thumbnail():
     for name in shown:
         assert (ROOT / "scenes" / f"{name}.toml").is_file(), name
         png = ROOT / "docs" / "gallery" / f"{name}.png"
-        from PIL import Image
-
         with Image.open(png) as im:
             assert im.size[0] == gallery.THUMB_WIDTH, (name, im.size)
 
