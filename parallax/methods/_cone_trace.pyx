@@ -27,8 +27,8 @@ from libc.math cimport floor, sqrt, fabs, INFINITY
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
-from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           record_point, answer_level_ray)
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, leave_unread, Vec3,
+                                           unit_view, record_point, answer_level_ray)
 from parallax.methods._tile_sampling cimport sample_tile
 
 # Modes (the map's construction).
@@ -286,11 +286,13 @@ cdef void cone_tile(
             h = 1.0 + dw[r] * t
             h = h if h > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
             w_out[i] = <real>h
-            t_out[i] = <real>t
+            if t_out != NULL:
+                t_out[i] = <real>t
             hit_out[i] = 1
-            iterations_out[i] = its[r] + hf[r]
-            height_out[i] = its[r] + hf[r]
-            map_out[i] = its[r] + mf[r]
+            if iterations_out != NULL:
+                iterations_out[i] = its[r] + hf[r]
+                height_out[i] = its[r] + hf[r]
+                map_out[i] = its[r] + mf[r]
             if path_base != NULL:
                 record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], ou[r] + dx[r] * t,
                              ov[r] + dy[r] * t, 1.0 + dw[r] * t)
@@ -386,11 +388,13 @@ cdef inline void answer_ray(real* uv_out, real* w_out, real* t_out, unsigned cha
     uv_out[2 * i] = <real>(q.ou[k] + q.dx[k] * t)
     uv_out[2 * i + 1] = <real>(q.ov[k] + q.dy[k] * t)
     w_out[i] = <real>w
-    t_out[i] = <real>t
+    if t_out != NULL:
+        t_out[i] = <real>t
     hit_out[i] = 1
-    iterations_out[i] = steps + bisections
-    height_out[i] = steps + bisections
-    map_out[i] = steps
+    if iterations_out != NULL:
+        iterations_out[i] = steps + bisections
+        height_out[i] = steps + bisections
+        map_out[i] = steps
     if path_base != NULL:
         record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], q.ou[k] + q.dx[k] * t,
                      q.ov[k] + q.dy[k] * t, 1.0 + q.dw[k] * t)
@@ -529,7 +533,8 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
     ``_ray_common.pxd``).  ``ratios``: the cone map's values (``(Rh, Rw)`` regions of ``map_scale``
     cells, or the ``(H, W)`` texel-centre map of ``mode = 2``); ``mode``: 0 conservative, 1 relaxed,
     2 Dummer's; ``iterations`` cone steps, then ``finish`` exact in-cell steps (modes 0 and 2) or
-    ``binary_steps`` bisections (mode 1); ``tolerance``: texels above the surface that end a finish."""
+    ``binary_steps`` bisections (mode 1); ``tolerance``: texels above the surface that end a finish.
+    Outputs named in ``rays.unread`` (``t``, the three counts together) are left unwritten."""
     cdef KernelRays k = kernel_rays("cone_trace", rays, heightfield, num_threads)
     cdef int W = k.view.hm.width, H = k.view.hm.height
     if not (0 <= mode <= 2) or not (0 <= iterations <= 1 << 20) or not (0 <= finish <= 1 << 20) \
@@ -553,6 +558,7 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
     cm.scale = 1 if mode == MODE_DUMMER else map_scale
     cm.inv_T = 1.0 / T
     cm.mode = mode
+    leave_unread(k, rays)  # NULL output pointers: the answers skip them
     cdef double tol_w = tolerance / (k.view.depth * T)
     cdef double min_advance = 1e-7 / T
     cdef parallax_relaxed_ctx rctx

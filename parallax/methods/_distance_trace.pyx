@@ -50,8 +50,8 @@ from libc.math cimport floor, fabs
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height
-from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           record_point, answer_level_ray)
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, leave_unread, Vec3,
+                                           unit_view, record_point, answer_level_ray)
 
 ctypedef fused mapval:
     unsigned char
@@ -392,17 +392,20 @@ cdef inline void write_answer(
     double* ray_path, int capacity, int* recorded, int* path_len,
 ) noexcept nogil:
     """Store ray ``i``'s answer.  A descending ray always hits (the relief has a floor); one that
-    does not descend costs one height fetch and hits iff ``h(uv0) = 1``."""
+    does not descend costs one height fetch and hits iff ``h(uv0) = 1``.  ``t_out`` and the counts
+    may be NULL (outputs the caller does not read: ``leave_unread``)."""
     cdef double h
     if descends:
         uv_out[2 * i] = <real>(ray.u0 + t * ray.du)
         uv_out[2 * i + 1] = <real>(ray.v0 + t * ray.dv)
         w_out[i] = <real>(1.0 + t * ray.dw)
-        t_out[i] = <real>t
+        if t_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
+            t_out[i] = <real>t
         hit_out[i] = 1
-        iterations_out[i] = iterations
-        height_fetches_out[i] = height_fetches
-        map_fetches_out[i] = map_fetches
+        if iterations_out != NULL:
+            iterations_out[i] = iterations
+            height_fetches_out[i] = height_fetches
+            map_fetches_out[i] = map_fetches
     else:
         h = bilinear_height(hm, ray.u0, ray.v0)
         record_point(ray_path, capacity, recorded, ray.u0, ray.v0, 1.0)
@@ -760,6 +763,7 @@ def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const 
     ctx.e_scale = scales[0]
     ctx.tol_w = tolerance / (k.view.depth * texel_scale)  # the tolerance in w units
     ctx.min_advance = 1e-7 / texel_scale
+    leave_unread(k, rays)  # NULL output pointers: write_answer skips them
     cdef int map_steps = 0 if adaptive else iterations
     cdef int finish_steps = iterations if adaptive else finish
     if k.view.f64:

@@ -141,3 +141,17 @@ cdef KernelRays kernel_rays(str kernel, object rays, object heightfield, int num
     v.map_fetches = <int*>cnp.PyArray_DATA(arr["map_fetches"])
     k.held = tuple(arr.values())
     return k
+
+
+cdef void leave_unread(KernelRays k, object rays):
+    """Set to NULL the output pointers of ``k.view`` that ``rays.unread`` names (``RayBuffers.unread``):
+    ``t``, and the three counts when all three are unread.  A kernel whose answer writes check for
+    NULL (``answer_level_ray`` does) then leaves those outputs as they were."""
+    unread = getattr(rays, "unread", ())
+    if "t" in unread:
+        k.view.r32.t = NULL
+        k.view.r64.t = NULL
+    if {"iterations", "height_fetches", "map_fetches"} <= set(unread):
+        k.view.iterations = NULL
+        k.view.height_fetches = NULL
+        k.view.map_fetches = NULL

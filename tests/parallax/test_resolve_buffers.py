@@ -109,3 +109,34 @@ def test_offset_leaves_the_unread_outputs_alone_and_writes_the_rest_as_always():
     assert (rays.t == -7.0).all() and (rays.iterations == -7).all() and (rays.height_fetches == -7).all()
     for name in ("uv", "w", "hit"):
         assert getattr(rays, name).tobytes() == getattr(ref, name).tobytes(), name
+
+
+@pytest.mark.parametrize("name, params", [("relaxed_cone", {"map_scale": 4}), ("cone", {"map_scale": 4}),
+                                          ("donnelly", {"map_size": [32, 32, 8]}),
+                                          ("refined", {"map_size": [32, 32, 8]})])
+def test_the_map_kernels_leave_the_unread_outputs_alone_and_write_the_rest_as_always(name, params, tmp_path,
+                                                                                      monkeypatch):
+    """As offset's: with every count and ``t`` unread, the kernel leaves them as they were (-7 here)
+    and writes ``uv``, ``w`` and ``hit`` byte for byte as a call that writes everything; with ``t``
+    alone unread (a run with counters), the counts are written too."""
+    monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
+    method = parallax.get(name, **params)
+    hf, fr = rough_field(), fragments()
+    prepared = method.prepared(hf)  # refined picks its bins from the rays in run
+    ref = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
+    method.run(prepared, hf, ref, 2)
+    assert (ref.iterations >= 1).all() and (ref.map_fetches >= 1).any() and ref.t.any()
+    for unread in ({"t", "iterations", "height_fetches", "map_fetches"}, {"t"}):
+        rays = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
+        for out in (rays.t, rays.iterations, rays.height_fetches, rays.map_fetches):
+            out[...] = -7
+        rays.unread = frozenset(unread)
+        method.run(prepared, hf, rays, 2)
+        assert (rays.t == -7.0).all()
+        for counts in ("iterations", "height_fetches", "map_fetches"):
+            if counts in unread:
+                assert (getattr(rays, counts) == -7).all(), counts
+            else:
+                assert getattr(rays, counts).tobytes() == getattr(ref, counts).tobytes(), counts
+        for out in ("uv", "w", "hit"):
+            assert getattr(rays, out).tobytes() == getattr(ref, out).tobytes(), out
