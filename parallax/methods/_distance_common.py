@@ -90,6 +90,11 @@ class DistanceMapMethod(ParallaxMethod):
     """Base of the two distance-map methods.  A subclass's :meth:`prepare` returns what
     :meth:`kernel_maps_for` turns into :class:`KernelMaps` for a batch of rays."""
 
+    # A ray's uv0 is read when it enters a tile, and its answer, every count included, is stored
+    # when it retires (``_distance_trace.pyx``).
+    uv_in_place = True
+    counts_assigned = True
+
     mode_styles = {"fixed": ("o", "-"), "fixed-nofinish": ("^", ":"), "adaptive": ("s", "--")}
     #: The knobs a trade-off sweeps, on maps of the resolution policy: ``fixed``, ``iterations`` map
     #: steps then the default finish; ``fixed-nofinish``, ``iterations`` with ``finish = 0`` (pure

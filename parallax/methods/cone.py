@@ -69,6 +69,11 @@ MAX_MAP_SCALE = 64
 class ConeMapMethod(ParallaxMethod):
     """What ``cone`` and ``relaxed_cone`` share: the bake through the cache and the kernel call."""
 
+    # A ray's uv0 is read when its tile (cone) or chunk (relaxed) starts, and its answer, every
+    # count included, is stored once it is done (``_cone_trace.pyx``).
+    uv_in_place = True
+    counts_assigned = True
+
     #: The construction of the map (``parallax.bakers.cone_step.CONSTRUCTIONS``) for these params.
     def construction(self) -> str:
         raise NotImplementedError

@@ -10,7 +10,8 @@ from parallax import HeightField
 from parallax.method import RayBuffers
 from raster import Counters, Fragments
 
-IN_PLACE = [name for name in ("offset", "layered", "exact") if parallax.get(name).uv_in_place]
+ALL = ("offset", "layered", "exact", "donnelly", "refined", "cone", "relaxed_cone")
+IN_PLACE = [name for name in ALL if parallax.get(name).uv_in_place]
 
 
 def rough_field():
@@ -32,8 +33,8 @@ def fragments(n=3000, seed=2):
                      uv=uv.astype(np.float32), view=view.astype(np.float32))
 
 
-def test_the_built_in_one_ray_at_a_time_methods_resolve_in_place():
-    assert set(IN_PLACE) == {"offset", "layered", "exact"}
+def test_every_built_in_kernel_resolves_in_place():
+    assert set(IN_PLACE) == set(ALL)
 
 
 @pytest.mark.parametrize("name", IN_PLACE)
@@ -61,7 +62,10 @@ def test_resolving_in_place_matches_separate_buffers(name, threads):
     assert np.array_equal(hit2, hit)
 
 
-@pytest.mark.parametrize("name", IN_PLACE)
+# refined chooses its direction bins from the rays it is given (the most populous, at most
+# max_bins): a third of these rays, spread over the whole hemisphere, keep other bins than all of
+# them, so their answers may differ (both correct); the selection's copy is tested on the others.
+@pytest.mark.parametrize("name", [n for n in IN_PLACE if n != "refined"])
 def test_a_selection_is_resolved_through_a_copy(name):
     method, hf, fr = parallax.get(name), rough_field(), fragments()
     uv0 = fr.uv.copy()
