@@ -216,10 +216,20 @@ def scene_case(path, angle: float | None = None, overrides=(), repeat: int = 3, 
     return _finish(case)
 
 
+def report_case(path, angle: float | None = None, overrides=(), repeat: int = 3) -> Case:
+    """A case of the report's list (``tradeoff_report.REPORT_SCENES``): a scene file, or a height
+    image on :data:`MAP_SCENE` (its overrides then set its material ``map`` and the frame)."""
+    path = Path(path)
+    if path.suffix.lower() == ".toml":
+        return scene_case(path, angle, overrides, repeat)
+    return map_case(path, angle, DEFAULT_DEPTH, overrides, repeat)
+
+
 def cases_from_inputs(inputs, angles=(None,), depth: float = DEFAULT_DEPTH, overrides=(), repeat: int = 3,
                       scenes=()) -> list:
     """The cases of ``inputs`` (height images, folders of them, scene ``.toml`` files) and of
-    ``scenes`` (``(scene path, overrides, repeat)``, the bundled set), at each of ``angles``.  Case
+    ``scenes`` (``(path, overrides, repeat)``, the bundled set: :func:`report_case`), at each of
+    ``angles``.  Case
     names must differ (two maps both named ``h.png`` are refused)."""
     files = []
     for item in inputs:
@@ -236,7 +246,7 @@ def cases_from_inputs(inputs, angles=(None,), depth: float = DEFAULT_DEPTH, over
     out = []
     for angle in angles:
         for path, own, rep in scenes:
-            out.append(scene_case(path, angle, tuple(own) + tuple(overrides), rep if repeat is None else repeat))
+            out.append(report_case(path, angle, tuple(own) + tuple(overrides), rep if repeat is None else repeat))
         for path in files:
             rep = 3 if repeat is None else repeat
             if path.suffix.lower() == ".toml":

@@ -43,14 +43,23 @@ from .cli_common import positive_int
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: (scene file, overrides, repeat): the bench view as is (5 renders a point); the other height maps
-#: with self-shadowing off (so that the time is that of the view rays' parallax), at 640 pixels wide
-#: (their own aspect) and 3 renders a point: about 7 minutes on 2 shared cores, 10 at most.
+#: (scene file or height image, overrides, repeat): the bench view as is (5 renders a point); the
+#: other scenes with self-shadowing off (so that the time is that of the view rays' parallax), at 640
+#: pixels wide (their own aspect), and every other bundled height map on the bench plane, all with 3
+#: renders a point (``sweep.report_case`` builds each case).
 REPORT_SCENES = (
     ("scenes/bench.toml", (), 5),
     ("scenes/rock.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 3),
     ("scenes/roof.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "360")), 3),
     ("scenes/panel.toml", (("effects.self_shadow", "false"), ("output.width", "640"), ("output.height", "480")), 3),
+) + tuple(
+    # The bundled height maps that no scene above shows, each on the bench view's plane at 60 degrees
+    # (``sweep.MAP_SCENE``, the image as height and albedo, depth 0.08), 640 x 360, 3 renders a point.
+    (f"scenes/textures/{entry['file']}",
+     (("materials.map.invert", "true" if entry["invert"] else "false"), ("output.width", "640"),
+      ("output.height", "360")), 3)
+    for name, entry in tomllib.loads((ROOT / "scenes" / "textures" / "height_maps.toml").read_text()).items()
+    if name in ("bricks_godot", "terrain_himalaya", "terrain_jacksboro", "terrain_raylib")
 )
 #: The curves of the safe maps (every ``donnelly`` / ``refined`` mode but the textbook ones).
 SAFE_MODES = ("fixed", "fixed-nofinish", "adaptive", "hemisphere-fixed", "hemisphere-adaptive")
@@ -371,7 +380,7 @@ def _main(args) -> int:
     per_scene = []
     if not args.from_csv:
         print(f"sweeping {', '.join(path for path, _, _ in chosen)} ...", file=sys.stderr, flush=True)
-        cases = [sweep.scene_case(ROOT / path, None, overrides, repeat) for path, overrides, repeat in chosen]
+        cases = [sweep.report_case(ROOT / path, None, overrides, repeat) for path, overrides, repeat in chosen]
         with sweep.open_client(args.workers, args.scheduler, args.threads,
                                note=lambda line: print(line, file=sys.stderr)) as client:
             if client is not None:
@@ -383,7 +392,8 @@ def _main(args) -> int:
             tradeoff.write_outputs(res, folder, stem=stem)
             sets = " ".join(f"--set {k}={v}" for k, v in overrides)
             W, H = res.frame
-            info = (f"`raster tradeoff {path} -o DIR --repeat {repeat}{' ' + sets if sets else ''}`: {W}×{H}, "
+            command = "raster tradeoff" if path.endswith(".toml") else "raster sweep --angles 60"
+            info = (f"`{command} {path} -o DIR --repeat {repeat}{' ' + sets if sets else ''}`: {W}×{H}, "
                     f"{res.rays} rays, {len(res.rows)} points, median of {repeat} renders, {res.threads} threads, "
                     f"{res.seconds:.0f} s (load average {_load()} at the end).")
             atomic_write_text(folder / f"{stem}.info", info + "\n")
