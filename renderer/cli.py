@@ -405,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("inputs", nargs="*", type=Path, metavar="INPUT",
                     help="height images (on the bench view's plane), folders of them, or scene files (.toml)")
     sw.add_argument("--bundled", action="store_true",
-                    help="also the report's four scenes (python -m renderer.tradeoff_report), with their settings")
+                    help="also the report's cases (python -m renderer.tradeoff_report: four scenes, four height maps), with their settings")
     sw.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
                     help="folder for CASE.csv/.png/.md, sweep.csv/.png/.md and the journal (created if missing)")
     sw.add_argument("--methods", default=None, metavar="A,B",
