@@ -7,8 +7,8 @@ See ``parallax/methods/offset.py`` for the formulas; this file only evaluates th
 from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
-from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, Vec3, unit_view,
-                                           plain_unit_view, record_point)
+from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, leave_unread, Vec3,
+                                           unit_view, plain_unit_view, record_point)
 from parallax.methods._tile_sampling cimport sample_tile
 
 #: Smallest -V.z the classic (``limit = False``) formula divides by: 1e-3, i.e. a view 89.94 deg
@@ -114,12 +114,12 @@ def offset_kernel(rays, heightfield, *, bint limit, bint scale_bias, int num_thr
     """Offset parallax for every ray of ``rays`` (a ``RayBuffers``; the entry contract:
     ``_ray_common.pxd``), in blocks of 256 (the entry heights of a block are one call of the
     vectorised block sampler).  ``limit``, ``scale_bias``: ``offset.py``'s parameters.  Outputs
-    named in ``rays.unread`` (``t``, the two counts) are left unwritten."""
+    named in ``rays.unread`` (``t``, the counts: ``leave_unread``) are left unwritten."""
     cdef KernelRays k = kernel_rays("offset_kernel", rays, heightfield, num_threads)
     cdef double reference = 0.5 if scale_bias else 1.0
-    unread = getattr(rays, "unread", ())
-    cdef bint store_t = "t" not in unread
-    cdef bint store_counts = "iterations" not in unread or "height_fetches" not in unread
+    leave_unread(k, rays)  # the one reading of rays.unread; the flags say what it left
+    cdef bint store_t = (k.view.r64.t != NULL) if k.view.f64 else (k.view.r32.t != NULL)
+    cdef bint store_counts = k.view.iterations != NULL
     if k.view.f64:
         offset_rays(&k.view, &k.view.r64, limit, reference, store_t, store_counts)
     else:

@@ -145,8 +145,9 @@ cdef KernelRays kernel_rays(str kernel, object rays, object heightfield, int num
 
 cdef void leave_unread(KernelRays k, object rays):
     """Set to NULL the output pointers of ``k.view`` that ``rays.unread`` names (``RayBuffers.unread``):
-    ``t``, and the three counts when all three are unread.  A kernel whose answer writes check for
-    NULL (``answer_level_ray`` does) then leaves those outputs as they were."""
+    ``t``, and the three counts when all three are unread: the one place that reads ``unread``.  A
+    kernel whose answer writes check for NULL (``answer_level_ray`` does), or that turns the pointers
+    into flags (the offset kernel), then leaves those outputs as they were."""
     unread = getattr(rays, "unread", ())
     if "t" in unread:
         k.view.r32.t = NULL
