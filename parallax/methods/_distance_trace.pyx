@@ -32,9 +32,12 @@ their map steps together, step-major over struct-of-arrays state (:func:`map_pha
 after 5 of its 16 steps costs about 8, not 16.  For ``repeat`` without recording the steps are
 branch-free and vectorise (``steps_repeat_*``; the box step's divisions are replaced by the rays'
 reciprocal speeds, computed a tile at a time), otherwise the same steps run in scalar form
-(``steps_general``).  The rays then join the thread's finish pool (``Pool``), which takes one finish
-step for all of its rays whenever it holds a tile's worth and re-packs after each (finished rays
-swap-removed), so the finish pass (C, ``_distance_finish.h``) runs on full vectors.  No ray's
+(``steps_general``).  The rays then join the thread's finish pool (``FinishPool``), which takes one
+finish step for all of its rays whenever it holds a tile's worth and re-packs after each (finished
+rays swap-removed), so the finish pass (C, ``_distance_finish.h``) runs on full vectors.  The finish
+computes in single precision, sixteen rays to a vector, in coordinates local to where the ray's
+finish began (``_cell_step.h`` says why that is exact enough: ~1e-6 texel); the map phase and every
+answer are in double.  No ray's
 arithmetic depends on another's: every output is the same for any thread count.
 
 Maps: ``maps`` is ``(M, D, H, W)``: map 0 is the Euclidean map (Donnelly's, and every refined
@@ -517,19 +520,143 @@ cdef inline void pool_speeds(Pool* p, int n, const VolumeMap* g) noexcept nogil:
 
 
 cdef extern from "parallax/methods/_distance_finish.h" nogil:
-    ctypedef struct parallax_finish_ctx:
+    ctypedef struct parallax_finish32_ctx:
         const float* texels
         int tw, th, repeat, mw, mh, md
-        double e_scale, tol_w, min_advance
-    void finish_pass "parallax_finish_pass"(
-        const parallax_finish_ctx* c, const void* map, int u8, int n, const double* ou,
-        const double* ov, const double* du, const double* dv, const double* dw, const double* ru,
-        const double* rv, const double* rw, double* t, const long long* off, const double* scale,
-        const double* dist_in, double* done)
+        float e_scale, tol_w, min_advance
+    void finish_pass "parallax_finish_pass_f32"(
+        const parallax_finish32_ctx* c, const void* map, int u8, int n, const float* xi, const float* yi,
+        const float* xf, const float* yf, const float* w0, const float* a, const float* b, const float* dw,
+        const float* ru, const float* rv, const float* rw, float* t, const long long* off, const float* scale,
+        const float* dist_in, float* done)
+
+
+#: Largest side, in texels or voxels, of a height map or map the single-precision finish takes: its
+#: local coordinates stay exact in float well below 2^24 (``_cell_step.h``).
+DEF MAX_FINISH_SIDE = 4194304
+
+
+cdef struct FinishPool:
+    # Rays in their finish, packed at the front like ``Pool``'s.  What the single-precision finish
+    # pass reads (``parallax_finish_pass_f32``'s local coordinates: the integer texel-centre cell
+    # ``xi, yi`` where the finish began, the point ``xf, yf`` in it and its ``w0``; speeds ``a, b``
+    # in texels and ``dw`` in w per unit t; reciprocal speeds across voxels; ``tt``, t since the
+    # start of the finish; the map's scale and offset), then, in double, what the answer needs: the
+    # ray's entry point and direction and ``t0``, its t where the finish began.
+    float xi[POOL]
+    float yi[POOL]
+    float xf[POOL]
+    float yf[POOL]
+    float w0[POOL]
+    float a[POOL]
+    float b[POOL]
+    float dw[POOL]
+    float ru[POOL]
+    float rv[POOL]
+    float rw[POOL]
+    float tt[POOL]
+    float sc[POOL]
+    long long off[POOL]
+    double u0[POOL]
+    double v0[POOL]
+    double du[POOL]
+    double dv[POOL]
+    double dwd[POOL]
+    double t0[POOL]
+    Py_ssize_t ray[POOL]
+    int steps[POOL]
+    int map_fetches[POOL]
+    int recorded[POOL]
+
+
+cdef inline float speed32(double r) noexcept nogil:
+    """A reciprocal speed in float: 1e300 (no motion along that axis) becomes 1e30, still larger than
+    any exit, and finite (0 * inf would be NaN in the box step's exits)."""
+    return <float>r if r < 1e30 else 1e30
+
+
+cdef inline void finish_add(FinishPool* f, int n, const Ray* ray, Py_ssize_t i, double t, int map_fetches,
+                            int recorded, const HeightMap* hm) noexcept nogil:
+    """Put ray ``i`` (at ``t``, where its finish begins) in slot ``n`` of ``f``: its local coordinates
+    from its point in double (with ``repeat`` wrapped into the first tile), its finish step count 0."""
+    cdef double u = ray.u0 + t * ray.du, v = ray.v0 + t * ray.dv, x, y, xi, yi
+    if hm.repeat:
+        u = u - floor(u)
+        v = v - floor(v)
+    x = u * hm.width - 0.5
+    y = v * hm.height - 0.5
+    xi = floor(x)
+    yi = floor(y)
+    f.xi[n] = <float>xi
+    f.yi[n] = <float>yi
+    f.xf[n] = <float>(x - xi)
+    f.yf[n] = <float>(y - yi)
+    f.w0[n] = <float>(1.0 + t * ray.dw)
+    f.a[n] = <float>(ray.du * hm.width)
+    f.b[n] = <float>(ray.dv * hm.height)
+    f.dw[n] = <float>ray.dw
+    f.ru[n] = speed32(ray.ru)
+    f.rv[n] = speed32(ray.rv)
+    f.rw[n] = speed32(ray.rw)
+    f.tt[n] = 0.0
+    f.sc[n] = <float>ray.scale
+    f.off[n] = ray.off
+    f.u0[n] = ray.u0
+    f.v0[n] = ray.v0
+    f.du[n] = ray.du
+    f.dv[n] = ray.dv
+    f.dwd[n] = ray.dw
+    f.t0[n] = t
+    f.ray[n] = i
+    f.steps[n] = 0
+    f.map_fetches[n] = map_fetches
+    f.recorded[n] = recorded
+
+
+cdef inline void finish_move(FinishPool* f, int dst, int src) noexcept nogil:
+    """Copy finishing ray ``src`` into slot ``dst``."""
+    f.xi[dst] = f.xi[src]
+    f.yi[dst] = f.yi[src]
+    f.xf[dst] = f.xf[src]
+    f.yf[dst] = f.yf[src]
+    f.w0[dst] = f.w0[src]
+    f.a[dst] = f.a[src]
+    f.b[dst] = f.b[src]
+    f.dw[dst] = f.dw[src]
+    f.ru[dst] = f.ru[src]
+    f.rv[dst] = f.rv[src]
+    f.rw[dst] = f.rw[src]
+    f.tt[dst] = f.tt[src]
+    f.sc[dst] = f.sc[src]
+    f.off[dst] = f.off[src]
+    f.u0[dst] = f.u0[src]
+    f.v0[dst] = f.v0[src]
+    f.du[dst] = f.du[src]
+    f.dv[dst] = f.dv[src]
+    f.dwd[dst] = f.dwd[src]
+    f.t0[dst] = f.t0[src]
+    f.ray[dst] = f.ray[src]
+    f.steps[dst] = f.steps[src]
+    f.map_fetches[dst] = f.map_fetches[src]
+    f.recorded[dst] = f.recorded[src]
+
+
+cdef inline double finish_t(const FinishPool* f, int k) noexcept nogil:
+    """Finishing ray ``k``'s t (from its entry point), in double."""
+    return f.t0[k] + <double>f.tt[k]
+
+
+cdef inline void finish_ray(const FinishPool* f, int k, Ray* ray) noexcept nogil:
+    """Finishing ray ``k``'s entry point and direction (all its answer needs)."""
+    ray.u0 = f.u0[k]
+    ray.v0 = f.v0[k]
+    ray.du = f.du[k]
+    ray.dv = f.dv[k]
+    ray.dw = f.dwd[k]
 
 
 cdef inline void textbook_reads(
-    const mapval* m, const VolumeMap* g, const Pool* s, double e_scale, int n, double* dist,
+    const mapval* m, const VolumeMap* g, const FinishPool* f, double e_scale, int n, float* dist,
 ) noexcept nogil:
     """The trilinear map reads of one finish step (the textbook maps), into ``dist`` (texture
     units); the safe maps' nearest reads happen inside ``finish_pass``.  With ``clamp``, a point
@@ -538,13 +665,12 @@ cdef inline void textbook_reads(
     cdef double t, u, v, w
     cdef bint outside
     for k in range(n):
-        t = s.tt[k]
-        u = s.ou[k] + t * s.du[k]
-        v = s.ov[k] + t * s.dv[k]
-        w = 1.0 + t * s.dw[k]
+        t = finish_t(f, k)
+        u = f.u0[k] + t * f.du[k]
+        v = f.v0[k] + t * f.dv[k]
+        w = 1.0 + t * f.dwd[k]
         outside = not g.repeat and (u < 0.0 or u > 1.0 or v < 0.0 or v > 1.0)
-        dist[k] = trilinear(m, 0 if outside else s.off[k], g, u, v, w) * (e_scale if outside else s.sc[k])
-
+        dist[k] = <float>(trilinear(m, 0 if outside else f.off[k], g, u, v, w) * (e_scale if outside else f.sc[k]))
 
 
 cdef inline void retire(const RayView* rv, const Reals* x, const Ray* ray, Py_ssize_t i, double t,
@@ -564,38 +690,46 @@ cdef inline void record_pool(const RayView* rv, Pool* p, int k) noexcept nogil:
                      p.ou[k] + t * p.du[k], p.ov[k] + t * p.dv[k], 1.0 + t * p.dw[k])
 
 
+cdef inline void record_finish(const RayView* rv, FinishPool* f, int k) noexcept nogil:
+    """Append finishing ray ``k``'s current point to its recorded path."""
+    cdef double t = finish_t(f, k)
+    if rv.path != NULL:
+        record_point(rv.path + f.ray[k] * rv.capacity * 3, rv.capacity, &f.recorded[k],
+                     f.u0[k] + t * f.du[k], f.v0[k] + t * f.dv[k], 1.0 + t * f.dwd[k])
+
+
 cdef inline int pool_pass(
-    const mapval* m, const VolumeMap* g, const parallax_finish_ctx* ctx, Pool* p, int n, int finish,
+    const mapval* m, const VolumeMap* g, const parallax_finish32_ctx* ctx, FinishPool* f, int n, int finish,
     const RayView* rv, const Reals* x,
 ) noexcept nogil:
     """One finish step for the ``n`` rays of the finish pool; finished ones are answered and leave
     the pool.  Returns how many remain (packed at the front)."""
-    cdef double done[POOL]
-    cdef double dist[POOL]
+    cdef float done[POOL]
+    cdef float dist[POOL]
     cdef int k, kept
     cdef Ray ray
     if rv.path != NULL:
         for k in range(n):
-            record_pool(rv, p, k)
+            record_finish(rv, f, k)
     if g.trilinear:
-        textbook_reads(m, g, p, ctx.e_scale, n, dist)
-    finish_pass(ctx, m, mapval is not float, n, p.ou, p.ov, p.du, p.dv, p.dw, p.ru, p.rv, p.rw, p.tt, p.off,
-                p.sc, dist if g.trilinear else NULL, done)
+        textbook_reads(m, g, f, ctx.e_scale, n, dist)
+    finish_pass(ctx, m, mapval is not float, n, f.xi, f.yi, f.xf, f.yf, f.w0, f.a, f.b, f.dw, f.ru, f.rv, f.rw,
+                f.tt, f.off, f.sc, dist if g.trilinear else NULL, done)
     for k in range(n):
-        p.steps[k] = p.steps[k] + 1
+        f.steps[k] = f.steps[k] + 1
     # Finished rays leave by swap-remove, the last pooled ray taking their slot: walking down, every
     # slot above k is already settled, so a move costs one copy per finished ray, not one per ray
     # behind it.  The pool's order does not matter: no ray's arithmetic depends on another's.
     kept = n
     for k in range(n - 1, -1, -1):
-        if done[k] != 0.0 or p.steps[k] >= finish:
+        if done[k] != 0.0 or f.steps[k] >= finish:
             if done[k] != 1.0:  # the crossing, or the budget ran out after an advance
-                record_pool(rv, p, k)
-            pool_ray(p, k, &ray)
-            retire(rv, x, &ray, p.ray[k], p.tt[k], True, p.map_fetches[k], p.steps[k], &p.recorded[k])
+                record_finish(rv, f, k)
+            finish_ray(f, k, &ray)
+            retire(rv, x, &ray, f.ray[k], finish_t(f, k), True, f.map_fetches[k], f.steps[k], &f.recorded[k])
             kept = kept - 1
             if k != kept:
-                pool_move(p, k, kept)
+                finish_move(f, k, kept)
     return kept
 
 
@@ -604,14 +738,14 @@ cdef inline int pool_pass(
 DEF COMPACT_EVERY = 4
 
 
-cdef inline void leave_map_phase(Pool* p, int k, int reads, Pool* f, int* nf, int finish, const RayView* rv,
+cdef inline void leave_map_phase(Pool* p, int k, int reads, FinishPool* f, int* nf, int finish, const RayView* rv,
                                  const Reals* x) noexcept nogil:
     """Tile ray ``k`` ends its map phase after ``reads`` map reads: into the finish pool ``f``, or,
     without a finish, answered where the map left it."""
     cdef Ray ray
     pool_ray(p, k, &ray)
     if finish > 0:
-        pool_add(f, nf[0], &ray, p.ray[k], p.tt[k], reads, p.recorded[k])
+        finish_add(f, nf[0], &ray, p.ray[k], p.tt[k], reads, p.recorded[k], &rv.hm)
         nf[0] = nf[0] + 1
     else:
         record_pool(rv, p, k)
@@ -619,7 +753,7 @@ cdef inline void leave_map_phase(Pool* p, int k, int reads, Pool* f, int* nf, in
 
 
 cdef inline void map_phase(
-    const mapval* m, const VolumeMap* g, const Selector* sel, Pool* s, int n, int map_steps, Pool* f,
+    const mapval* m, const VolumeMap* g, const Selector* sel, Pool* s, int n, int map_steps, FinishPool* f,
     int* nf, int finish, const RayView* rv, const Reals* x,
 ) noexcept nogil:
     """The map phase of one tile's ``n`` descending rays (``s``, a pool holding the tile), which all
@@ -672,7 +806,7 @@ cdef inline void map_phase(
 
 cdef void trace_chunk(
     const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g, const Selector* sel,
-    const parallax_finish_ctx* ctx, int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
+    const parallax_finish32_ctx* ctx, int map_steps, int finish, Py_ssize_t start, Py_ssize_t stop,
 ) noexcept nogil:
     """Rays ``start .. stop - 1``, a tile of ``TILE`` at a time: the tile's descending rays take
     their map steps together (:func:`map_phase`: step-major, a branch-free body over contiguous data
@@ -680,7 +814,7 @@ cdef void trace_chunk(
     measures), then join the finish pool, which advances whenever it holds a full tile's worth, so
     its passes run on full vectors of rays that still need a step."""
     cdef Pool tp  # the tile in its map phase
-    cdef Pool fp
+    cdef FinishPool fp
     cdef Ray ray
     cdef int r, count, nt, nf = 0, recorded
     cdef Py_ssize_t i, first
@@ -708,7 +842,7 @@ cdef void trace_chunk(
 
 
 cdef void distance_rays(const RayView* rv, const Reals* x, const mapval* base, const VolumeMap* g,
-                        const Selector* sel, const parallax_finish_ctx* ctx, int map_steps, int finish) noexcept:
+                        const Selector* sel, const parallax_finish32_ctx* ctx, int map_steps, int finish) noexcept:
     """Every ray of ``rv``, in chunks of 8 tiles per thread task (long enough for the finish pool to
     stay full), on ``rv.num_threads`` threads."""
     cdef Py_ssize_t n = rv.n, chunk = 8 * TILE, nchunks = (rv.n + chunk - 1) // chunk, c
@@ -752,7 +886,11 @@ def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const 
     sel.count = M
     sel.volume = <long long>g.D * g.H * g.W
     g.small = M * sel.volume + 4 < 2147483647
-    cdef parallax_finish_ctx ctx
+    if max(hm.width, hm.height, g.W, g.H, g.D) > MAX_FINISH_SIDE:
+        raise ValueError(f"distance_trace: the height map ({hm.width} x {hm.height} texels) and the maps "
+                         f"({g.W} x {g.H} x {g.D} voxels) must be at most {MAX_FINISH_SIDE} a side (the "
+                         f"single-precision finish)")
+    cdef parallax_finish32_ctx ctx
     ctx.texels = hm.texels
     ctx.tw = hm.width
     ctx.th = hm.height
@@ -760,9 +898,9 @@ def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const 
     ctx.mw = g.W
     ctx.mh = g.H
     ctx.md = g.D
-    ctx.e_scale = scales[0]
-    ctx.tol_w = tolerance / (k.view.depth * texel_scale)  # the tolerance in w units
-    ctx.min_advance = 1e-7 / texel_scale
+    ctx.e_scale = <float>scales[0]
+    ctx.tol_w = <float>(tolerance / (k.view.depth * texel_scale))  # the tolerance in w units
+    ctx.min_advance = <float>(1e-7 / texel_scale)
     leave_unread(k, rays)  # NULL output pointers: write_answer skips them
     cdef int map_steps = 0 if adaptive else iterations
     cdef int finish_steps = iterations if adaptive else finish

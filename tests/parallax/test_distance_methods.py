@@ -169,6 +169,35 @@ def test_float32_rays_agree_with_float64_rays(storage):
     assert close.mean() > 0.99
 
 
+@pytest.mark.parametrize("name", ["donnelly", "refined"])
+def test_the_finish_is_as_precise_far_from_the_first_tile(name):
+    """The finish computes in single precision in coordinates local to where it began: rays entering
+    a repeating map 3000 tiles away (uv ~ 3000, where a float's spacing is 2.4e-4, a quarter texel
+    of this 1024-texel map) land where the same rays in the first tile land, to 1e-4 texel, and as
+    close to the surface (the finish's stop: at most ``tolerance`` above it), with the same work;
+    absolute coordinates in float would scatter them by a quarter texel."""
+    hf = bundled("bricks_ambientcg", 1024, depth=0.05)
+    uv0, view = random_rays(3000, 75.0, seed=11)
+    m = parallax.get(name, map_size=[128, 128, 16], stop="adaptive", iterations=200)
+    near = m.trace(hf, uv0, view)
+    far = m.trace(hf, uv0 + 3000.0, view)
+    moved = np.abs((far.uv - 3000.0) - near.uv).max() * hf.texel_scale
+    assert moved < 1e-4
+    assert np.all(height_above(hf, far) <= 0.25 + 1e-4)
+    # the same work: a step count may differ by one or two where rounding, 1e-13 apart in the start
+    # points, puts a box step's landing in the neighbouring voxel
+    assert abs(far.height_fetches.mean() - near.height_fetches.mean()) < 0.02 * near.height_fetches.mean()
+
+
+def test_a_map_too_wide_for_the_single_precision_finish_is_refused():
+    """Past 2^22 texels a side the finish's local coordinates would no longer be exact: a clear error."""
+    h = np.zeros((1, (1 << 22) + 1), dtype=np.float32)
+    h[0, 0] = 1.0
+    hf = HeightField(h, 0.05)
+    with pytest.raises(ValueError, match="at most 4194304 a side"):
+        parallax.get("donnelly", map_size=[8, 1, 4]).trace(hf, np.array([[0.5, 0.5]]), np.array([[0.3, 0.0, -1.0]]))
+
+
 def test_rays_outside_omega_trace_the_euclidean_map():
     """With Omega = 30 degrees, rays at 40-80 degrees give exactly donnelly's answers."""
     hf = bundled("bricks_godot", 32)
