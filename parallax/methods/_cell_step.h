@@ -113,14 +113,15 @@ static PARALLAX_CELL_INLINE double parallax_cell_step(const float *texels, int W
     return within ? t : t + adv;
 }
 
-/* The same step in single precision, for the distance tracer's finish (_distance_finish.h): sixteen
- * rays to a vector instead of eight (measured in docs/performance.md, "Distance maps, fifth
- * session"; the four texel gathers cost the same).  Single precision holds because the ray is kept in *local* coordinates:
- * its point is (xi + lx, yi + ly, w0 + t dw) in texel-centre space, with xi, yi the integer cell
- * where the finish began and lx = xf + t a, ly = yf + t b its few texels since (t counted from
- * there), so every float here is small and the point is exact to ~1e-6 texel at any map size
- * below 2^22 texels a side (the caller checks it); absolute uv in float would lose 1e-4 texel on
- * a 1024^2 map.  Two changes besides the type:
+/* The same step in single precision, for the distance tracer (_distance_finish.h): sixteen rays to a
+ * vector instead of eight (measured in docs/performance.md, "Distance maps, fifth session").
+ * Single precision holds because the ray is kept in *local* coordinates: its point is (xi + lx,
+ * yi + ly, w0 + t dw) in texel-centre space, with xi, yi the integer cell of its entry point and
+ * lx = xf + t a, ly = yf + t b the texels it has come since, so every float here is no larger than
+ * the distance travelled, and rounding moves the point by a few float spacings of that (1e-6 texel
+ * after 10 texels, 6e-5 after 1000), whatever the map's size (below 2^22 texels a side, which the
+ * caller checks) and however far from the first tile the ray entered; absolute uv in float would
+ * lose 1e-4 texel on a 1024^2 map, a quarter texel 3000 tiles out.  Two changes besides the type:
  *   - a point within SNAP of the cell's exit (rounding of the previous step's t can leave it just
  *     short) counts as in the next cell, so it does not take a near-zero step there (the next
  *     cell's patch is evaluated 1e-5 texel outside itself: the surface is continuous across the

@@ -1,9 +1,10 @@
-/* One finish step of the distance tracer for the rays of a pool (parallax/methods/_distance_trace.pyx).
+/* The passes of the distance tracer over the rays of a pool (parallax/methods/_distance_trace.pyx):
+ * the tile set-up, the map steps and the finish steps.
  *
  * A finish step, per ray: read the ray's map at its point (nearest: the voxel box holding it; the
  * box step, parallax_box_step_f32), then take the exact in-cell step of _cell_step.h with it as the
- * map's safe step; both in single precision, in the local coordinates _cell_step.h describes.
- * parallax_box_step, the box step in double, is the map phase's (its scalar loop, steps_general).
+ * map's safe step; and the map phase's step, the box step alone.  All in single precision, in
+ * coordinates local to the ray's entry point (below).
  *
  * Written in C for the reason _tile_sampling.h gives: inside the Cython tile kernel gcc 12 reports
  * "no vectype" and keeps this loop scalar; as a function of its own over restrict-qualified arrays,
@@ -17,7 +18,7 @@
 #include <stddef.h>
 
 #include "_tile_sampling.h" /* PARALLAX_NOINLINE, PARALLAX_RESTRICT */
-#include "_cell_step.h"     /* parallax_cell_step: the exact in-cell step */
+#include "_cell_step.h"     /* parallax_cell_fetch_f32, parallax_cell_solve_f32: the exact in-cell step */
 
 #if defined(__GNUC__) || defined(__clang__)
 #define PARALLAX_ALWAYS_INLINE inline __attribute__((always_inline))
@@ -25,79 +26,55 @@
 #define PARALLAX_ALWAYS_INLINE inline
 #endif
 
-/* The safe step a nearest read of the ray's map gives at (u, v, w), texture units.  The read: the
- * voxel box holding the point; uint8 maps hold q and mean q^2 (read through a 32-bit load so that
- * a gather can do it; the map array carries 4 spare bytes).  With clamp addressing a point outside
- * the tile reads map 0.
- *
- * The step: a safe map's value L bounds the free distance of every ray (of the map's directions)
- * from *every* point of its box, so when L > 0 the box holds no solid and the ray may go to where
- * it leaves the box and then L further: exit + L, with exit the ray parameter to the box's
- * boundary.  (du, dv) give the direction's signs; ru, rv, rw are the reciprocals of the ray's speed
- * across voxels, 1 / |du * mw| and so on per unit t (1e300 along an axis the ray does not move
- * along; pool_speeds in _distance_trace.pyx), so no division is left in the step.  L = 0 gives 0
- * (the box may hold solid).  Outside the tile (clamp) the value is not a box's, and the step is L
- * alone. */
-static PARALLAX_ALWAYS_INLINE double parallax_box_step(const void *map, const int u8, const int repeat, int mw,
-                                                       int mh, int md, double e_scale, long long off, double scale,
-                                                       double u, double v, double w, double du, double dv,
-                                                       double ru, double rv, double rw) {
-    int outside = (!repeat) & ((u < 0.0) | (u > 1.0) | (v < 0.0) | (v > 1.0));
-    double uu = repeat ? u - floor(u) : u, vv = repeat ? v - floor(v) : v;
-    double x = uu * mw, y = vv * mh, z = w * md;
-    double mx = floor(x), my = floor(y), mz = floor(z);
-    mx = mx >= 0.0 ? mx : 0.0; /* NaN lands on 0 */
-    mx = mx <= mw - 1 ? mx : mw - 1;
-    my = my >= 0.0 ? my : 0.0;
-    my = my <= mh - 1 ? my : mh - 1;
-    mz = mz >= 0.0 ? mz : 0.0;
-    mz = mz <= md - 1 ? mz : md - 1;
-    long long idx = (outside ? 0 : off) + ((long long)mz * mh + (long long)my) * mw + (long long)mx;
-    double q;
-    if (u8) {
-        q = (double)(*(const unsigned int *)((const unsigned char *)map + idx) & 0xFFu);
-        q = q * q;
-    } else {
-        q = ((const float *)map)[idx];
-    }
-    double L = q * (outside ? e_scale : scale);
-    /* the exit of box (mx, my, mz): the nearest of its faces ahead (the ray descends) */
-    double ex = (du > 0.0 ? mx + 1.0 - x : x - mx) * ru;
-    double ey = (dv > 0.0 ? my + 1.0 - y : y - my) * rv;
-    double ez = (z - mz) * rw;
-    double ex_y = ex < ey ? ex : ey;
-    double exit = ex_y < ez ? ex_y : ez;
-    /* a point above the top layer (never reached: rays start at w = 1) or a non-finite one: no bonus */
-    exit = (exit > 0.0) & (z <= md) ? exit : 0.0;
-    return (L > 0.0) & !outside ? exit + L : L;
-}
-
-/* The finish in single precision (parallax_cell_step_f32, whose comment says why it holds), for rays
- * k < n in the local coordinates that step takes: xi, yi the integer texel-centre cell where the
- * ray's finish began, xf, yf its point in that cell, w0 its w there; a, b its speed in texels per
- * unit t, dw in w per unit t; ru, rv, rw its reciprocal speeds across voxels (pool_speeds); t
- * counted from the start of the finish.  dist_in: the textbook maps' trilinear reads (texture
- * units), else NULL and the map is read nearest here (parallax_box_step_f32). */
+/* The tracer's state in single precision, for the map steps and the finish alike, struct of arrays
+ * (Pool in _distance_trace.pyx): xi, yi the integer texel-centre cell of the ray's entry point
+ * (wrapped into the first tile with repeat), xf, yf the entry point in that cell; a, b the ray's
+ * speed in texels per unit t along x and y, dw in w per unit t (w = 1 + t dw); ru, rv, rw its
+ * reciprocal speeds across voxels (1 / |du mw| and so on, 1e30 along an axis it does not move
+ * along); t the ray parameter (texture units along the ray); off, scale the ray's map.  The
+ * point is (xi + xf + t a, yi + yf + t b, 1 + t dw): with the entry point's integer part kept
+ * apart, every float is small, and rounding moves the point by a few float spacings of the
+ * distance travelled (parallax_cell_fetch_f32, _cell_step.h). */
 typedef struct {
     const float *texels; /* height map, row-major (th, tw) */
     int tw, th;
     int repeat;          /* 1: repeat addressing, 0: clamp */
     int mw, mh, md;      /* map voxels */
     float e_scale;       /* texture units per stored unit of map 0 (clamp: points outside the tile) */
-    float tol_w;         /* the stopping tolerance in w units */
-    float min_advance;   /* the least advance, texture units */
-} parallax_finish32_ctx;
+    float tol_w;         /* the finish's stopping tolerance in w units */
+    float min_advance;   /* the finish's least advance, texture units */
+} parallax_trace32_ctx;
 
-/* parallax_box_step at the point (x, y) in texel-centre space (absolute: the voxel's box is a
- * coarse thing, and float's 1e-4 texel there moves the box exit by as much, which the map's value,
- * a bound that holds 1e-4 texel outside its box less 1e-4, absorbs), w, in single precision. */
+/* The stored value at idx: uint8 maps hold q and mean q^2 (read as the low byte of a 32-bit load, so
+ * that a gather can do it; the map array carries 4 spare bytes). */
+static PARALLAX_ALWAYS_INLINE float parallax_map_value(const void *map, const int u8, long long idx) {
+    if (u8) {
+        float q = (float)(*(const unsigned int *)((const unsigned char *)map + idx) & 0xFFu);
+        return q * q;
+    }
+    return ((const float *)map)[idx];
+}
+
+/* Whether the point (x, y) (texel-centre space) is outside the tile [0, 1]^2, with clamp addressing:
+ * there every map reads map 0 (the clamped box distances stay safe there, a refined map's bound
+ * does not). */
+static PARALLAX_ALWAYS_INLINE int parallax_outside(const int repeat, int tw, int th, float x, float y) {
+    float u = (x + 0.5f) / (float)tw, v = (y + 0.5f) / (float)th;
+    return (!repeat) & ((u < 0.0f) | (u > 1.0f) | (v < 0.0f) | (v > 1.0f));
+}
+
+/* parallax_box_step in single precision at the point (x, y) of texel-centre space, w, the ray at t.
+ * The value L is first lowered by (1 + t) 2^-20 texture units, a few float spacings of the point's
+ * coordinates anywhere along the ray: the point computed may lie that far from the true one, and
+ * a safe map's value at a box holds within that distance of it less that distance (E is
+ * 1-Lipschitz), so the step stays safe; on a 1024-texel map the margin is 1e-3 texel. */
 static PARALLAX_ALWAYS_INLINE float parallax_box_step_f32(const void *map, const int u8, const int repeat, int tw,
                                                           int th, int mw, int mh, int md, float e_scale,
                                                           long long off, float scale, float x, float y, float w,
-                                                          float a, float b, float ru, float rv, float rw) {
+                                                          float t, float a, float b, float ru, float rv, float rw) {
     const float Mw = (float)mw, Mh = (float)mh;
     float xv = (x + 0.5f) * (Mw / (float)tw), yv = (y + 0.5f) * (Mh / (float)th);
-    int outside = (!repeat) & ((xv < 0.0f) | (xv > Mw) | (yv < 0.0f) | (yv > Mh));
+    int outside = parallax_outside(repeat, tw, th, x, y);
     if (repeat) {
         xv = xv - Mw * floorf(xv * (1.0f / Mw));
         yv = yv - Mh * floorf(yv * (1.0f / Mh));
@@ -111,70 +88,187 @@ static PARALLAX_ALWAYS_INLINE float parallax_box_step_f32(const void *map, const
     mz = mz >= 0.0f ? mz : 0.0f;
     mz = mz <= md - 1 ? mz : (float)(md - 1);
     long long idx = (outside ? 0 : off) + ((long long)((int)mz * mh + (int)my)) * mw + (long long)(int)mx;
-    float q;
-    if (u8) {
-        q = (float)(*(const unsigned int *)((const unsigned char *)map + idx) & 0xFFu);
-        q = q * q;
-    } else {
-        q = ((const float *)map)[idx];
-    }
-    float L = q * (outside ? e_scale : scale);
+    float L = parallax_map_value(map, u8, idx) * (outside ? e_scale : scale);
+    L = L - (1.0f + t) * 9.5367431640625e-07f; /* 2^-20 */
+    L = L > 0.0f ? L : 0.0f;
     float ex = (a > 0.0f ? mx + 1.0f - xv : xv - mx) * ru;
     float ey = (b > 0.0f ? my + 1.0f - yv : yv - my) * rv;
     float ez = (z - mz) * rw;
     float ex_y = ex < ey ? ex : ey;
     float exit = ex_y < ez ? ex_y : ez;
+    /* a point above the top layer (never reached: rays start at w = 1) or a non-finite one: no bonus */
     exit = (exit > 0.0f) & (z <= (float)md) ? exit : 0.0f;
     return (L > 0.0f) & !outside ? exit + L : L;
 }
 
-/* One finish step for rays k < n, packed struct-of-arrays: t[k] and done[k] updated. */
-PARALLAX_NOINLINE static void parallax_finish_pass_f32(
-    const parallax_finish32_ctx *c, const void *map, int u8, int n, const float *PARALLAX_RESTRICT xi,
-    const float *PARALLAX_RESTRICT yi, const float *PARALLAX_RESTRICT xf, const float *PARALLAX_RESTRICT yf,
-    const float *PARALLAX_RESTRICT w0, const float *PARALLAX_RESTRICT a, const float *PARALLAX_RESTRICT b,
-    const float *PARALLAX_RESTRICT dw, const float *PARALLAX_RESTRICT ru, const float *PARALLAX_RESTRICT rv,
-    const float *PARALLAX_RESTRICT rw, float *PARALLAX_RESTRICT t, const long long *PARALLAX_RESTRICT off,
-    const float *PARALLAX_RESTRICT scale, const float *PARALLAX_RESTRICT dist_in, float *PARALLAX_RESTRICT done) {
+/* A textbook map's trilinear read at (x, y) (texel-centre space of the height map), w: texture units.
+ * Voxel centres at (i + 1/2) / mw in u; with repeat u wraps (and the blend across the seam),
+ * with clamp the coordinates clamp to the outer centres; w clamps to the outer layers. */
+static PARALLAX_ALWAYS_INLINE float parallax_trilinear_f32(const void *map, const int u8, const int repeat, int tw,
+                                                           int th, int mw, int mh, int md, float e_scale,
+                                                           long long off, float scale, float x, float y,
+                                                           float w) {
+    const float Mw = (float)mw, Mh = (float)mh;
+    int outside = parallax_outside(repeat, tw, th, x, y);
+    float xv = (x + 0.5f) * (Mw / (float)tw), yv = (y + 0.5f) * (Mh / (float)th);
+    if (repeat) {
+        xv = xv - Mw * floorf(xv * (1.0f / Mw));
+        yv = yv - Mh * floorf(yv * (1.0f / Mh));
+    }
+    xv = xv - 0.5f;
+    yv = yv - 0.5f;
+    float zv = w * (float)md - 0.5f;
+    /* every clamp as "not (x >= lo)", so that NaN lands on the bound too */
+    if (!repeat) {
+        xv = xv >= 0.0f ? (xv <= Mw - 1.0f ? xv : Mw - 1.0f) : 0.0f;
+        yv = yv >= 0.0f ? (yv <= Mh - 1.0f ? yv : Mh - 1.0f) : 0.0f;
+    } else {
+        xv = xv >= -1.0f ? (xv <= Mw ? xv : Mw) : -1.0f;
+        yv = yv >= -1.0f ? (yv <= Mh ? yv : Mh) : -1.0f;
+    }
+    zv = zv >= 0.0f ? (zv <= (float)(md - 1) ? zv : (float)(md - 1)) : 0.0f;
+    float x0 = floorf(xv), y0 = floorf(yv), z0 = floorf(zv);
+    float fx = xv - x0, fy = yv - y0, fz = zv - z0;
+    int i0 = (int)x0, j0 = (int)y0, k0 = (int)z0, i1, j1;
+    if (repeat) {
+        /* after the wrap the left / top index is -1 .. W - 1 (W at most through rounding) */
+        i0 = i0 < 0 ? mw - 1 : (i0 >= mw ? i0 - mw : i0);
+        j0 = j0 < 0 ? mh - 1 : (j0 >= mh ? j0 - mh : j0);
+        i1 = i0 + 1 < mw ? i0 + 1 : 0;
+        j1 = j0 + 1 < mh ? j0 + 1 : 0;
+    } else {
+        i1 = i0 + 1 < mw ? i0 + 1 : mw - 1;
+        j1 = j0 + 1 < mh ? j0 + 1 : mh - 1;
+    }
+    int k1 = k0 + 1 < md ? k0 + 1 : md - 1;
+    long long base = outside ? 0 : off, plane = (long long)mw * mh;
+    long long p0 = base + k0 * plane, p1 = base + k1 * plane, r0 = (long long)j0 * mw, r1 = (long long)j1 * mw;
+    float c00 = parallax_map_value(map, u8, p0 + r0 + i0) * (1.0f - fx) + parallax_map_value(map, u8, p0 + r0 + i1) * fx;
+    float c10 = parallax_map_value(map, u8, p0 + r1 + i0) * (1.0f - fx) + parallax_map_value(map, u8, p0 + r1 + i1) * fx;
+    float c01 = parallax_map_value(map, u8, p1 + r0 + i0) * (1.0f - fx) + parallax_map_value(map, u8, p1 + r0 + i1) * fx;
+    float c11 = parallax_map_value(map, u8, p1 + r1 + i0) * (1.0f - fx) + parallax_map_value(map, u8, p1 + r1 + i1) * fx;
+    float c0 = c00 * (1.0f - fy) + c10 * fy, c1 = c01 * (1.0f - fy) + c11 * fy;
+    return (c0 * (1.0f - fz) + c1 * fz) * (outside ? e_scale : scale);
+}
+
+/* The map's step at ray k's point: the box step (safe maps, read nearest) or the textbook map's
+ * trilinear distance (TRI). */
+#define PARALLAX_MAP_STEP(U8, REPEAT, TRI)                                                                         \
+    (TRI ? parallax_trilinear_f32(map, U8, REPEAT, tw, th, mw, mh, md, e_scale, off[k], scale[k],                 \
+                                  xi[k] + (xf[k] + t[k] * a[k]), yi[k] + (yf[k] + t[k] * b[k]), 1.0f + t[k] * dw[k]) \
+         : parallax_box_step_f32(map, U8, REPEAT, tw, th, mw, mh, md, e_scale, off[k], scale[k],                  \
+                                 xi[k] + (xf[k] + t[k] * a[k]), yi[k] + (yf[k] + t[k] * b[k]), 1.0f + t[k] * dw[k], \
+                                 t[k], a[k], b[k], ru[k], rv[k], rw[k]))
+
+/* Every loop below in its eight forms (map storage, addressing, read), each with constant flags so
+ * that the branches fold and the loop vectorises. */
+#define PARALLAX_EIGHT_WAYS(LOOP)                           \
+    if (trilinear) {                                        \
+        if (u8) {                                           \
+            if (c->repeat) LOOP(1, 1, 1) else LOOP(1, 0, 1) \
+        } else {                                            \
+            if (c->repeat) LOOP(0, 1, 1) else LOOP(0, 0, 1) \
+        }                                                   \
+    } else {                                                \
+        if (u8) {                                           \
+            if (c->repeat) LOOP(1, 1, 0) else LOOP(1, 0, 0) \
+        } else {                                            \
+            if (c->repeat) LOOP(0, 1, 0) else LOOP(0, 0, 0) \
+        }                                                   \
+    }
+
+#define PARALLAX_STATE_ARGS                                                                                     \
+    const float *PARALLAX_RESTRICT xi, const float *PARALLAX_RESTRICT yi, const float *PARALLAX_RESTRICT xf,    \
+        const float *PARALLAX_RESTRICT yf, const float *PARALLAX_RESTRICT a, const float *PARALLAX_RESTRICT b,  \
+        const float *PARALLAX_RESTRICT dw, const float *PARALLAX_RESTRICT ru, const float *PARALLAX_RESTRICT rv, \
+        const float *PARALLAX_RESTRICT rw, float *PARALLAX_RESTRICT t, const long long *PARALLAX_RESTRICT off,  \
+        const float *PARALLAX_RESTRICT scale
+
+/* One map step for rays k < n: t[k] += step, dstep[k] = step (0: the ray would not move again). */
+PARALLAX_NOINLINE static void parallax_map_pass_f32(const parallax_trace32_ctx *c, const void *map, int u8,
+                                                    int trilinear, int n, PARALLAX_STATE_ARGS,
+                                                    float *PARALLAX_RESTRICT dstep) {
+    const int tw = c->tw, th = c->th, mw = c->mw, mh = c->mh, md = c->md;
+    const float e_scale = c->e_scale;
+#define PARALLAX_MAP_LOOP(U8, REPEAT, TRI)                \
+    {                                                     \
+        for (int k = 0; k < n; ++k) {                     \
+            float d = PARALLAX_MAP_STEP(U8, REPEAT, TRI); \
+            t[k] = t[k] + d;                              \
+            dstep[k] = d;                                 \
+        }                                                 \
+    }
+    PARALLAX_EIGHT_WAYS(PARALLAX_MAP_LOOP)
+#undef PARALLAX_MAP_LOOP
+}
+
+/* One finish step for rays k < n: the map's step, then the exact in-cell step with it as the safe
+ * step (_cell_step.h); t[k] and done[k] updated. */
+PARALLAX_NOINLINE static void parallax_finish_pass_f32(const parallax_trace32_ctx *c, const void *map, int u8,
+                                                       int trilinear, int n, PARALLAX_STATE_ARGS,
+                                                       float *PARALLAX_RESTRICT done) {
     const float *texels = c->texels;
     const int tw = c->tw, th = c->th, mw = c->mw, mh = c->mh, md = c->md;
     const float e_scale = c->e_scale, tol_w = c->tol_w, min_advance = c->min_advance;
     /* a ray's reciprocal speed across height cells from its speed across voxels (ru = 1 / |du mw|) */
     const float cell_u = (float)mw / (float)tw, cell_v = (float)mh / (float)th, cell_w = (float)md;
-#define PARALLAX_FINISH32_LOOP(REPEAT, READ)                                                                     \
-    for (int k = 0; k < n; ++k) {                                                                                \
-        float d = READ;                                                                                          \
-        parallax_cell_f32 cell = parallax_cell_fetch_f32(texels, tw, th, REPEAT, xi[k], yi[k], xf[k], yf[k],    \
-                                                         a[k], b[k], t[k]);                                      \
-        t[k] = parallax_cell_solve_f32(cell.h00, cell.h10, cell.h01, cell.h11, cell.fx, cell.fy, tol_w,          \
-                                       min_advance, w0[k], a[k], b[k], dw[k], ru[k] * cell_u, rv[k] * cell_v,    \
-                                       rw[k] * cell_w, t[k], d, &done[k]);                                       \
+#define PARALLAX_FINISH_LOOP(U8, REPEAT, TRI)                                                                     \
+    {                                                                                                             \
+        for (int k = 0; k < n; ++k) {                                                                             \
+            float d = PARALLAX_MAP_STEP(U8, REPEAT, TRI);                                                         \
+            parallax_cell_f32 cell = parallax_cell_fetch_f32(texels, tw, th, REPEAT, xi[k], yi[k], xf[k], yf[k], \
+                                                             a[k], b[k], t[k]);                                   \
+            t[k] = parallax_cell_solve_f32(cell.h00, cell.h10, cell.h01, cell.h11, cell.fx, cell.fy, tol_w,       \
+                                           min_advance, 1.0f, a[k], b[k], dw[k], ru[k] * cell_u, rv[k] * cell_v,  \
+                                           rw[k] * cell_w, t[k], d, &done[k]);                                    \
+        }                                                                                                         \
     }
-#define PARALLAX_NEAREST32(U8, REPEAT)                                                                        \
-    parallax_box_step_f32(map, U8, REPEAT, tw, th, mw, mh, md, e_scale, off[k], scale[k],                     \
-                          xi[k] + (xf[k] + t[k] * a[k]), yi[k] + (yf[k] + t[k] * b[k]), w0[k] + t[k] * dw[k], \
-                          a[k], b[k], ru[k], rv[k], rw[k])
-    if (dist_in != NULL) {
-        if (c->repeat) {
-            PARALLAX_FINISH32_LOOP(1, dist_in[k])
-        } else {
-            PARALLAX_FINISH32_LOOP(0, dist_in[k])
-        }
-    } else if (u8) {
-        if (c->repeat) {
-            PARALLAX_FINISH32_LOOP(1, PARALLAX_NEAREST32(1, 1))
-        } else {
-            PARALLAX_FINISH32_LOOP(0, PARALLAX_NEAREST32(1, 0))
-        }
-    } else {
-        if (c->repeat) {
-            PARALLAX_FINISH32_LOOP(1, PARALLAX_NEAREST32(0, 1))
-        } else {
-            PARALLAX_FINISH32_LOOP(0, PARALLAX_NEAREST32(0, 0))
-        }
-    }
-#undef PARALLAX_NEAREST32
-#undef PARALLAX_FINISH32_LOOP
+    PARALLAX_EIGHT_WAYS(PARALLAX_FINISH_LOOP)
+#undef PARALLAX_FINISH_LOOP
 }
+
+/* A tile's rays into the pool, all of them descending (the caller checks): the state above from
+ * each ray's entry point (u0, v0; wrapped into the first tile with repeat), unit direction (dx, dy,
+ * dz) and the map's scale, in one loop that vectorises (as scalar code, one ray at a time, it cost
+ * more than a third of the map steps it set up). */
+PARALLAX_NOINLINE static void parallax_tile_load_f32(
+    const parallax_trace32_ctx *c, int n, double depth, float scale0, const double *PARALLAX_RESTRICT u0,
+    const double *PARALLAX_RESTRICT v0, const double *PARALLAX_RESTRICT dx, const double *PARALLAX_RESTRICT dy,
+    const double *PARALLAX_RESTRICT dz, float *PARALLAX_RESTRICT xi, float *PARALLAX_RESTRICT yi,
+    float *PARALLAX_RESTRICT xf, float *PARALLAX_RESTRICT yf, float *PARALLAX_RESTRICT a,
+    float *PARALLAX_RESTRICT b, float *PARALLAX_RESTRICT dw, float *PARALLAX_RESTRICT ru,
+    float *PARALLAX_RESTRICT rv, float *PARALLAX_RESTRICT rw, float *PARALLAX_RESTRICT t,
+    float *PARALLAX_RESTRICT scale, long long *PARALLAX_RESTRICT off) {
+    const double W = c->tw, H = c->th;
+    const float su = (float)c->mw / (float)c->tw, sv = (float)c->mh / (float)c->th, sw = (float)c->md;
+    const int repeat = c->repeat;
+    for (int k = 0; k < n; ++k) {
+        double u = repeat ? u0[k] - floor(u0[k]) : u0[k];
+        double v = repeat ? v0[k] - floor(v0[k]) : v0[k];
+        double x = u * W - 0.5, y = v * H - 0.5;
+        double fx = floor(x), fy = floor(y);
+        float ak = (float)(dx[k] * W), bk = (float)(dy[k] * H), dwk = (float)(dz[k] / depth);
+        xi[k] = (float)fx;
+        yi[k] = (float)fy;
+        xf[k] = (float)(x - fx);
+        yf[k] = (float)(y - fy);
+        a[k] = ak;
+        b[k] = bk;
+        dw[k] = dwk;
+        float r = fabsf(ak * su);
+        ru[k] = r > 1e-30f ? 1.0f / r : 1e30f;
+        r = fabsf(bk * sv);
+        rv[k] = r > 1e-30f ? 1.0f / r : 1e30f;
+        r = fabsf(dwk * sw);
+        rw[k] = r > 1e-30f ? 1.0f / r : 1e30f;
+        t[k] = 0.0f;
+        scale[k] = scale0;
+        off[k] = 0;
+    }
+}
+
+#undef PARALLAX_STATE_ARGS
+#undef PARALLAX_EIGHT_WAYS
+#undef PARALLAX_MAP_STEP
 
 #endif

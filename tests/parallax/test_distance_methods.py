@@ -128,8 +128,9 @@ def test_a_map_step_goes_to_the_box_exit_then_the_value_read(storage):
     """Hand-worked: a flat floor (one raised texel in the far corner, so the relief is not flat),
     a ray straight down through the tile's centre.  The top voxel's box, ``w`` in ``[3/4, 1]`` of a
     4-layer map, is ``3/4 depth`` above the floor; the first map step goes to the box's bottom
-    (``depth / 4``) and then that value: ``t = depth`` (less the value's rounding down), the floor,
-    in one step.  Stepping by the value alone would stop at ``3/4 depth``."""
+    (``depth / 4``) and then that value: ``t = depth`` (less the value's rounding down, and the
+    tracer's single-precision margin, ``2^-20`` texture units at ``t = 0``), the floor, in one step.
+    Stepping by the value alone would stop at ``3/4 depth``."""
     h = np.zeros((64, 64), dtype=np.float32)
     h[0, 0] = 1.0
     hf = HeightField(h, 0.05, addressing="clamp")
@@ -139,8 +140,9 @@ def test_a_map_step_goes_to_the_box_exit_then_the_value_read(storage):
     assert top == pytest.approx(0.75 * 0.05, rel=1e-6 if storage == "float32" else 0.02) and top <= 0.75 * 0.05
     res = m.trace(hf, np.array([[0.5 + 1e-3, 0.5 + 1e-3]]), np.array([[0.0, 0.0, -1.0]]))
     assert res.map_fetches[0] == 1
-    assert res.t[0] == pytest.approx(0.25 * 0.05 + top, rel=1e-12)
-    assert res.t[0] <= 0.05 and res.w[0] == pytest.approx(1.0 - (0.25 * 0.05 + top) / 0.05, abs=1e-12)
+    expected = 0.25 * 0.05 + top - 2.0 ** -20
+    assert res.t[0] == pytest.approx(expected, rel=1e-6)  # single precision
+    assert res.t[0] <= 0.05 and res.w[0] == pytest.approx(1.0 - expected / 0.05, abs=1e-5)
 
 
 @pytest.mark.parametrize("name", ["donnelly", "refined"])
