@@ -267,6 +267,38 @@ PARALLAX_NOINLINE static void parallax_tile_load_f32(
     }
 }
 
+/* Each of a tile's n rays its map (the refined maps, M > 1): the map whose cone holds the ray's unit
+ * direction (dx, dy, dz) with the nearest axis, else map 0 (choose_map in _distance_trace.pyx says
+ * the same, for one ray), as off (the map's offset, volume voxels each) and scale.  Maps outer,
+ * rays inner, so that the loop over the rays vectorises (one ray at a time, thirteen bins cost
+ * more than its map steps). */
+PARALLAX_NOINLINE static void parallax_choose_maps(int n, int count, const double *PARALLAX_RESTRICT axes,
+                                                   const double *PARALLAX_RESTRICT cos_half,
+                                                   const double *PARALLAX_RESTRICT scales, long long volume,
+                                                   const double *PARALLAX_RESTRICT dx,
+                                                   const double *PARALLAX_RESTRICT dy,
+                                                   const double *PARALLAX_RESTRICT dz,
+                                                   double *PARALLAX_RESTRICT best_c, int *PARALLAX_RESTRICT best,
+                                                   long long *PARALLAX_RESTRICT off, float *PARALLAX_RESTRICT scale) {
+    for (int k = 0; k < n; ++k) {
+        best_c[k] = -2.0;
+        best[k] = 0;
+    }
+    for (int m = 1; m < count; ++m) {
+        const double ax = axes[3 * m], ay = axes[3 * m + 1], az = axes[3 * m + 2], ch = cos_half[m];
+        for (int k = 0; k < n; ++k) {
+            double c = dx[k] * ax + dy[k] * ay + dz[k] * az;
+            int take = (c >= ch) & (c > best_c[k]);
+            best[k] = take ? m : best[k];
+            best_c[k] = take ? c : best_c[k];
+        }
+    }
+    for (int k = 0; k < n; ++k) {
+        off[k] = best[k] * volume;
+        scale[k] = (float)scales[best[k]];
+    }
+}
+
 #undef PARALLAX_STATE_ARGS
 #undef PARALLAX_EIGHT_WAYS
 #undef PARALLAX_MAP_STEP

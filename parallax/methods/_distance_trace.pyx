@@ -70,7 +70,8 @@ cdef struct Selector:
 
 
 cdef inline int choose_map(const Selector* sel, Vec3 d) noexcept nogil:
-    """The refined map whose cone holds ``d`` with the nearest axis, else 0 (the Euclidean map)."""
+    """The refined map whose cone holds ``d`` with the nearest axis, else 0 (the Euclidean map); a
+    tile at a time: ``parallax_choose_maps`` (``_distance_finish.h``), the same rule."""
     cdef int b, best = 0
     cdef double c, best_c = -2.0
     for b in range(1, sel.count):
@@ -328,6 +329,10 @@ cdef extern from "parallax/methods/_distance_finish.h" nogil:
         const parallax_trace32_ctx* c, int n, double depth, float scale0, const double* u0, const double* v0,
         const double* dx, const double* dy, const double* dz, float* xi, float* yi, float* xf, float* yf,
         float* a, float* b, float* dw, float* ru, float* rv, float* rw, float* t, float* scale, long long* off)
+    void choose_maps "parallax_choose_maps"(
+        int n, int count, const double* axes, const double* cos_half, const double* scales, long long volume,
+        const double* dx, const double* dy, const double* dz, double* best_c, int* best, long long* off,
+        float* scale)
 
 
 cdef inline void retire(const RayView* rv, const Reals* x, const Ray* ray, Py_ssize_t i, double t,
@@ -483,7 +488,9 @@ cdef void trace_chunk(
     cdef Ray ray
     cdef double u0[TILE]
     cdef double v0[TILE]
-    cdef int r, count, nt, nf = 0, recorded, c0, b
+    cdef double best_c[TILE]
+    cdef int best[TILE]
+    cdef int r, count, nt, nf = 0, recorded, c0
     cdef Py_ssize_t i, first
     dirs.x = dx
     dirs.y = dy
@@ -508,10 +515,8 @@ cdef void trace_chunk(
             tile_load(ctx, count, rv.depth, <float>sel.scales[0], u0, v0, dx + c0, dy + c0, dz + c0, tp.xi, tp.yi,
                       tp.xf, tp.yf, tp.a, tp.b, tp.dw, tp.ru, tp.rv, tp.rw, tp.tt, tp.sc, tp.off)
             if sel.count > 1:  # the refined maps: each ray's own
-                for r in range(count):
-                    b = choose_map(sel, direction(&dirs, first + r))
-                    tp.off[r] = b * sel.volume
-                    tp.sc[r] = <float>sel.scales[b]
+                choose_maps(count, sel.count, sel.axes, sel.cos_half, sel.scales, sel.volume, dx + c0, dy + c0,
+                            dz + c0, best_c, best, tp.off, tp.sc)
         else:
             nt = 0
             for r in range(count):
