@@ -15,7 +15,8 @@
  *
  * Written in C, with every choice a select, for the reason _tile_sampling.h gives: inside a Cython
  * tile kernel gcc 12 reports "no vectype" and keeps such a loop scalar; as an inlined function in a
- * loop over restrict-qualified arrays it vectorises with gathers.
+ * loop over restrict-qualified arrays it vectorises with gathers.  The cone tracer keeps its rays in
+ * double and re-bases each one at its point before the step (_cone_finish.h).
  */
 #ifndef PARALLAX_CELL_STEP_H
 #define PARALLAX_CELL_STEP_H
@@ -28,100 +29,15 @@
 #define PARALLAX_CELL_INLINE inline
 #endif
 
-/* 1 / |rate| for the cell step's rcu, rcv, rcw (1e300 for a rate of 0: that exit is never the nearest). */
-static PARALLAX_CELL_INLINE double parallax_reciprocal_speed(double rate) {
-    double a = fabs(rate);
-    return a > 1e-300 ? 1.0 / a : 1e300;
-}
-
-/* One in-cell step of one ray: returns the new t and sets *done (0 go on, 1 within the tolerance,
- * 2 on the crossing; a double: with an int here gcc 12 reports "no vectype" and gives up).  dist:
- * the method's safe step at the ray's point; rcu, rcv: 1 / |du Wt|, 1 / |dv Ht| (cells per unit t),
- * rcw: 1 / |dw| (parallax_reciprocal_speed, or kept per ray by the caller). */
-static PARALLAX_CELL_INLINE double parallax_cell_step(const float *texels, int Wt, int Ht, const int repeat,
-                                                      double tol_w, double min_advance, double ou, double ov,
-                                                      double du, double dv, double dw, double rcu, double rcv,
-                                                      double rcw, double t, double dist, double *done) {
-    const double Wd = Wt, Hd = Ht;
-    double u = ou + t * du, v = ov + t * dv, w = 1.0 + t * dw;
-    double uu = repeat ? u - floor(u) : u, vv = repeat ? v - floor(v) : v;
-    /* the cell under the point (repeat: uu, vv in [0, 1), so the left index is in [-1, W - 1] and
-     * one compare wraps it; clamp: clamped indices) */
-    double x = uu * Wd - 0.5, y = vv * Hd - 0.5;
-    double a = du * Wd, b = dv * Hd;
-    double x0 = a >= 0.0 ? floor(x) : ceil(x) - 1.0;
-    double y0 = b >= 0.0 ? floor(y) : ceil(y) - 1.0;
-    double fx = x - x0, fy = y - y0;
-    double x0c = x0 >= -1.0 ? x0 : -1.0; /* a finite value in range for the conversion */
-    x0c = x0c <= Wd ? x0c : Wd;
-    double y0c = y0 >= -1.0 ? y0 : -1.0;
-    y0c = y0c <= Hd ? y0c : Hd;
-    int i = (int)x0c, j = (int)y0c;
-    int ia, ib, ja, jb;
-    if (repeat) {
-        ia = i < 0 ? i + Wt : i;
-        ia = ia >= Wt ? ia - Wt : ia;
-        ja = j < 0 ? j + Ht : j;
-        ja = ja >= Ht ? ja - Ht : ja;
-        ib = ia + 1 < Wt ? ia + 1 : 0;
-        jb = ja + 1 < Ht ? ja + 1 : 0;
-    } else {
-        ia = i < 0 ? 0 : (i >= Wt ? Wt - 1 : i);
-        ib = i + 1 < 0 ? 0 : (i + 1 >= Wt ? Wt - 1 : i + 1);
-        ja = j < 0 ? 0 : (j >= Ht ? Ht - 1 : j);
-        jb = j + 1 < 0 ? 0 : (j + 1 >= Ht ? Ht - 1 : j + 1);
-    }
-    double h00 = texels[ja * Wt + ia], h10 = texels[ja * Wt + ib];
-    double h01 = texels[jb * Wt + ia], h11 = texels[jb * Wt + ib];
-    double hx = h10 - h00, hy = h01 - h00, hxy = h00 - h10 - h01 + h11;
-    double above = w - (h00 + hx * fx + hy * fy + hxy * fx * fy);
-    /* where the ray leaves the cell (or, far below the floor, has surely hit) */
-    /* rcu, rcv: 1 / |a|, 1 / |b| (cells per unit t), rcw: 1 / |dw|, from the rays' reciprocal
-     * speeds (parallax_finish_pass): no division here */
-    double tx = (a > 0.0 ? 1.0 - fx : (a < 0.0 ? fx : INFINITY)) * rcu;
-    double ty = (b > 0.0 ? 1.0 - fy : (b < 0.0 ? fy : INFINITY)) * rcv;
-    double tf = (w + 1.0) * rcw;
-    double tau = tx < ty ? tx : ty;
-    tau = tau < tf ? tau : tf;
-    /* the first crossing of the patch: f(s) = qc + qb s + qa s^2, f(0) = above */
-    double qc = above;
-    double qb = dw - (hx * a + hy * b + hxy * (fx * b + fy * a));
-    double qa = -hxy * a * b;
-    int small = (fabs(qa) < 1e-300) | (fabs(qa) * tau < 1e-12 * fabs(qb));
-    double lin = qb < 0.0 ? -qc / qb : INFINITY;
-    double disc = qb * qb - 4.0 * qa * qc;
-    double sq = sqrt(disc > 0.0 ? disc : 0.0);
-    double qq = qb >= 0.0 ? -0.5 * (qb + sq) : -0.5 * (qb - sq);
-    double r1 = qq / qa, r2 = qc / qq;
-    r1 = r1 > 0.0 ? r1 : INFINITY;
-    r2 = (r2 > 0.0) & (qq != 0.0) ? r2 : INFINITY;
-    double best = r1 < r2 ? r1 : r2;
-    best = disc >= 0.0 ? best : INFINITY;
-    best = small ? lin : best;
-    best = qc <= 0.0 ? 0.0 : best;
-    int crosses = best <= tau;
-    double step = crosses ? best : tau;
-    /* rounding: a crossing the roots missed still shows as a sign change at the cell's end */
-    crosses = crosses | (qc + (qb + qa * tau) * tau <= 0.0);
-    int within = above <= tol_w;
-    /* Both steps are safe: take the longer.  A ray on a cell edge (to rounding) next to the surface
-     * could get two steps below t's resolution and stall: advance at least min_advance. */
-    double adv = dist > step ? dist : step;
-    adv = adv > min_advance ? adv : min_advance;
-    adv = crosses ? step : adv;
-    *done = within ? 1 : (crosses ? 2 : 0);
-    return within ? t : t + adv;
-}
-
-/* The same step in single precision, for the distance tracer (_distance_finish.h): sixteen rays to a
- * vector instead of eight (measured in docs/performance.md, "Distance maps, fifth session").
- * Single precision holds because the ray is kept in *local* coordinates: its point is (xi + lx,
- * yi + ly, w0 + t dw) in texel-centre space, with xi, yi the integer cell of its entry point and
+/* The step is computed in single precision, sixteen rays to a 512-bit vector instead of eight
+ * (measured in docs/performance.md, "Distance maps, fifth session").  Single precision holds
+ * because the ray is kept in *local* coordinates: its point is (xi + lx, yi + ly, w0 + t dw) in texel-centre space, with xi, yi the integer cell of its entry point and
  * lx = xf + t a, ly = yf + t b the texels it has come since, so every float here is no larger than
  * the distance travelled, and rounding moves the point by a few float spacings of that (1e-6 texel
  * after 10 texels, 6e-5 after 1000), whatever the map's size (below 2^22 texels a side, which the
  * caller checks) and however far from the first tile the ray entered; absolute uv in float would
- * lose 1e-4 texel on a 1024^2 map, a quarter texel 3000 tiles out.  Two changes besides the type:
+ * lose 1e-4 texel on a 1024^2 map, a quarter texel 3000 tiles out.  Two rules that double did not
+ * need:
  *   - a point within SNAP of the cell's exit (rounding of the previous step's t can leave it just
  *     short) counts as in the next cell, so it does not take a near-zero step there (the next
  *     cell's patch is evaluated 1e-5 texel outside itself: the surface is continuous across the
@@ -132,7 +48,8 @@ static PARALLAX_CELL_INLINE double parallax_cell_step(const float *texels, int W
  * (running a whole pass's fetches first, to have their cache misses in flight together, gained
  * nothing measurable).  a, b: the ray's speed in texels per unit t along x, y (du W, dv H); rcu =
  * 1 / |a|, rcv = 1 / |b|, rcw = 1 / |dw| (1e30 for a zero rate); solve returns the new t and sets
- * *done as parallax_cell_step does. */
+ * *done (0 go on, 1 within the tolerance, 2 on the crossing; a float, not an int: with an int gcc
+ * 12 reports "no vectype" and gives up).  dist: the method's safe step at the ray's point. */
 #define PARALLAX_CELL_SNAP 1.52587890625e-05f /* 2^-16 of a cell */
 
 /* What parallax_cell_solve_f32 needs from memory: the cell's four texels and the point in it. */
@@ -198,7 +115,7 @@ static PARALLAX_CELL_INLINE parallax_cell_f32 parallax_cell_fetch_f32(const floa
 
 /* The arithmetic half: from the fetched cell (parallax_cell_f32's fields, passed one by one: a struct
  * argument here keeps gcc 12 from vectorising the caller's loop, "no vectype"), the new t (and
- * *done), as parallax_cell_step. */
+ * *done). */
 static PARALLAX_CELL_INLINE float parallax_cell_solve_f32(float h00, float h10, float h01, float h11, float fx,
                                                           float fy, float tol_w, float min_advance, float w0, float a,
                                                           float b, float dw, float rcu, float rcv, float rcw, float t,
@@ -211,8 +128,8 @@ static PARALLAX_CELL_INLINE float parallax_cell_solve_f32(float h00, float h10, 
     float tf = (w + 1.0f) * rcw;
     float tau = tx < ty ? tx : ty;
     tau = tau < tf ? tau : tf;
-    /* the first crossing of the patch, as in parallax_cell_step ("small": the quadratic term is
-     * below float's resolution of the linear one over the cell) */
+    /* the first crossing of the patch: f(s) = qc + qb s + qa s^2, f(0) = above ("small": the
+     * quadratic term is below float's resolution of the linear one over the cell) */
     float qc = above;
     float qb = dw - (hx * a + hy * b + hxy * (fx * b + fy * a));
     float qa = -hxy * a * b;
@@ -230,8 +147,11 @@ static PARALLAX_CELL_INLINE float parallax_cell_solve_f32(float h00, float h10, 
     best = qc <= 0.0f ? 0.0f : best;
     int crosses = best <= tau;
     float step = crosses ? best : tau;
+    /* rounding: a crossing the roots missed still shows as a sign change at the cell's end */
     crosses = crosses | (qc + (qb + qa * tau) * tau <= 0.0f);
     int within = above <= tol_w;
+    /* Both steps are safe: take the longer.  A ray on a cell edge (to rounding) next to the surface
+     * could get two steps below t's resolution and stall: advance at least min_advance. */
     float least = min_advance + t * 2.384185791015625e-07f; /* + 2 ulp of t (2^-22 t) */
     float adv = dist > step ? dist : step;
     adv = adv > least ? adv : least;
