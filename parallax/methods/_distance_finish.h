@@ -63,8 +63,15 @@ static PARALLAX_ALWAYS_INLINE int parallax_outside(const int repeat, int tw, int
     return (!repeat) & ((u < 0.0f) | (u > 1.0f) | (v < 0.0f) | (v > 1.0f));
 }
 
-/* parallax_box_step in single precision at the point (x, y) of texel-centre space, w, the ray at t.
- * The value L is first lowered by (1 + t) 2^-20 texture units, a few float spacings of the point's
+/* The box step at the point (x, y) of texel-centre space, w, the ray at t: the safe step (texture
+ * units) a nearest read of the ray's map gives.  The read: the voxel box holding the point.  A
+ * safe map's value L bounds the free distance of every ray (of the map's directions) from *every*
+ * point of its box, so when L > 0 the box holds no solid and the ray may go to where it leaves the
+ * box and then L further: exit + L, with exit the ray parameter to the box's boundary (a, b give
+ * the direction's signs; ru, rv, rw are the reciprocals of the ray's speed across voxels, so no
+ * division is left here).  L = 0 gives 0 (the box may hold solid).  Outside the tile (clamp) the
+ * value is map 0's, not a box's, and the step is L alone.
+ * L is first lowered by (1 + t) 2^-20 texture units, a few float spacings of the point's
  * coordinates anywhere along the ray: the point computed may lie that far from the true one, and
  * a safe map's value at a box holds within that distance of it less that distance (E is
  * 1-Lipschitz), so the step stays safe; on a 1024-texel map the margin is 1e-3 texel. */
@@ -267,11 +274,11 @@ PARALLAX_NOINLINE static void parallax_tile_load_f32(
     }
 }
 
-/* Each of a tile's n rays its map (the refined maps, M > 1): the map whose cone holds the ray's unit
- * direction (dx, dy, dz) with the nearest axis, else map 0 (choose_map in _distance_trace.pyx says
- * the same, for one ray), as off (the map's offset, volume voxels each) and scale.  Maps outer,
- * rays inner, so that the loop over the rays vectorises (one ray at a time, thirteen bins cost
- * more than its map steps). */
+/* Each of a tile's n rays its map (the refined maps, count > 1): among the maps 1 .. count - 1 whose
+ * cone (axes[m], cos_half[m]) holds the ray's unit direction (dx, dy, dz), the one with the nearest
+ * axis, else map 0 (the Euclidean map); as off (the map's offset, volume voxels each) and scale.
+ * Maps outer, rays inner, so that the loop over the rays vectorises (one ray at a time, thirteen
+ * bins cost more than the ray's map steps). */
 PARALLAX_NOINLINE static void parallax_choose_maps(int n, int count, const double *PARALLAX_RESTRICT axes,
                                                    const double *PARALLAX_RESTRICT cos_half,
                                                    const double *PARALLAX_RESTRICT scales, long long volume,

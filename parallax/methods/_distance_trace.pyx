@@ -69,19 +69,6 @@ cdef struct Selector:
     long long volume        # voxels per map
 
 
-cdef inline int choose_map(const Selector* sel, Vec3 d) noexcept nogil:
-    """The refined map whose cone holds ``d`` with the nearest axis, else 0 (the Euclidean map); a
-    tile at a time: ``parallax_choose_maps`` (``_distance_finish.h``), the same rule."""
-    cdef int b, best = 0
-    cdef double c, best_c = -2.0
-    for b in range(1, sel.count):
-        c = d.x * sel.axes[3 * b] + d.y * sel.axes[3 * b + 1] + d.z * sel.axes[3 * b + 2]
-        if c >= sel.cos_half[b] and c > best_c:
-            best = b
-            best_c = c
-    return best
-
-
 DEF TILE = 256
 
 #: Largest side, in texels or voxels, of a height map or map the single-precision tracer takes: its
@@ -90,32 +77,7 @@ DEF MAX_SIDE = 4194304
 
 
 cdef struct Ray:
-    double u0, v0, du, dv, dw   # entry point and derivatives per unit physical length
-    long long off               # the ray's map, as an offset into the stack
-    double scale
-
-
-cdef inline Ray start_ray(const Selector* sel, const real* uv0, Vec3 d, Py_ssize_t i, double depth) noexcept nogil:
-    """Ray ``i`` (``d``: its unit view), its map chosen; ``dw < 0`` iff it descends (else it stays at
-    its entry point).  Returned by value so that, assigned inside ``prange``, it is private to each
-    thread."""
-    cdef int b
-    cdef Ray ray
-    ray.u0 = uv0[2 * i]
-    ray.v0 = uv0[2 * i + 1]
-    ray.du = 0.0
-    ray.dv = 0.0
-    ray.dw = 0.0
-    ray.off = 0
-    ray.scale = 0.0
-    if d.z < 0.0:
-        ray.du = d.x
-        ray.dv = d.y
-        ray.dw = d.z / depth
-        b = choose_map(sel, d)
-        ray.off = b * sel.volume
-        ray.scale = sel.scales[b]
-    return ray
+    double u0, v0, du, dv, dw   # entry point and derivatives per unit physical length (an answer's)
 
 
 cdef struct Directions:
@@ -224,34 +186,6 @@ cdef struct Pool:
     int recorded[POOL]
 
 
-cdef inline void pool_add(Pool* p, int n, const Ray* ray, Py_ssize_t i, const HeightMap* hm) noexcept nogil:
-    """Put descending ray ``i`` in slot ``n`` of ``p`` at its entry point (``t = 0``): its local
-    coordinates from its entry point in double (with ``repeat`` wrapped into the first tile).  The
-    reciprocal speeds come later, a tile at a time (:func:`pool_speeds`)."""
-    cdef double u = ray.u0, v = ray.v0, x, y, xi, yi
-    if hm.repeat:
-        u = u - floor(u)
-        v = v - floor(v)
-    x = u * hm.width - 0.5
-    y = v * hm.height - 0.5
-    xi = floor(x)
-    yi = floor(y)
-    p.xi[n] = <float>xi
-    p.yi[n] = <float>yi
-    p.xf[n] = <float>(x - xi)
-    p.yf[n] = <float>(y - yi)
-    p.a[n] = <float>(ray.du * hm.width)
-    p.b[n] = <float>(ray.dv * hm.height)
-    p.dw[n] = <float>ray.dw
-    p.tt[n] = 0.0
-    p.sc[n] = <float>ray.scale
-    p.off[n] = ray.off
-    p.ray[n] = i
-    p.steps[n] = 0
-    p.map_fetches[n] = 0
-    p.recorded[n] = 0
-
-
 cdef inline void pool_copy(const Pool* p, int k, Pool* q, int n) noexcept nogil:
     """Copy ray ``k`` of ``p`` into slot ``n`` of ``q``."""
     q.xi[n] = p.xi[k]
@@ -276,25 +210,6 @@ cdef inline void pool_copy(const Pool* p, int k, Pool* q, int n) noexcept nogil:
 cdef inline void pool_move(Pool* p, int dst, int src) noexcept nogil:
     """Copy pooled ray ``src`` into slot ``dst``."""
     pool_copy(p, src, p, dst)
-
-
-cdef inline void pool_speeds(Pool* p, int n, const HeightMap* hm, const parallax_trace32_ctx* c) noexcept nogil:
-    """The reciprocal speeds across voxels of the first ``n`` pooled rays (``1 / |du mw|`` and so
-    on, voxels per unit ``t``; 1e30 along an axis the ray does not move along), in one loop that
-    vectorises (a division a ray and axis: in the scalar set-up they cost more than the map steps
-    they serve)."""
-    cdef int k
-    cdef float su = <float>c.mw / <float>hm.width, sv = <float>c.mh / <float>hm.height, sw = <float>c.md, r
-    for k in range(n):
-        r = p.a[k] * su
-        r = r if r >= 0.0 else -r
-        p.ru[k] = 1.0 / r if r > 1e-30 else 1e30
-        r = p.b[k] * sv
-        r = r if r >= 0.0 else -r
-        p.rv[k] = 1.0 / r if r > 1e-30 else 1e30
-        r = p.dw[k] * sw
-        r = r if r >= 0.0 else -r
-        p.rw[k] = 1.0 / r if r > 1e-30 else 1e30
 
 
 cdef inline void pool_answer_ray(const RayView* rv, const Reals* x, const Directions* dirs, const Pool* p, int k,
@@ -485,9 +400,15 @@ cdef void trace_chunk(
     cdef double dy[CHUNK]
     cdef double dz[CHUNK]
     cdef Directions dirs
-    cdef Ray ray
+    cdef Ray level  # a ray that does not descend
     cdef double u0[TILE]
     cdef double v0[TILE]
+    cdef double sx[TILE]
+    cdef double sy[TILE]
+    cdef double sz[TILE]
+    cdef const double* tx
+    cdef const double* ty
+    cdef const double* tz
     cdef double best_c[TILE]
     cdef int best[TILE]
     cdef int r, count, nt, nf = 0, recorded, c0
@@ -496,6 +417,9 @@ cdef void trace_chunk(
     dirs.y = dy
     dirs.z = dz
     dirs.start = start
+    level.du = 0.0
+    level.dv = 0.0
+    level.dw = 0.0
     first = start
     while first < stop:
         count = TILE if first + TILE <= stop else <int>(stop - first)
@@ -504,31 +428,43 @@ cdef void trace_chunk(
         nt = 0
         for r in range(count):
             nt = nt + (dz[c0 + r] < 0.0)
-        if nt == count:  # every ray descends (the rule in a frame): the vectorised set-up
+        if nt == count:  # every ray descends (the rule in a frame): a loop that vectorises
             for r in range(count):
                 u0[r] = x.uv0[2 * (first + r)]
                 v0[r] = x.uv0[2 * (first + r) + 1]
                 tp.ray[r] = first + r
-                tp.steps[r] = 0
-                tp.map_fetches[r] = 0
-                tp.recorded[r] = 0
-            tile_load(ctx, count, rv.depth, <float>sel.scales[0], u0, v0, dx + c0, dy + c0, dz + c0, tp.xi, tp.yi,
-                      tp.xf, tp.yf, tp.a, tp.b, tp.dw, tp.ru, tp.rv, tp.rw, tp.tt, tp.sc, tp.off)
-            if sel.count > 1:  # the refined maps: each ray's own
-                choose_maps(count, sel.count, sel.axes, sel.cos_half, sel.scales, sel.volume, dx + c0, dy + c0,
-                            dz + c0, best_c, best, tp.off, tp.sc)
-        else:
+            tx = dx + c0
+            ty = dy + c0
+            tz = dz + c0
+        else:  # the descending rays to the front; the others are answered where they enter
             nt = 0
             for r in range(count):
                 i = first + r
-                ray = start_ray(sel, x.uv0, direction(&dirs, i), i, rv.depth)
-                recorded = 0
-                if not (ray.dw < 0.0):
-                    retire(rv, x, &ray, i, 0.0, False, 0, 0, &recorded)
-                else:
-                    pool_add(&tp, nt, &ray, i, &rv.hm)
+                if dz[c0 + r] < 0.0:
+                    u0[nt] = x.uv0[2 * i]
+                    v0[nt] = x.uv0[2 * i + 1]
+                    sx[nt] = dx[c0 + r]
+                    sy[nt] = dy[c0 + r]
+                    sz[nt] = dz[c0 + r]
+                    tp.ray[nt] = i
                     nt = nt + 1
-            pool_speeds(&tp, nt, &rv.hm, ctx)
+                else:
+                    level.u0 = x.uv0[2 * i]
+                    level.v0 = x.uv0[2 * i + 1]
+                    recorded = 0
+                    retire(rv, x, &level, i, 0.0, False, 0, 0, &recorded)
+            tx = sx
+            ty = sy
+            tz = sz
+        for r in range(nt):
+            tp.steps[r] = 0
+            tp.map_fetches[r] = 0
+            tp.recorded[r] = 0
+        tile_load(ctx, nt, rv.depth, <float>sel.scales[0], u0, v0, tx, ty, tz, tp.xi, tp.yi, tp.xf, tp.yf, tp.a, tp.b,
+                  tp.dw, tp.ru, tp.rv, tp.rw, tp.tt, tp.sc, tp.off)
+        if sel.count > 1:  # the refined maps: each ray's own
+            choose_maps(nt, sel.count, sel.axes, sel.cos_half, sel.scales, sel.volume, tx, ty, tz, best_c, best,
+                        tp.off, tp.sc)
         if nt > 0:
             map_phase(base, trilinear, ctx, &tp, nt, map_steps, &fp, &nf, finish, rv, x, &dirs)
         while nf >= TILE:
