@@ -49,9 +49,13 @@ def _compiler_accepts(flags):
 
 #: Kernels measured faster with 512-bit vectors where the target has them (gcc otherwise prefers
 #: 256-bit ones on AVX-512 machines): the ray tracers' tile loops, whose gathers and selects fill the
-#: wider registers.  Measured on the bench view (docs/performance.md, "Distance maps, fourth
-#: session: bin bakes and wider vectors"); a kernel joins this list when a measurement shows it gains.
-WIDE_VECTOR_MODULES = ("parallax.methods._distance_trace", "parallax.methods._cone_trace")
+#: wider registers, and the frame's streaming kernels (rasterizer, texture sampling and encoding,
+#: offset), whose per-fragment loops are as wide as the data.  Measured on the bench view
+#: (docs/performance.md, "Distance maps, fourth session: bin bakes and wider vectors" and "Whole
+#: frames, fifth session"); a kernel joins this list when a measurement shows it gains.  The flag only
+#: changes how many elements one instruction handles, never an operation's rounding.
+WIDE_VECTOR_MODULES = ("parallax.methods._distance_trace", "parallax.methods._cone_trace", "raster._raster",
+                       "raster._texture", "parallax.methods._offset")
 WIDE_VECTOR_FLAGS = ["-mprefer-vector-width=512"]
 
 
