@@ -31,6 +31,8 @@ cdef struct Pyramid:
     long long offset[MAX_LEVELS]    # start of level k in data
     long long nx[MAX_LEVELS]        # blocks per row at level k
     long long ny[MAX_LEVELS]        # blocks per column at level k
+    long long mx[MAX_LEVELS]        # nx[k] - 1 when nx[k] is a power of two (wrap by a mask), else -1
+    long long my[MAX_LEVELS]        # the same for ny[k]
 
 
 cdef struct RayResult:
@@ -38,15 +40,13 @@ cdef struct RayResult:
     int hit, iterations, fetches, recorded
 
 
-cdef inline long long floor_div(long long a, long long b) noexcept nogil:
-    cdef long long q = a / b
-    if (a % b != 0) and ((a < 0) != (b < 0)):
-        q -= 1
-    return q
-
-
-cdef inline long long wrap(long long a, long long n) noexcept nogil:
-    cdef long long r = a % n
+cdef inline long long wrap(long long a, long long n, long long mask) noexcept nogil:
+    """``a`` modulo ``n`` in ``[0, n)``; ``mask`` is ``n - 1`` when ``n`` is a power of two (then
+    one AND, the same value for negative ``a`` in two's complement), else -1 (a division)."""
+    cdef long long r
+    if mask >= 0:
+        return a & mask
+    r = a % n
     if r < 0:
         r += n
     return r
@@ -216,8 +216,10 @@ cdef inline RayResult trace_one(
             if steps > max_cells:
                 break
             size = (<long long>1) << k
-            bi = floor_div(ci, size)
-            bj = floor_div(cj, size)
+            # The block: floor(ci / 2^k) as an arithmetic shift (a 64-bit division per axis and
+            # step was a fifth of the walk's time).
+            bi = ci >> k
+            bj = cj >> k
             lo_x = bi * size
             lo_y = bj * size
             if ax > 0.0:
@@ -238,7 +240,8 @@ cdef inline RayResult trace_one(
             if tau_b < tau_a:
                 tau_b = tau_a
             wb = ws + kw * tau_b          # lowest point of the ray in this block
-            block_max = pyr.data[pyr.offset[k] + wrap(bj, pyr.ny[k]) * pyr.nx[k] + wrap(bi, pyr.nx[k])]
+            block_max = pyr.data[pyr.offset[k] + wrap(bj, pyr.ny[k], pyr.my[k]) * pyr.nx[k]
+                                 + wrap(bi, pyr.nx[k], pyr.mx[k])]
             if not (wb > block_max):
                 if k > 0:
                     k -= 1                # the ray may dip under this block's top: look closer
@@ -395,6 +398,8 @@ def exact_kernel(rays, heightfield, *, double hmin, double hmax, const float[::1
             pyr.offset[level] = level_offset[level]
             pyr.nx[level] = level_nx[level]
             pyr.ny[level] = level_ny[level]
+            pyr.mx[level] = level_nx[level] - 1 if (level_nx[level] & (level_nx[level] - 1)) == 0 else -1
+            pyr.my[level] = level_ny[level] - 1 if (level_ny[level] & (level_ny[level] - 1)) == 0 else -1
     if k.view.f64:
         exact_rays(&k.view, &k.view.r64, &pyr, hmin, hmax, max_cells)
     else:
