@@ -124,10 +124,11 @@ class RayBuffers:
     Every Cython kernel takes this object itself, as its first argument (the entry contract of
     ``parallax/methods/_ray_common.pxd``), and refuses any array that breaks these rules.
 
-    ``unread`` names outputs among ``t``, ``iterations``, ``height_fetches`` and ``map_fetches``
-    that the caller will not read (``resolve`` never reads ``t``, nor the counts without
-    counters): a kernel may leave them unwritten, which saves a frame's kernel up to 11 bytes of
-    stores a ray; every other output it writes as always.  A kernel that ignores it is correct.
+    ``unread`` names outputs among ``t``, ``iterations``, ``height_fetches``, ``map_fetches``,
+    ``w`` and ``hit`` that the caller will not read (``resolve`` never reads ``t``, nor the counts
+    without counters, nor ``w`` and ``hit`` for a caller that asks for no answers): a kernel may
+    leave them unwritten, which saves a frame's kernel up to 16 bytes of stores a ray; every other
+    output it writes as always.  A kernel that ignores it is correct.
     """
 
     uv0: np.ndarray
@@ -293,11 +294,13 @@ class ParallaxMethod:
         )
 
     def resolve(self, fragments, heightfield: HeightField, counters=None, num_threads=None, select=None,
-                finite=frozenset()):
+                finite=frozenset(), answers=True):
         """Resolve ``fragments`` in place: ``fragments.uv`` becomes the hit's uv.
 
         ``fragments`` must carry ``uv`` and ``view``.  ``select`` (an index array) restricts the
-        work to some fragments (one object's).  Returns ``(w, hit)`` per resolved fragment.
+        work to some fragments (one object's).  Returns ``(w, hit)`` per resolved fragment, or
+        ``(None, None)`` when ``answers`` is false (a caller that reads neither: the kernel may then
+        leave them unwritten, ``RayBuffers.unread``).
         Bumps ``parallax/iterations``, ``parallax/height_fetches``, ``parallax/map_fetches`` and
         ``parallax/misses`` in ``counters`` when given.  ``finite``: the fields among ``uv`` and
         ``view`` the caller knows to be finite (``fragments.finite``, which the rasterizer sets as
@@ -326,6 +329,8 @@ class ParallaxMethod:
         rays = RayBuffers.allocate(uv0, view, uv=uv0 if in_place else None,
                                    zero_counts=counters is not None or not self.counts_assigned)
         rays.unread = _UNREAD_WITH_COUNTERS if counters is not None else _UNREAD_WITHOUT_COUNTERS
+        if not answers:  # the misses counter reads hit
+            rays.unread = rays.unread | ({"w"} if counters is not None else {"w", "hit"})
         if heightfield.flat:
             _identity(rays)
         else:
@@ -349,6 +354,8 @@ class ParallaxMethod:
                     counters.add_at(name, pixel, values, num_threads=threads)
             if len(rays.hit) and rays.hit.min() == 0:
                 counters.add_at(MISSES, pixel, (rays.hit == 0).view(np.uint8), num_threads=threads)
+        if not answers:
+            return None, None
         return rays.w, rays.hit.view(bool)  # the kernels store 0 or 1: a bool view, not a copy
 
 

@@ -86,8 +86,9 @@ class Resources:
 @dataclass
 class SurfaceBuffer:
     """One rasterized buffer after the surface stages: its fragments and, per fragment, the material
-    index, the parallax answer ``w`` (ray parameter of the hit, 0 without parallax) and ``hit``, the
-    offset eye depth (depth_offset only) and the silhouette's keep mask (silhouette only)."""
+    index, the parallax answer ``w`` (ray parameter of the hit, 0 without parallax) and ``hit`` (both
+    None when no stage of the plan reads them: silhouette, depth_offset, self_shadow), the offset eye
+    depth (depth_offset only) and the silhouette's keep mask (silhouette only)."""
 
     fragments: Fragments
     material: np.ndarray
@@ -99,7 +100,8 @@ class SurfaceBuffer:
 
 @dataclass
 class Surface:
-    """The visible fragments of the frame, one per covered pixel, with their material and parallax answer."""
+    """The visible fragments of the frame, one per covered pixel, with their material and parallax answer
+    (``w``, ``hit``: None when no stage reads them, as in ``SurfaceBuffer``)."""
 
     fragments: Fragments
     material: np.ndarray
@@ -152,6 +154,9 @@ def rasterize(frame: Frame, resources: Resources) -> list:
 # -- surface: uv scale, parallax, silhouette, depth offset --------------------------------------------
 def resolve_surface(frame: Frame, resources: Resources, fr: Fragments) -> SurfaceBuffer:
     n = fr.count
+    # Only silhouette, depth offset and self-shadow read the parallax answers (w, hit); without
+    # them the buffer holds none and a kernel need not write them (RayBuffers.unread).
+    answers = any(s in frame.plan.stages for s in ("silhouette", "depth_offset", "self_shadow"))
     # One material without object ids: every fragment's index is 0, a read-only broadcast view
     # (no 4-byte-a-fragment buffer to fill).
     material = (resources.object_material[fr.object_id] if fr.object_id is not None
@@ -165,14 +170,15 @@ def resolve_surface(frame: Frame, resources: Resources, fr: Fragments) -> Surfac
             with frame.stage("parallax"):
                 # The rasterizer's uv and view need no second finiteness pass (Fragments.finite).
                 wm, hm = res.method.resolve(fr, res.heightfield, counters=frame.bumps,
-                                            num_threads=frame.num_threads, select=sel, finite=fr.finite)
-                if sel is None:  # every fragment: the method's own buffers, no copy
+                                            num_threads=frame.num_threads, select=sel, finite=fr.finite,
+                                            answers=answers)
+                if answers and sel is None:  # every fragment: the method's own buffers, no copy
                     w, hit = wm, hm
-                else:
+                elif answers:
                     if w is None:
                         w, hit = np.ones(n, dtype=np.float32), np.ones(n, dtype=bool)
                     w[sel], hit[sel] = wm, hm
-    if w is None:  # no parallax: every fragment at the polygon, a hit
+    if w is None and answers:  # no parallax: every fragment at the polygon, a hit
         w, hit = np.ones(n, dtype=np.float32), np.ones(n, dtype=bool)
     buffer = SurfaceBuffer(fr, material, w, hit)
     if "silhouette" in frame.plan.stages:

@@ -189,4 +189,4 @@ cdef class KernelRays:
 
 
 cdef KernelRays kernel_rays(str kernel, object rays, object heightfield, int num_threads)
-cdef void leave_unread(KernelRays k, object rays)
+cdef void leave_unread(KernelRays k, object rays, bint answers=*)

@@ -143,11 +143,12 @@ cdef KernelRays kernel_rays(str kernel, object rays, object heightfield, int num
     return k
 
 
-cdef void leave_unread(KernelRays k, object rays):
+cdef void leave_unread(KernelRays k, object rays, bint answers=False):
     """Set to NULL the output pointers of ``k.view`` that ``rays.unread`` names (``RayBuffers.unread``):
-    ``t``, and the three counts when all three are unread: the one place that reads ``unread``.  A
-    kernel whose answer writes check for NULL (``answer_level_ray`` does), or that turns the pointers
-    into flags (the offset kernel), then leaves those outputs as they were."""
+    ``t``, and the three counts when all three are unread; with ``answers`` (a kernel that can
+    leave them), ``w`` and ``hit`` too.  The one place that reads ``unread``.  A kernel whose answer
+    writes check for NULL (``answer_level_ray`` does), or that turns the pointers into flags (the
+    offset kernel), then leaves those outputs as they were."""
     unread = getattr(rays, "unread", ())
     if "t" in unread:
         k.view.r32.t = NULL
@@ -156,3 +157,8 @@ cdef void leave_unread(KernelRays k, object rays):
         k.view.iterations = NULL
         k.view.height_fetches = NULL
         k.view.map_fetches = NULL
+    if answers and "w" in unread:
+        k.view.r32.w = NULL
+        k.view.r64.w = NULL
+    if answers and "hit" in unread:
+        k.view.hit = NULL

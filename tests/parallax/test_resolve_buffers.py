@@ -115,6 +115,26 @@ def test_offset_leaves_the_unread_outputs_alone_and_writes_the_rest_as_always():
         assert getattr(rays, name).tobytes() == getattr(ref, name).tobytes(), name
 
 
+def test_offset_leaves_unread_answers_alone_and_resolve_returns_none_for_them():
+    """``w`` and ``hit`` unread (a frame whose stages read no answers): offset leaves them as they
+    were and writes ``uv`` as always; ``resolve(answers=False)`` returns ``(None, None)`` with the
+    same hits, with counters too (then ``hit`` is written: the misses counter reads it)."""
+    method, hf, fr = parallax.get("offset"), rough_field(), fragments()
+    ref = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
+    method.run(None, hf, ref, 2)
+    rays = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
+    rays.w[...] = -7.0
+    rays.hit[...] = 7
+    rays.unread = frozenset({"t", "iterations", "height_fetches", "map_fetches", "w", "hit"})
+    method.run(None, hf, rays, 2)
+    assert (rays.w == -7.0).all() and (rays.hit == 7).all()
+    assert rays.uv.tobytes() == ref.uv.tobytes()
+    for counters in (None, Counters(fr.width, fr.height)):
+        part = fragments()
+        assert method.resolve(part, hf, counters=counters, num_threads=2, answers=False) == (None, None)
+        assert part.uv.tobytes() == ref.uv.tobytes()
+
+
 @pytest.mark.parametrize("name, params", [("relaxed_cone", {"map_scale": 4}), ("cone", {"map_scale": 4}),
                                           ("donnelly", {"map_size": [32, 32, 8]}),
                                           ("refined", {"map_size": [32, 32, 8]})])
@@ -130,7 +150,9 @@ def test_the_map_kernels_leave_the_unread_outputs_alone_and_write_the_rest_as_al
     ref = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
     method.run(prepared, hf, ref, 2)
     assert (ref.iterations >= 1).all() and (ref.map_fetches >= 1).any() and ref.t.any()
-    for unread in ({"t", "iterations", "height_fetches", "map_fetches"}, {"t"}):
+    # w and hit named too: the map kernels write them anyway (leave_unread skips them unless a
+    # kernel asks), which is allowed.
+    for unread in ({"t", "iterations", "height_fetches", "map_fetches", "w", "hit"}, {"t"}):
         rays = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
         for out in (rays.t, rays.iterations, rays.height_fetches, rays.map_fetches):
             out[...] = -7
