@@ -55,7 +55,7 @@ def _compiler_accepts(flags):
 #: frames, fifth session"); a kernel joins this list when a measurement shows it gains.  The flag only
 #: changes how many elements one instruction handles, never an operation's rounding.
 WIDE_VECTOR_MODULES = ("parallax.methods._distance_trace", "parallax.methods._cone_trace", "raster._raster",
-                       "raster._texture", "parallax.methods._offset")
+                       "raster._texture", "parallax.methods._offset", "parallax.methods._layered")
 WIDE_VECTOR_FLAGS = ["-mprefer-vector-width=512"]
 
 
