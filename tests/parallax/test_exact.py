@@ -194,14 +194,16 @@ def test_hit_is_the_first_solid_point(seed, addressing, shape, u0, v0, angle, ti
 
 
 # -- the pyramid's skipping changes nothing --------------------------------------------------
-def test_pyramid_walk_matches_the_plain_cell_walk_on_a_real_map():
+@pytest.mark.parametrize("rows, cols", [(256, 256), (96, 160)])
+def test_pyramid_walk_matches_the_plain_cell_walk_on_a_real_map(rows, cols):
     # repeat addressing walks the max pyramid; clamp addressing visits every cell.  Inside the map
-    # (rays that start and end away from the borders) both trace the same surface.
+    # (rays that start and end away from the borders) both trace the same surface.  96 x 160: the
+    # levels hold 3 x 5 to 96 x 160 blocks, which the walk wraps by division, not by a mask.
     import imageio.v3 as iio
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[2] / "scenes" / "textures" / "rock_ambientcg" / "Rock20_height.png"
-    heights = iio.imread(path).astype(np.float64)[::4, ::4] / 255.0  # 256^2
+    heights = iio.imread(path).astype(np.float64)[::4, ::4][:rows, :cols] / 255.0
     rep = HeightField(heights, 0.08, "repeat")
     cla = HeightField(heights, 0.08, "clamp")
     rng = np.random.default_rng(8)
