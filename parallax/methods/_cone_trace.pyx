@@ -285,10 +285,12 @@ cdef void cone_tile(
             uv_out[2 * i + 1] = <real>(ov[r] + dy[r] * t)
             h = 1.0 + dw[r] * t
             h = h if h > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
-            w_out[i] = <real>h
+            if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
+                w_out[i] = <real>h
             if t_out != NULL:
                 t_out[i] = <real>t
-            hit_out[i] = 1
+            if hit_out != NULL:
+                hit_out[i] = 1
             if iterations_out != NULL:
                 iterations_out[i] = its[r] + hf[r]
                 height_out[i] = its[r] + hf[r]
@@ -387,10 +389,12 @@ cdef inline void answer_ray(real* uv_out, real* w_out, real* t_out, unsigned cha
     w = w if w > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
     uv_out[2 * i] = <real>(q.ou[k] + q.dx[k] * t)
     uv_out[2 * i + 1] = <real>(q.ov[k] + q.dy[k] * t)
-    w_out[i] = <real>w
+    if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
+        w_out[i] = <real>w
     if t_out != NULL:
         t_out[i] = <real>t
-    hit_out[i] = 1
+    if hit_out != NULL:
+        hit_out[i] = 1
     if iterations_out != NULL:
         iterations_out[i] = steps + bisections
         height_out[i] = steps + bisections
@@ -558,7 +562,7 @@ def cone_trace(rays, heightfield, *, const float[:, ::1] ratios, int map_scale, 
     cm.scale = 1 if mode == MODE_DUMMER else map_scale
     cm.inv_T = 1.0 / T
     cm.mode = mode
-    leave_unread(k, rays)  # NULL output pointers: the answers skip them
+    leave_unread(k, rays, answers=True)  # NULL output pointers: the answers skip them
     cdef double tol_w = tolerance / (k.view.depth * T)
     cdef double min_advance = 1e-7 / T
     cdef parallax_relaxed_ctx rctx

@@ -128,16 +128,18 @@ cdef inline void write_answer(
     double* ray_path, int capacity, int* recorded, int* path_len,
 ) noexcept nogil:
     """Store ray ``i``'s answer.  A descending ray always hits (the relief has a floor); one that
-    does not descend costs one height fetch and hits iff ``h(uv0) = 1``.  ``t_out`` and the counts
-    may be NULL (outputs the caller does not read: ``leave_unread``)."""
+    does not descend costs one height fetch and hits iff ``h(uv0) = 1``.  ``w_out``, ``t_out``,
+    ``hit_out`` and the counts may be NULL (outputs the caller does not read: ``leave_unread``)."""
     cdef double h
     if descends:
         uv_out[2 * i] = <real>(ray.u0 + t * ray.du)
         uv_out[2 * i + 1] = <real>(ray.v0 + t * ray.dv)
-        w_out[i] = <real>(1.0 + t * ray.dw)
-        if t_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
+        if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
+            w_out[i] = <real>(1.0 + t * ray.dw)
+        if t_out != NULL:
             t_out[i] = <real>t
-        hit_out[i] = 1
+        if hit_out != NULL:
+            hit_out[i] = 1
         if iterations_out != NULL:
             iterations_out[i] = iterations
             height_fetches_out[i] = height_fetches
@@ -527,7 +529,7 @@ def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const 
     ctx.e_scale = <float>scales[0]
     ctx.tol_w = <float>(tolerance / (k.view.depth * texel_scale))  # the tolerance in w units
     ctx.min_advance = <float>(1e-7 / texel_scale)
-    leave_unread(k, rays)  # NULL output pointers: write_answer skips them
+    leave_unread(k, rays, answers=True)  # NULL output pointers: write_answer skips them
     cdef int map_steps = 0 if adaptive else iterations
     cdef int finish_steps = iterations if adaptive else finish
     if k.view.f64:

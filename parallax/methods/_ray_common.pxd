@@ -124,14 +124,17 @@ cdef inline void answer_level_ray(Py_ssize_t i, double u, double v, double h, re
                                   int* height_fetches_out, int* map_fetches_out) noexcept nogil:
     """The answer of ray ``i`` that does not descend (the ray model's convention): it stays at its
     entry point ``(u, v)``, ``w = 1``, ``t = 0``, and hits iff the height there, ``h`` (one height
-    fetch), is 1.  ``map_fetches_out`` may be NULL (a method without a map), and ``t_out`` and the
-    counts may be NULL (outputs the caller does not read, ``RayBuffers.unread``)."""
+    fetch), is 1.  ``map_fetches_out`` may be NULL (a method without a map), and ``w_out``,
+    ``t_out``, ``hit_out`` and the counts may be NULL (outputs the caller does not read,
+    ``RayBuffers.unread``)."""
     uv_out[2 * i] = <real>u
     uv_out[2 * i + 1] = <real>v
-    w_out[i] = 1.0
+    if w_out != NULL:
+        w_out[i] = 1.0
     if t_out != NULL:
         t_out[i] = 0.0
-    hit_out[i] = 1 if h >= 1.0 else 0
+    if hit_out != NULL:
+        hit_out[i] = 1 if h >= 1.0 else 0
     if iterations_out != NULL:
         iterations_out[i] = 1
     if height_fetches_out != NULL:

@@ -140,9 +140,9 @@ def test_offset_leaves_unread_answers_alone_and_resolve_returns_none_for_them():
                                           ("refined", {"map_size": [32, 32, 8]})])
 def test_the_map_kernels_leave_the_unread_outputs_alone_and_write_the_rest_as_always(name, params, tmp_path,
                                                                                       monkeypatch):
-    """As offset's: with every count and ``t`` unread, the kernel leaves them as they were (-7 here)
-    and writes ``uv``, ``w`` and ``hit`` byte for byte as a call that writes everything; with ``t``
-    alone unread (a run with counters), the counts are written too."""
+    """As offset's: with every count, ``t``, ``w`` and ``hit`` unread, the kernel leaves them as they
+    were (-7 and 7 here) and writes ``uv`` byte for byte as a call that writes everything; with
+    ``t`` alone unread (a run with counters), the counts, ``w`` and ``hit`` are written too."""
     monkeypatch.setenv("RASTER_CACHE_DIR", str(tmp_path))
     method = parallax.get(name, **params)
     hf, fr = rough_field(), fragments()
@@ -150,12 +150,11 @@ def test_the_map_kernels_leave_the_unread_outputs_alone_and_write_the_rest_as_al
     ref = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
     method.run(prepared, hf, ref, 2)
     assert (ref.iterations >= 1).all() and (ref.map_fetches >= 1).any() and ref.t.any()
-    # w and hit named too: the map kernels write them anyway (leave_unread skips them unless a
-    # kernel asks), which is allowed.
     for unread in ({"t", "iterations", "height_fetches", "map_fetches", "w", "hit"}, {"t"}):
         rays = RayBuffers.allocate(fr.uv.copy(), fr.view.copy())
-        for out in (rays.t, rays.iterations, rays.height_fetches, rays.map_fetches):
+        for out in (rays.t, rays.iterations, rays.height_fetches, rays.map_fetches, rays.w):
             out[...] = -7
+        rays.hit[...] = 7
         rays.unread = frozenset(unread)
         method.run(prepared, hf, rays, 2)
         assert (rays.t == -7.0).all()
@@ -164,5 +163,9 @@ def test_the_map_kernels_leave_the_unread_outputs_alone_and_write_the_rest_as_al
                 assert (getattr(rays, counts) == -7).all(), counts
             else:
                 assert getattr(rays, counts).tobytes() == getattr(ref, counts).tobytes(), counts
-        for out in ("uv", "w", "hit"):
-            assert getattr(rays, out).tobytes() == getattr(ref, out).tobytes(), out
+        if "w" in unread:
+            assert (rays.w == -7.0).all() and (rays.hit == 7).all()
+        else:
+            for out in ("w", "hit"):
+                assert getattr(rays, out).tobytes() == getattr(ref, out).tobytes(), out
+        assert rays.uv.tobytes() == ref.uv.tobytes()
