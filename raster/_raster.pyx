@@ -518,9 +518,10 @@ cdef inline int run_end(const int* ids, int x, int width, int t) noexcept nogil:
 
 
 cdef inline long long count_nonfinite32(const float* values, long long count) noexcept nogil:
-    """How many of ``values`` (one row's: ``count`` <= 3 x ``MAX_PIXELS`` < 2^32) are NaN or infinite (the exponent field
-    all ones): integer compares on the bits, which vectorise, into a 32-bit count (a 64-bit one
-    widens every lane first: a tenth of interpolation's time)."""
+    """How many of ``values`` are NaN or infinite (the exponent field all ones): integer compares
+    on the bits, which vectorise, into a 32-bit count (a 64-bit one widens every lane first: a
+    tenth of interpolation's time).  ``values`` is one row's uv or view: ``count`` is at most
+    3 x ``MAX_PIXELS`` (``rasterizer.py``), below 2^32."""
     cdef const unsigned int* bits = <const unsigned int*>values
     cdef long long k
     cdef unsigned int bad = 0
