@@ -519,9 +519,12 @@ cdef inline int run_end(const int* ids, int x, int width, int t) noexcept nogil:
 
 cdef inline long long count_nonfinite32(const float* values, long long count) noexcept nogil:
     """How many of ``values`` are NaN or infinite (the exponent field all ones): integer compares
-    on the bits, which vectorise."""
+    on the bits, which vectorise, into a 32-bit count (a 64-bit one widens every lane first: a
+    tenth of interpolation's time).  ``values`` is one row's uv or view: ``count`` is at most
+    3 x ``MAX_PIXELS`` (``rasterizer.py``), below 2^32."""
     cdef const unsigned int* bits = <const unsigned int*>values
-    cdef long long k, bad = 0
+    cdef long long k
+    cdef unsigned int bad = 0
     for k in range(count):
         bad = bad + ((bits[k] & 0x7f800000u) == 0x7f800000u)
     return bad
