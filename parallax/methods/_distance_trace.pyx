@@ -135,7 +135,8 @@ cdef inline void write_answer(
         uv_out[2 * i] = <real>(ray.u0 + t * ray.du)
         uv_out[2 * i + 1] = <real>(ray.v0 + t * ray.dv)
         if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
-            w_out[i] = <real>(1.0 + t * ray.dw)
+            h = 1.0 + t * ray.dw
+            w_out[i] = <real>(h if h > 0.0 else 0.0)  # a single-precision t at the floor: w stays in [0, 1]
         if t_out != NULL:
             t_out[i] = <real>t
         if hit_out != NULL:
@@ -155,8 +156,8 @@ cdef inline void write_answer(
 
 #: Pool capacity.  The finish pool passes whenever it holds ``TILE`` rays, and between passes takes
 #: at most a tile's worth, so ``2 TILE`` would do (a tile in its map phase is a pool too, holding at
-#: most ``TILE``); 8 more, because arrays 4 KiB apart share the L1 cache's sets, and the pool's
-#: arrays at 512 doubles each evicted one another (the map steps ran half as fast).
+#: most ``TILE``); 8 more, because arrays 4 KiB apart share the L1 cache's sets (when the pool held
+#: doubles, its arrays of 512 evicted one another and the map steps ran half as fast).
 DEF POOL = 520
 
 
