@@ -272,19 +272,37 @@ def test_bad_input_one_line_exit_2(argv, needle, maps, tmp_path, capsys, monkeyp
     assert not (tmp_path / "out").exists()  # nothing written on bad input
 
 
+def _in_process_cluster(**kwargs):
+    """A one-worker in-process dask cluster, its start tried twice: distributed gives its IO-loop
+    thread 10 s to start and fails with a bare AssertionError when a loaded machine misses that
+    (once in CI on 2026-12-16, nothing of ours running yet); the half-started cluster is collected
+    at once, quietly, so that its "unclosed cluster" warning cannot fail a later test."""
+    import gc
+    import warnings
+
+    from distributed import LocalCluster
+
+    for attempt in (1, 2):
+        try:
+            return LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None, **kwargs)
+        except AssertionError:
+            if attempt == 2:
+                raise
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ResourceWarning)
+            gc.collect()
+
+
 @pytest.mark.slow
 def test_an_existing_cluster_by_its_address(maps, serial_dir, tmp_path, capsys):
     """--scheduler: refused when no worker has the sweep resource; run, with the serial accuracy,
     on one that has it."""
-    from distributed import LocalCluster
-
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+    with _in_process_cluster() as cluster:
         assert main(_argv(maps, tmp_path / "refused", "--scheduler", cluster.scheduler_address)) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--resources sweep=1" in err
     assert not (tmp_path / "refused").exists()
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
-                      resources={"sweep": 1}) as cluster:
+    with _in_process_cluster(resources={"sweep": 1}) as cluster:
         address = cluster.scheduler_address
         assert main(_argv(maps, tmp_path / "out", "--scheduler", address)) == 0
     for stem in ("bricks", "waves"):
