@@ -28,7 +28,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap
 from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, leave_unread, Vec3,
-                                           unit_view, record_point, answer_level_ray)
+                                           unit_view, record_point, answer_hit, answer_level_ray)
 from parallax.methods._tile_sampling cimport sample_tile
 
 # Modes (the map's construction).
@@ -281,20 +281,8 @@ cdef void cone_tile(
         i = start + r
         if desc[r] > 0.5:
             t = tt[r]
-            uv_out[2 * i] = <real>(ou[r] + dx[r] * t)
-            uv_out[2 * i + 1] = <real>(ov[r] + dy[r] * t)
-            h = 1.0 + dw[r] * t
-            h = h if h > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
-            if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
-                w_out[i] = <real>h
-            if t_out != NULL:
-                t_out[i] = <real>t
-            if hit_out != NULL:
-                hit_out[i] = 1
-            if iterations_out != NULL:
-                iterations_out[i] = its[r] + hf[r]
-                height_out[i] = its[r] + hf[r]
-                map_out[i] = its[r] + mf[r]
+            answer_hit(i, ou[r] + dx[r] * t, ov[r] + dy[r] * t, 1.0 + dw[r] * t, t, its[r] + hf[r], its[r] + hf[r],
+                       its[r] + mf[r], uv_out, w_out, t_out, hit_out, iterations_out, height_out, map_out)
             if path_base != NULL:
                 record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], ou[r] + dx[r] * t,
                              ov[r] + dy[r] * t, 1.0 + dw[r] * t)
@@ -384,21 +372,9 @@ cdef inline void answer_ray(real* uv_out, real* w_out, real* t_out, unsigned cha
     cdef int r = q.idx[k]
     cdef Py_ssize_t i = start + r
     cdef double t = q.tt[k]
-    cdef double w = 1.0 + q.dw[k] * t
     cdef int steps = <int>q.steps[k]
-    w = w if w > 0.0 else 0.0  # rounding at the floor: w stays in [0, 1]
-    uv_out[2 * i] = <real>(q.ou[k] + q.dx[k] * t)
-    uv_out[2 * i + 1] = <real>(q.ov[k] + q.dy[k] * t)
-    if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
-        w_out[i] = <real>w
-    if t_out != NULL:
-        t_out[i] = <real>t
-    if hit_out != NULL:
-        hit_out[i] = 1
-    if iterations_out != NULL:
-        iterations_out[i] = steps + bisections
-        height_out[i] = steps + bisections
-        map_out[i] = steps
+    answer_hit(i, q.ou[k] + q.dx[k] * t, q.ov[k] + q.dy[k] * t, 1.0 + q.dw[k] * t, t, steps + bisections,
+               steps + bisections, steps, uv_out, w_out, t_out, hit_out, iterations_out, height_out, map_out)
     if path_base != NULL:
         record_point(path_base + (i * capacity) * 3, capacity, &recorded[r], q.ou[k] + q.dx[k] * t,
                      q.ov[k] + q.dy[k] * t, 1.0 + q.dw[k] * t)

@@ -54,7 +54,7 @@ from cython.parallel cimport prange
 
 from parallax._sampling cimport HeightMap, bilinear_height
 from parallax.methods._ray_common cimport (real, Reals, RayView, KernelRays, kernel_rays, leave_unread, Vec3,
-                                           unit_view, plain_unit_view, record_point, answer_level_ray)
+                                           unit_view, plain_unit_view, record_point, answer_hit, answer_level_ray)
 
 ctypedef fused mapval:
     unsigned char
@@ -132,19 +132,8 @@ cdef inline void write_answer(
     ``hit_out`` and the counts may be NULL (outputs the caller does not read: ``leave_unread``)."""
     cdef double h
     if descends:
-        uv_out[2 * i] = <real>(ray.u0 + t * ray.du)
-        uv_out[2 * i + 1] = <real>(ray.v0 + t * ray.dv)
-        if w_out != NULL:  # NULL: unread (RayBuffers.unread, leave_unread)
-            h = 1.0 + t * ray.dw
-            w_out[i] = <real>(h if h > 0.0 else 0.0)  # a single-precision t at the floor: w stays in [0, 1]
-        if t_out != NULL:
-            t_out[i] = <real>t
-        if hit_out != NULL:
-            hit_out[i] = 1
-        if iterations_out != NULL:
-            iterations_out[i] = iterations
-            height_fetches_out[i] = height_fetches
-            map_fetches_out[i] = map_fetches
+        answer_hit(i, ray.u0 + t * ray.du, ray.v0 + t * ray.dv, 1.0 + t * ray.dw, t, iterations, height_fetches,
+                   map_fetches, uv_out, w_out, t_out, hit_out, iterations_out, height_fetches_out, map_fetches_out)
     else:
         h = bilinear_height(hm, ray.u0, ray.v0)
         record_point(ray_path, capacity, recorded, ray.u0, ray.v0, 1.0)

@@ -119,6 +119,28 @@ cdef inline void record_point(double* path, int capacity, int* k, double u, doub
     k[0] += 1
 
 
+cdef inline void answer_hit(Py_ssize_t i, double u, double v, double w, double t, int iterations,
+                            int height_fetches, int map_fetches, real* uv_out, real* w_out, real* t_out,
+                            unsigned char* hit_out, int* iterations_out, int* height_fetches_out,
+                            int* map_fetches_out) noexcept nogil:
+    """The answer of ray ``i`` that descends and ends at ``(u, v, w)``, ray parameter ``t``: a hit
+    (the relief has a floor), with its counts; ``w`` is held at 0 from below (rounding at the
+    floor: it stays in [0, 1]).  ``w_out``, ``t_out``, ``hit_out`` and the counts may be NULL
+    (outputs the caller does not read, ``RayBuffers.unread``; the three counts together)."""
+    uv_out[2 * i] = <real>u
+    uv_out[2 * i + 1] = <real>v
+    if w_out != NULL:
+        w_out[i] = <real>(w if w > 0.0 else 0.0)
+    if t_out != NULL:
+        t_out[i] = <real>t
+    if hit_out != NULL:
+        hit_out[i] = 1
+    if iterations_out != NULL:
+        iterations_out[i] = iterations
+        height_fetches_out[i] = height_fetches
+        map_fetches_out[i] = map_fetches
+
+
 cdef inline void answer_level_ray(Py_ssize_t i, double u, double v, double h, real* uv_out, real* w_out,
                                   real* t_out, unsigned char* hit_out, int* iterations_out,
                                   int* height_fetches_out, int* map_fetches_out) noexcept nogil:
