@@ -60,7 +60,7 @@ HEIGHT_FETCHES = declare_counter(
     "parallax/height_fetches", "bilinear height-map reads (4 texels each) for the fragment's ray", __name__
 )
 MAP_FETCHES = declare_counter(
-    "parallax/map_fetches", "distance-map reads (a safe map's: one voxel, nearest; a textbook map's: eight, trilinear) for the fragment's ray", __name__
+    "parallax/map_fetches", "distance-map reads (a safe map's: one voxel, nearest; a textbook map's: eight, trilinear; the distance finish's block maxima: one value) for the fragment's ray", __name__
 )
 MISSES = declare_counter("parallax/misses", "1 where the fragment's ray found no surface", __name__)
 

@@ -76,6 +76,7 @@ from tqdm import tqdm
 
 import parallax
 from parallax.method import SweepPoint
+from parallax.methods._distance_common import block_maxima_nbytes
 from raster import rasterize
 from raster.outputs import OutputSet
 
@@ -285,9 +286,9 @@ def _prepared_info(pipeline, rays=(), threads=None):
             continue
         view = np.concatenate(views[m]) if m in views else None
         maps = distance_maps_used(res.method, res.heightfield, view, threads)
-        if maps is not None:
+        if maps is not None:  # the distance maps, and the finish's block maxima beside them
             bake += sum(float(dm.bake_seconds) for dm in maps)
-            nbytes += sum(int(dm.nbytes) for dm in maps)
+            nbytes += sum(int(dm.nbytes) for dm in maps) + block_maxima_nbytes(res.heightfield)
             continue
         prepared = res.method.prepared(res.heightfield)
         items = prepared if isinstance(prepared, (tuple, list)) else (prepared,)

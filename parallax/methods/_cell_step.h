@@ -58,11 +58,14 @@ typedef struct {
     float fx, fy;             /* the point in the cell (texel-centre space, [0, 1] up to SNAP) */
 } parallax_cell_f32;
 
-/* Locate the ray's cell and read its four texels. */
+/* Locate the ray's cell and read its four texels; *gx_out, *gy_out: the cell's left column and top row
+ * (repeat: wrapped into the tile; clamp: as they are, -1 .. W and -1 .. H, before the clamp).  (Out
+ * through pointers: as two more fields of the struct returned, gcc 12 vectorised no uint8 map's
+ * loop, "no vectype".) */
 static PARALLAX_CELL_INLINE parallax_cell_f32 parallax_cell_fetch_f32(const float *texels, int Wt, int Ht,
                                                                       const int repeat, float xi, float yi,
                                                                       float xf, float yf, float a, float b,
-                                                                      float t) {
+                                                                      float t, float *gx_out, float *gy_out) {
     const float Wd = (float)Wt, Hd = (float)Ht;
     parallax_cell_f32 c;
     float lx = xf + t * a, ly = yf + t * b;
@@ -93,6 +96,8 @@ static PARALLAX_CELL_INLINE parallax_cell_f32 parallax_cell_fetch_f32(const floa
         gy = gy >= 0.0f ? (gy <= Hd - 1.0f ? gy : Hd - 1.0f) : 0.0f;
         ia = (int)gx;
         ja = (int)gy;
+        *gx_out = gx;
+        *gy_out = gy;
         ib = ia + 1 < Wt ? ia + 1 : 0;
         jb = ja + 1 < Ht ? ja + 1 : 0;
     } else {
@@ -101,6 +106,8 @@ static PARALLAX_CELL_INLINE parallax_cell_f32 parallax_cell_fetch_f32(const floa
         gy = gy >= -1.0f ? gy : -1.0f;
         gy = gy <= Hd ? gy : Hd;
         int i = (int)gx, j = (int)gy;
+        *gx_out = gx;
+        *gy_out = gy;
         ia = i < 0 ? 0 : (i >= Wt ? Wt - 1 : i);
         ib = i + 1 < 0 ? 0 : (i + 1 >= Wt ? Wt - 1 : i + 1);
         ja = j < 0 ? 0 : (j >= Ht ? Ht - 1 : j);

@@ -39,8 +39,9 @@ PARALLAX_NOINLINE static void parallax_cone_finish_pass(
         v = REPEAT ? v - floor(v) : v;                                                                            \
         double x = u * W - 0.5, y = v * H - 0.5, xi = floor(x), yi = floor(y);                                    \
         float a = (float)(du[k] * W), b = (float)(dv[k] * H), dwk = (float)dw[k];                                 \
+        float gx, gy; /* the cell's indices: cone takes no block step */                                          \
         parallax_cell_f32 cell = parallax_cell_fetch_f32(texels, tw, th, REPEAT, (float)xi, (float)yi,            \
-                                                         (float)(x - xi), (float)(y - yi), a, b, 0.0f);           \
+                                                         (float)(x - xi), (float)(y - yi), a, b, 0.0f, &gx, &gy); \
         float d;                                                                                                  \
         float step = parallax_cell_solve_f32(cell.h00, cell.h10, cell.h01, cell.h11, cell.fx, cell.fy, tol_w,     \
                                              min_advance, (float)(1.0 + t[k] * dw[k]), a, b, dwk,                  \

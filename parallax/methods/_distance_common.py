@@ -44,26 +44,68 @@ def check_common(params) -> None:
     object.__setattr__(params, "map_size", normalise_map_size(params.map_size))
 
 
+#: The finish's blocks (``block_maxima``) are ``2^BLOCK_SHIFT`` height cells a side: two, the width
+#: of the default map's voxels on a large height map.  Measured on Bricks076C's bench rays
+#: (``docs/performance.md``, "Distance maps, sixth session"): blocks of 2, 4 and 8 cells gave
+#: ``donnelly`` 12.23, 12.38 and 12.65 iterations at its defaults, and the bins 0.746, 0.766 and 0.788
+#: of its adaptive iterations.
+BLOCK_SHIFT = 1
+
+
+def block_maxima(heights: np.ndarray, repeat: bool, shift: int = BLOCK_SHIFT) -> np.ndarray:
+    """The largest height over each block of ``2^shift x 2^shift`` height cells, float32
+    ``(ceil(cells_y / B), ceil(cells_x / B))``: the finish's block step (``parallax_block_step_f32``
+    in ``_distance_finish.h``).
+
+    Cells are the squares between four texel centres, ``[i, i + 1] x [j, j + 1]`` in texel-centre
+    space, ``i`` from 0: ``W`` of them a row with ``repeat`` (the last one wraps to texel 0), ``W - 1``
+    with ``clamp`` (the tile between its outer texel centres).  Block ``(bx, by)`` holds cells
+    ``bx B .. bx B + B - 1`` (fewer in the last one) and its value is the largest texel at their
+    corners, ``bx B .. min(bx B + B, cells)`` (wrapped with ``repeat``): the bilinear surface over the
+    block is at most that (a bilinear patch is extremal at its corners)."""
+    h = np.asarray(heights, dtype=np.float32)
+    H, W = h.shape
+    side = 1 << shift
+    cells_x, cells_y = (W, H) if repeat else (W - 1, H - 1)
+    bw, bh = max(1, -(-cells_x // side)), max(1, -(-cells_y // side))
+    # corner texels of every block, the last block's missing ones repeating its last corner
+    ix = np.minimum(np.arange(bw * side + 1), max(cells_x, 0)) % W
+    iy = np.minimum(np.arange(bh * side + 1), max(cells_y, 0)) % H
+    corners = h[np.ix_(iy, ix)]
+    rows = np.maximum(corners[:-1].reshape(bh, side, -1).max(axis=1), corners[side::side])
+    return np.ascontiguousarray(np.maximum(rows[:, :-1].reshape(bh, bw, side).max(axis=2), rows[:, side::side]))
+
+
+def block_maxima_nbytes(heightfield: HeightField, shift: int = BLOCK_SHIFT) -> int:
+    """Bytes of :func:`block_maxima` for ``heightfield`` (float32), without computing them."""
+    H, W = heightfield.shape
+    side = 1 << shift
+    cells_x, cells_y = (W, H) if heightfield.addressing == "repeat" else (W - 1, H - 1)
+    return 4 * max(1, -(-cells_x // side)) * max(1, -(-cells_y // side))
+
+
 @dataclass
 class KernelMaps:
     """What the kernel reads: ``values`` ``(M, D, H, W)`` (map 0 the Euclidean map, then the
     refined maps), one ``scale`` each, each refined map's cone (``axes`` (M, 3) unit, ``cos_half``
-    (M,); row 0 unused) and whether the maps are read trilinearly (textbook) or nearest (safe)."""
+    (M,); row 0 unused), whether the maps are read trilinearly (textbook) or nearest (safe), and
+    the height field's block maxima for the finish (:func:`block_maxima`)."""
 
     values: np.ndarray
     scales: np.ndarray
     axes: np.ndarray
     cos_half: np.ndarray
     trilinear: bool
+    block_max: np.ndarray
 
     @property
     def nbytes(self) -> int:
-        return int(self.values.nbytes)
+        return int(self.values.nbytes + self.block_max.nbytes)
 
 
-def kernel_maps(euclidean, refined=()) -> KernelMaps:
+def kernel_maps(heightfield: HeightField, euclidean, refined=()) -> KernelMaps:
     """Stack ``euclidean`` and the ``(map, axis, half_angle_deg)`` triples of ``refined`` into one
-    array, so the kernel picks a ray's map by an offset."""
+    array, so the kernel picks a ray's map by an offset; with ``heightfield``'s block maxima."""
     maps = [euclidean] + [m for m, _, _ in refined]
     first = euclidean.values
     if any(m.values.shape != first.shape or m.values.dtype != first.dtype for m in maps):
@@ -83,7 +125,8 @@ def kernel_maps(euclidean, refined=()) -> KernelMaps:
         axes[k] = a
         cos_half[k] = math.cos(math.radians(half))
     return KernelMaps(values, np.array([m.scale for m in maps], dtype=np.float64), axes, cos_half,
-                      euclidean.extra.get("read") == "trilinear")
+                      euclidean.extra.get("read") == "trilinear",
+                      block_maxima(heightfield.heights, heightfield.addressing == "repeat"))
 
 
 class DistanceMapMethod(ParallaxMethod):
@@ -145,5 +188,5 @@ class DistanceMapMethod(ParallaxMethod):
         p = self.params
         adaptive = p.stop == "adaptive"
         distance_trace(rays, heightfield, maps=km.values, scales=km.scales, axes=km.axes, cos_half=km.cos_half,
-                       trilinear=km.trilinear, iterations=p.iterations, finish=0 if adaptive else p.finish,
+                       trilinear=km.trilinear, block_max=km.block_max, block_shift=BLOCK_SHIFT, iterations=p.iterations, finish=0 if adaptive else p.finish,
                        adaptive=adaptive, tolerance=p.tolerance, num_threads=num_threads)

@@ -2,8 +2,9 @@
  * the tile set-up, the map steps and the finish steps.
  *
  * A finish step, per ray: read the ray's map at its point (nearest: the voxel box holding it; the
- * box step, parallax_box_step_f32), then take the exact in-cell step of _cell_step.h with it as the
- * map's safe step; and the map phase's step, the box step alone.  All in single precision, in
+ * box step, parallax_box_step_f32) and its height cell's block maximum (the block step,
+ * parallax_block_step_f32), then take the exact in-cell step of _cell_step.h with the longer of the
+ * two as the safe step; and the map phase's step, the box step alone.  All in single precision, in
  * coordinates local to the ray's entry point (below).
  *
  * Written in C for the reason _tile_sampling.h gives: inside the Cython tile kernel gcc 12 reports
@@ -43,6 +44,9 @@ typedef struct {
     float e_scale;       /* texture units per stored unit of map 0 (clamp: points outside the tile) */
     float tol_w;         /* the finish's stopping tolerance in w units */
     float min_advance;   /* the finish's least advance, texture units */
+    const float *block_max; /* the finish's block maxima (parallax_block_step_f32), row-major, bw a row */
+    int bw, block_shift;     /* blocks of 2^block_shift x 2^block_shift height cells */
+    float cells_x, cells_y;  /* height cells a side: the texels with repeat, one fewer with clamp */
 } parallax_trace32_ctx;
 
 /* The stored value at idx: uint8 maps hold q and mean q^2 (read as the low byte of a 32-bit load, so
@@ -106,6 +110,40 @@ static PARALLAX_ALWAYS_INLINE float parallax_box_step_f32(const void *map, const
     /* a point above the top layer (never reached: rays start at w = 1) or a non-finite one: no bonus */
     exit = (exit > 0.0f) & (z <= (float)md) ? exit : 0.0f;
     return (L > 0.0f) & !outside ? exit + L : L;
+}
+
+/* The block step: the safe step that a block's maximum height gives, where the map's box step
+ * gives little (near the surface, where a voxel's box touches the relief and reads 0).  Blocks of
+ * B = 2^block_shift height cells (texel-centre space, cells [i, i + 1]) tile the cells from 0; the
+ * last one in a row or column may be narrower.  Over a block the bilinear surface is at most the
+ * largest of the texels at its corners and inside (a bilinear patch is extremal at its corners), so
+ * a ray above that height stays free until it leaves the block or descends to it: the step is the
+ * smaller of the two (0 when the ray is not above it).  (gx, gy) is the ray's height cell and (fx,
+ * fy) its place in it, as parallax_cell_fetch_f32 gives them (the cell ahead on a boundary); rcu,
+ * rcv, rcw the ray's reciprocal speeds across height cells and in w.  With clamp, cells outside the
+ * tile's (left of the first texel centre or right of the last) get no block step.  The point's
+ * place in its block is taken from the cell's offset in the block, a small integer, so its float
+ * rounding is that of fx. */
+static PARALLAX_ALWAYS_INLINE float parallax_block_step_f32(const float *block_max, int bw, float side,
+                                                            float inv_side, float cells_x, float cells_y, float gx,
+                                                            float gy, float fx, float fy, float w, float a, float b,
+                                                            float rcu, float rcv, float rcw) {
+    /* clamped into the cells; a point outside them (clamp addressing) takes no block step, below */
+    float cx = gx >= 0.0f ? (gx <= cells_x - 1.0f ? gx : cells_x - 1.0f) : 0.0f;
+    float cy = gy >= 0.0f ? (gy <= cells_y - 1.0f ? gy : cells_y - 1.0f) : 0.0f;
+    /* integers below 2^24 and a power of two: exact in float */
+    float bx = floorf(cx * inv_side), by = floorf(cy * inv_side);
+    float x0 = bx * side, y0 = by * side;
+    float ext_x = cells_x - x0 < side ? cells_x - x0 : side; /* the block's width in cells */
+    float ext_y = cells_y - y0 < side ? cells_y - y0 : side;
+    float px = (cx - x0) + fx, py = (cy - y0) + fy; /* the point's place in its block, cells */
+    float ex = (a > 0.0f ? ext_x - px : (a < 0.0f ? px : INFINITY)) * rcu;
+    float ey = (b > 0.0f ? ext_y - py : (b < 0.0f ? py : INFINITY)) * rcv;
+    float hb = block_max[(int)by * bw + (int)bx];
+    float down = (w - hb) * rcw;
+    float step = ex < ey ? ex : ey;
+    step = step < down ? step : down;
+    return (cx == gx) & (cy == gy) & (w > hb) ? step : 0.0f;
 }
 
 /* A textbook map's trilinear read at (x, y) (texel-centre space of the height map), w: texture units.
@@ -217,17 +255,26 @@ PARALLAX_NOINLINE static void parallax_finish_pass_f32(const parallax_trace32_ct
     const float *texels = c->texels;
     const int tw = c->tw, th = c->th, mw = c->mw, mh = c->mh, md = c->md;
     const float e_scale = c->e_scale, tol_w = c->tol_w, min_advance = c->min_advance;
+    const float *block_max = c->block_max;
+    const int bw = c->bw;
+    const float side = (float)(1 << c->block_shift), inv_side = 1.0f / side;
+    const float cells_x = c->cells_x, cells_y = c->cells_y;
     /* a ray's reciprocal speed across height cells from its speed across voxels (ru = 1 / |du mw|) */
     const float cell_u = (float)mw / (float)tw, cell_v = (float)mh / (float)th, cell_w = (float)md;
 #define PARALLAX_FINISH_LOOP(U8, REPEAT, TRI)                                                                     \
     {                                                                                                             \
         for (int k = 0; k < n; ++k) {                                                                             \
             float d = PARALLAX_MAP_STEP(U8, REPEAT, TRI);                                                         \
+            float gx, gy;                                                                                         \
             parallax_cell_f32 cell = parallax_cell_fetch_f32(texels, tw, th, REPEAT, xi[k], yi[k], xf[k], yf[k], \
-                                                             a[k], b[k], t[k]);                                   \
+                                                             a[k], b[k], t[k], &gx, &gy);                         \
+            float rcu = ru[k] * cell_u, rcv = rv[k] * cell_v, rcw = rw[k] * cell_w;                               \
+            float db = parallax_block_step_f32(block_max, bw, side, inv_side, cells_x, cells_y, gx, gy,           \
+                                               cell.fx, cell.fy, 1.0f + t[k] * dw[k], a[k], b[k], rcu, rcv, rcw); \
+            d = d > db ? d : db;                                                                                  \
             t[k] = parallax_cell_solve_f32(cell.h00, cell.h10, cell.h01, cell.h11, cell.fx, cell.fy, tol_w,       \
-                                           min_advance, 1.0f, a[k], b[k], dw[k], ru[k] * cell_u, rv[k] * cell_v,  \
-                                           rw[k] * cell_w, t[k], d, &done[k]);                                    \
+                                           min_advance, 1.0f, a[k], b[k], dw[k], rcu, rcv, rcw, t[k], d,          \
+                                           &done[k]);                                                             \
         }                                                                                                         \
     }
     PARALLAX_EIGHT_WAYS(PARALLAX_FINISH_LOOP)

@@ -12,15 +12,18 @@ does not move the ray.  (Stepping by ``L`` alone, a ray in a large voxel with a 
 many equal steps inside the same voxel before it leaves it; the box step crosses it at once.)
 Donnelly's textbook map is read trilinearly and steps ``t += dist(P(t))``, as his shader does.
 
-*Finish step* (the map-independent part): one map read and one bilinear height fetch (the four
-texels of the height-map cell under ``P(t)``).  Stop when the ray's height above the surface,
-``(w - h(u, v)) * depth * texel_scale`` texels, is at most ``tolerance``.  Otherwise, if the ray
-crosses the bilinear patch of that cell, go exactly to the crossing and stop (the ray is free up to
-here, so that crossing is its first hit); if not, advance by the larger of two safe steps: the map's
-box step (the textbook map: its distance) or the exact step to where the ray leaves the cell.  Near the surface a safe map's values
-fall to zero (a voxel that touches the surface reads 0) and a pure sphere tracer would stall there;
-the exact in-cell step cannot pass the surface and carries the ray on, one cell at a time, until
-the map's values grow again or the crossing is found.
+*Finish step* (the map-independent part): one map read, one bilinear height fetch (the four
+texels of the height-map cell under ``P(t)``) and one read of the cell's block maximum (the largest
+texel over its block of ``2 x 2`` cells: ``_distance_common.block_maxima``).  Stop when the ray's
+height above the surface, ``(w - h(u, v)) * depth * texel_scale`` texels, is at most ``tolerance``.
+Otherwise, if the ray crosses the bilinear patch of that cell, go exactly to the crossing and stop
+(the ray is free up to here, so that crossing is its first hit); if not, advance by the largest of
+three safe steps: the map's box step (the textbook map: its distance), the block step (to where the
+ray leaves the block or comes down to its maximum: ``parallax_block_step_f32``) or the exact step to
+where the ray leaves the cell.  Near the surface a safe map's values fall to zero (a voxel that
+touches the surface reads 0) and a pure sphere tracer would stall there; the block step takes the
+ray down to flat ground in one step, and the exact in-cell step cannot pass the surface and carries
+the ray on, one cell at a time, until the map's values grow again or the crossing is found.
 
 ``fixed`` (GPU style): at most ``iterations`` map steps, no height fetch (a read of 0 ends them: the
 ray would not move again, so a longer budget gives the same answer), then at most ``finish`` finish
@@ -222,6 +225,9 @@ cdef extern from "parallax/methods/_distance_finish.h" nogil:
         const float* texels
         int tw, th, repeat, mw, mh, md
         float e_scale, tol_w, min_advance
+        const float* block_max
+        int bw, block_shift
+        float cells_x, cells_y
     void map_pass "parallax_map_pass_f32"(
         const parallax_trace32_ctx* c, const void* map, int u8, int trilinear, int n, const float* xi,
         const float* yi, const float* xf, const float* yf, const float* a, const float* b, const float* dw,
@@ -244,8 +250,10 @@ cdef extern from "parallax/methods/_distance_finish.h" nogil:
 
 cdef inline void retire(const RayView* rv, const Reals* x, const Ray* ray, Py_ssize_t i, double t,
                         bint descends, int map_fetches, int finish_steps, int* recorded) noexcept nogil:
-    """Write ray ``i``'s answer."""
-    write_answer(i, ray, t, descends, map_fetches + finish_steps, finish_steps, map_fetches + finish_steps,
+    """Write ray ``i``'s answer: ``map_fetches`` map steps and ``finish_steps`` finish steps, each of
+    which read the map, the four texels of a height cell and the cell's block maximum (counted with
+    the map reads: baked data of the method's own, one value read nearest)."""
+    write_answer(i, ray, t, descends, map_fetches + finish_steps, finish_steps, map_fetches + 2 * finish_steps,
                  &rv.hm, x.uv, x.w, x.t, rv.hit, rv.iterations, rv.height_fetches, rv.map_fetches,
                  rv.path + i * rv.capacity * 3 if rv.path != NULL else NULL, rv.capacity, recorded,
                  rv.path_len)
@@ -476,13 +484,16 @@ cdef void distance_rays(const RayView* rv, const Reals* x, const mapval* base, b
 
 
 def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const double[::1] scales,
-                   const double[:, ::1] axes, const double[::1] cos_half, bint trilinear, int iterations,
-                   int finish, bint adaptive, double tolerance, int num_threads):
+                   const double[:, ::1] axes, const double[::1] cos_half, bint trilinear,
+                   const float[:, ::1] block_max, int block_shift, int iterations, int finish, bint adaptive,
+                   double tolerance, int num_threads):
     """Trace every ray of ``rays`` (a ``RayBuffers``; the entry contract: ``_ray_common.pxd``), see
     the module docstring; ``maps`` .. ``trilinear``: ``_distance_common.KernelMaps``.
 
     ``fixed``: at most ``iterations`` map steps, then at most ``finish`` finish steps;
-    ``adaptive``: at most ``iterations`` finish steps (``finish`` is ignored).
+    ``adaptive``: at most ``iterations`` finish steps (``finish`` is ignored).  ``block_max``: the
+    height field's block maxima for blocks of ``2^block_shift`` cells
+    (``_distance_common.block_maxima``, whose shape is checked here).
     """
     cdef KernelRays k = kernel_rays("distance_trace", rays, heightfield, num_threads)
     cdef double texel_scale = float(heightfield.texel_scale)
@@ -519,6 +530,20 @@ def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const 
     ctx.e_scale = <float>scales[0]
     ctx.tol_w = <float>(tolerance / (k.view.depth * texel_scale))  # the tolerance in w units
     ctx.min_advance = <float>(1e-7 / texel_scale)
+    cdef int cells_x = hm.width if hm.repeat else hm.width - 1
+    cdef int cells_y = hm.height if hm.repeat else hm.height - 1
+    if not (0 <= block_shift <= 16):
+        raise ValueError(f"distance_trace: block_shift must be in 0 .. 16, got {block_shift}")
+    cdef int side = 1 << block_shift
+    if block_max.shape[0] != max(1, (cells_y + side - 1) // side) or block_max.shape[1] != max(1, (cells_x + side - 1) // side):
+        raise ValueError(f"distance_trace: block_max must be ({max(1, (cells_y + side - 1) // side)}, "
+                         f"{max(1, (cells_x + side - 1) // side)}) for blocks of {side} cells, got "
+                         f"({block_max.shape[0]}, {block_max.shape[1]})")
+    ctx.block_max = &block_max[0, 0]
+    ctx.bw = block_max.shape[1]
+    ctx.block_shift = block_shift
+    ctx.cells_x = cells_x
+    ctx.cells_y = cells_y
     leave_unread(k, rays, answers=True)  # NULL output pointers: write_answer skips them
     cdef int map_steps = 0 if adaptive else iterations
     cdef int finish_steps = iterations if adaptive else finish

@@ -42,9 +42,10 @@ Example scene snippet (a material's ``method`` and ``params``, ``docs/scenes.md`
     params = { iterations = 16, finish = 32 }
 
 Cost model: ``iterations`` = map steps plus finish steps; ``map_fetches`` = one map read per step
-(a read touches one voxel, nearest, for the safe map; eight, trilinear, for the textbook one); ``height_fetches`` = one
-bilinear read per finish step (the map-independent stopping test and the exact in-cell step share
-it).  Every descending ray reports a hit (the relief has a floor): its answer after the budget.
+(a read touches one voxel, nearest, for the safe map; eight, trilinear, for the textbook one), and
+one more per finish step, of the block maximum (one value of a 2-D array of a quarter of the height
+map's texels: the finish's block step); ``height_fetches`` = one bilinear read per finish step (the
+map-independent stopping test and the exact in-cell step share it).  Every descending ray reports a hit (the relief has a floor): its answer after the budget.
 The bake (``prepare``) goes through the on-disk cache (:mod:`parallax.bakers.cache`).
 """
 
@@ -107,4 +108,4 @@ class DonnellyParallax(DistanceMapMethod):
             check_common(self)
 
     def prepare(self, heightfield: HeightField):
-        return kernel_maps(self.euclidean_map(heightfield))
+        return kernel_maps(heightfield, self.euclidean_map(heightfield))

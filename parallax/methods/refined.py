@@ -178,9 +178,9 @@ class RefinedParallax(DistanceMapMethod):
         p = self.params
         e = self.euclidean_map(heightfield)
         if p.omega == "hemisphere":
-            return kernel_maps(e, [(self.refined_map(heightfield), (0.0, 0.0, -1.0), p.max_angle)])
+            return kernel_maps(heightfield, e, [(self.refined_map(heightfield), (0.0, 0.0, -1.0), p.max_angle)])
         if p.omega == "cone":
-            return kernel_maps(e, [(self.bin_map(heightfield, p.axis, p.bin_angle), p.axis, p.bin_angle)])
+            return kernel_maps(heightfield, e, [(self.bin_map(heightfield, p.axis, p.bin_angle), p.axis, p.bin_angle)])
         return {"euclidean": e, "stacks": OrderedDict()}
 
     def kernel_maps_for(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> KernelMaps:
@@ -189,7 +189,7 @@ class RefinedParallax(DistanceMapMethod):
         bins = tuple(choose_bins(rays.view, self.params.bin_angle, self.params.max_bins))
         stacks = prepared["stacks"]
         if bins not in stacks:
-            stacks[bins] = kernel_maps(prepared["euclidean"], self.bin_maps(heightfield, bins, num_threads))
+            stacks[bins] = kernel_maps(heightfield, prepared["euclidean"], self.bin_maps(heightfield, bins, num_threads))
             while len(stacks) > STACKS_KEPT:
                 stacks.popitem(last=False)
         stacks.move_to_end(bins)

@@ -111,15 +111,16 @@ def test_fixed_mode_counts_its_steps_and_records_its_path(name):
     fin = f.trace(hf, uv0, view, record=True)
     np.testing.assert_allclose(f.trace(hf, uv0, view).t, fin.t, rtol=1e-12, atol=1e-15)
     assert (fin.height_fetches <= 5).all() and (fin.height_fetches >= 1).all()
-    np.testing.assert_array_equal(fin.map_fetches, res.map_fetches + fin.height_fetches)
-    np.testing.assert_array_equal(fin.iterations, fin.map_fetches)
+    # a finish step reads the map, a height cell and the cell's block maximum (a map fetch)
+    np.testing.assert_array_equal(fin.map_fetches, res.map_fetches + 2 * fin.height_fetches)
+    np.testing.assert_array_equal(fin.iterations, res.map_fetches + fin.height_fetches)
     assert np.all(fin.t >= res.t - 1e-12)  # the finish only goes on from where the map left the ray
     for p, r in zip(fin.path, fin.point()):
         np.testing.assert_allclose(p[-1], r)
         assert np.all(np.diff(p[:, 2]) <= 1e-12)
     ad = parallax.get(name, map_size="match", iterations=40, stop="adaptive")
     res = ad.trace(hf, uv0, view, record=True)
-    assert (res.height_fetches == res.iterations).all() and (res.map_fetches == res.iterations).all()
+    assert (res.height_fetches == res.iterations).all() and (res.map_fetches == 2 * res.iterations).all()
     assert all(len(p) in (k, k + 1) for p, k in zip(res.path, res.iterations))
 
 
@@ -254,7 +255,9 @@ def test_clamp_addressing_is_safe_outside_the_tile():
 def test_refined_takes_fewer_iterations_in_deep_grooves():
     """The paper's case: deep grooves, views within 15 degrees of the normal.  The paper's own map
     (hemisphere up to 15 degrees) saves a little (its margins eat most of the gain); bins of
-    +-10 degrees chosen for the rays save a quarter of the iterations; neither ever overshoots."""
+    +-10 degrees chosen for the rays save a sixth of the iterations (2.26 against 2.71; before the
+    finish's block step, 2.50 against 3.52: the block step takes Donnelly's rays down to the flat
+    floors as fast as the bins'); neither ever overshoots."""
     h = np.ones((64, 64))
     h[:, (np.arange(64) % 32) < 14] = 0.0
     hf = HeightField(h, 0.5)
@@ -265,7 +268,7 @@ def test_refined_takes_fewer_iterations_in_deep_grooves():
     paper = parallax.get("refined", omega="hemisphere", directions=128, max_angle=15.0, **kw).trace(hf, uv0, view)
     bins = parallax.get("refined", omega="auto", bin_angle=10.0, **kw).trace(hf, uv0, view)
     assert paper.iterations.mean() < d.iterations.mean()
-    assert bins.iterations.mean() < 0.8 * d.iterations.mean()
+    assert bins.iterations.mean() < 0.9 * d.iterations.mean()
     for r in (d, paper, bins):
         assert not overshoot(r, ex, hf).any()
 
@@ -288,3 +291,68 @@ def test_every_read_of_a_map_decodes_it_alike(storage, addressing):
     f = parallax.get("donnelly", map_size="match", storage="float32", safe=False, finish=0).trace(hf, uv0, view, record=True)
     b = parallax.get("donnelly", map_size="match", storage="uint8", safe=False, finish=0).trace(hf, uv0, view, record=True)
     assert np.median(np.abs(f.t - b.t)) * hf.texel_scale < 0.5  # the same map, in two storages
+
+
+# -- the finish's block step -------------------------------------------------------------------
+@pytest.mark.parametrize("repeat", [True, False])
+@pytest.mark.parametrize("shape", [(7, 9), (8, 8), (5, 13), (1, 4)])
+@pytest.mark.parametrize("shift", [0, 1, 2])
+def test_block_maxima_are_the_largest_corner_of_each_block(repeat, shape, shift):
+    """Each block's value is the largest texel at a corner of one of its cells, counted by hand: cells
+    ``[i, i + 1]`` from 0, ``W`` a row with repeat (the last wraps to texel 0), ``W - 1`` with clamp."""
+    from parallax.methods._distance_common import block_maxima
+
+    h = np.random.default_rng(sum(shape) + shift).random(shape).astype(np.float32)
+    H, W = shape
+    side = 1 << shift
+    cells_x, cells_y = (W, H) if repeat else (W - 1, H - 1)
+    bm = block_maxima(h, repeat, shift)
+    assert bm.shape == (max(1, -(-cells_y // side)), max(1, -(-cells_x // side))) and bm.dtype == np.float32
+    for by in range(bm.shape[0]):
+        for bx in range(bm.shape[1]):
+            xs = [x % W for x in range(bx * side, min(bx * side + side, max(cells_x, 0)) + 1)]
+            ys = [y % H for y in range(by * side, min(by * side + side, max(cells_y, 0)) + 1)]
+            assert bm[by, bx] == h[np.ix_(ys, xs)].max()
+
+
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+def test_block_step_takes_rays_down_to_a_flat_floor(addressing):
+    """Over a flat floor every voxel touching it reads 0, and without the block step the finish
+    crosses that band a height cell at a time; with it a ray goes down to the block's maximum at
+    once.  Same answers (each within the tolerance of the floor, none beyond the exact hit), fewer
+    steps.  The block step is switched off by block maxima above every ray (2.0)."""
+    h = np.full((32, 32), 0.26)  # just above a layer's bottom: the band is a whole layer (2.3 texels) deep
+    h[3, 5] = 1.0  # one spike: a relief, and a block whose maximum stops the step
+    hf = HeightField(h, 0.3, addressing=addressing)
+    uv0, view = random_rays(4000, 75.0, seed=5, min_angle_deg=40.0)
+    ex = parallax.get("exact").trace(hf, uv0, view)
+    m = parallax.get("donnelly", map_size=(8, 8, 4), stop="adaptive", iterations=200)
+    prepared = m.prepare(hf)
+    found = {}
+    for label, block in (("with", prepared.block_max.copy()), ("without", np.full_like(prepared.block_max, 2.0))):
+        prepared.block_max = block
+        rays = RayBuffers.allocate(uv0, view)
+        m.run(prepared, hf, rays, 1)
+        found[label] = rays
+    for rays in found.values():
+        t, uv, w = rays.t, rays.uv, rays.w
+        assert np.all((t - ex.t) * hf.texel_scale <= 0.5)
+        assert np.all((w - hf.sample(uv)) * hf.depth * hf.texel_scale <= 0.25 + 1e-6)
+    with_steps, without_steps = found["with"].iterations.mean(), found["without"].iterations.mean()
+    # measured 5.79 against 7.25 (repeat) and 7.03 against 7.73 (clamp: rays that leave the tile take
+    # no block step there)
+    assert with_steps < (0.85 if addressing == "repeat" else 0.95) * without_steps, (with_steps, without_steps)
+
+
+def test_block_maxima_of_the_wrong_shape_are_refused():
+    from parallax.methods._distance_trace import distance_trace
+
+    hf = bundled("rock_ambientcg", 16)
+    m = parallax.get("donnelly", map_size=(8, 8, 4))
+    km = m.prepare(hf)
+    assert km.block_max.shape == (8, 8)  # 16 cells a side (repeat), blocks of 2
+    uv0, view = random_rays(10)
+    with pytest.raises(ValueError, match=r"block_max must be \(8, 8\) for blocks of 2 cells, got \(8, 7\)"):
+        distance_trace(RayBuffers.allocate(uv0, view), hf, maps=km.values, scales=km.scales, axes=km.axes,
+                       cos_half=km.cos_half, trilinear=km.trilinear, block_max=km.block_max[:, :7].copy(),
+                       block_shift=1, iterations=4, finish=4, adaptive=False, tolerance=0.25, num_threads=1)

@@ -96,6 +96,7 @@ def test_distance_points_cost_and_memory(sweep_dir, tiny_scene):
     W, H, D = resolve_map_size(hf, "auto")
     assert (W, H, D) == (64, 64, 6)  # one-texel voxels, ceil(0.08 * 64) layers
     e_mib = W * H * D / 2**20  # uint8
+    block_mib = 32 * 32 * 4 / 2**20  # the finish's block maxima: float32, one per 2 x 2 height cells
     for m, modes in (("donnelly", DONNELLY_MODES), ("refined", REFINED_MODES)):
         for mode in modes:
             for r in (r for r in rows if r["method"] == m and r["mode"] == mode):
@@ -104,7 +105,8 @@ def test_distance_points_cost_and_memory(sweep_dir, tiny_scene):
                 assert it > 0
                 if not mode.startswith("textbook"):
                     assert r["overshoot_rate"] == 0.0, (m, mode)  # safe maps
-                    assert mf == pytest.approx(it)  # one nearest read per map or finish step
+                    # one nearest read per map or finish step, and a finish step's block maximum
+                    assert mf == pytest.approx(it + hfe)
                 if mode in ("fixed-nofinish", "textbook-fixed"):
                     assert hfe == 0.0 and r["iterations_p95"] <= r["value"]  # map steps only
                 elif mode.endswith("adaptive"):
@@ -114,15 +116,15 @@ def test_distance_points_cost_and_memory(sweep_dir, tiny_scene):
     d16, r16 = _row(rows, "donnelly", "fixed", 16), _row(rows, "refined", "fixed", 16)
     # The finish makes the difference: 16 map steps alone leave the rays short of the surface.
     assert d16["hit_error_mean"] < 0.5 * _row(rows, "donnelly", "fixed-nofinish", 16)["hit_error_mean"]
-    assert d16["map_mib"] == pytest.approx(e_mib, rel=1e-9)
+    assert d16["map_mib"] == pytest.approx(e_mib + block_mib, rel=1e-9)
     # refined, omega auto: the Euclidean map and the bins the frame's rays fall in, each E's size.
-    bins = r16["map_mib"] / e_mib - 1
+    bins = (r16["map_mib"] - block_mib) / e_mib - 1
     assert bins >= 1 and bins == pytest.approx(round(bins), abs=1e-9)
     assert _row(rows, "refined", "adaptive", 0.25)["map_mib"] == pytest.approx(r16["map_mib"])
     # the paper's map: E and one refined map of the same size
-    assert _row(rows, "refined", "hemisphere-fixed", 16)["map_mib"] == pytest.approx(2 * e_mib, rel=1e-9)
+    assert _row(rows, "refined", "hemisphere-fixed", 16)["map_mib"] == pytest.approx(2 * e_mib + block_mib, rel=1e-9)
     # the textbook map: --map-size 32x32 by 16 layers, uint8
-    assert _row(rows, "donnelly", "textbook-fixed", 16)["map_mib"] == pytest.approx(32 * 32 * 16 / 2**20, rel=1e-9)
+    assert _row(rows, "donnelly", "textbook-fixed", 16)["map_mib"] == pytest.approx(32 * 32 * 16 / 2**20 + block_mib, rel=1e-9)
     # Donnelly's textbook map steps through walls that the safe one stops at
     assert _row(rows, "donnelly", "textbook-fixed", 16)["overshoot_rate"] > 0.0
 
