@@ -3,8 +3,9 @@
 
 ``box_distance_volume``
 -----------------------
-For every voxel box ``C`` of the map and every height-map *patch* ``P`` (the square between four
-texel centres, where the surface is one bilinear piece) the distance from ``C`` to the prism
+For every voxel box ``C`` of the map and every height-map *half-patch* ``P`` (a quarter of the
+square between four texel centres, where the surface is one bilinear piece; ``euclidean.py``) the
+distance from ``C`` to the prism
 ``P x (-inf, hmax_P]`` is ``sqrt(gx^2 + gy^2 + max(0, z0 - hmax_P)^2)``: ``gx``, ``gy`` the gaps
 between the box's and the patch's intervals along ``u`` and ``v``, ``z0`` the box's bottom.  The
 stored value is the minimum over all patches (``euclidean.py`` proves why that is a safe, tight
@@ -105,8 +106,8 @@ def box_distance_volume(
     """Squared-distance transform of every layer, then the square root: ``out`` (D, Hm, Wm) is the
     distance (texture units) from voxel box ``(i, j, k)`` to the prisms of the patches.
 
-    ``hmax`` (Hp, Wp): each patch's maximum height (the largest of its four texels, ``[0, 1]``);
-    patch ``(a, b)`` spans ``u in [pu0 + a pu, pu0 + (a + 1) pu]``, ``v`` likewise with ``pv0``,
+    ``hmax`` (Hp, Wp): each patch's maximum height (``[0, 1]``; the half-patches' of
+    ``euclidean.half_patch_maxima``); patch ``(a, b)`` spans ``u in [pu0 + a pu, pu0 + (a + 1) pu]``, ``v`` likewise with ``pv0``,
     ``pv``.  Box ``(i, j, k)`` spans ``[i / Wm, (i + 1) / Wm] x [j / Hm, (j + 1) / Hm]`` and
     ``w in [k / D, (k + 1) / D]`` (physical ``z = w * depth``).
     """
@@ -312,7 +313,7 @@ cdef inline bint interval_free(const unsigned short* table, int K, int Ph, int P
                                double s2) noexcept nogil:
     """True when every ray of the bin from voxel box ``[x0, x0 + du] x [y0, y0 + dv] x [z0, ...]`` is
     free for ``s`` in ``[s, s2]``: the box ``Q`` (``C + s a`` swept over the interval, grown by
-    ``s2 chord``) is above the floor and above the largest patch maximum under its footprint (four
+    ``s2 chord``) is above the floor and above the largest half-patch maximum under its footprint (four
     reads of the sparse table, see ``cone_interval_volume``)."""
     cdef double r = s2 * chord, lo, hi, u0, u1, v0, v1, bottom = z0 + s2 * az - r
     cdef int a0, a1, b0, b1, na, nb, kx, ky, m
@@ -328,11 +329,11 @@ cdef inline bint interval_free(const unsigned short* table, int K, int Ph, int P
     hi = s * ay if s * ay > s2 * ay else s2 * ay
     v0 = (y0 + lo - r) * Hh
     v1 = (y0 + dv + hi + r) * Hh
-    # patches whose squares [a + .5, a + 1.5] meet [u0, u1] (one more at most)
-    a0 = <int>floor(u0 - 1.5)
-    a1 = <int>floor(u1 - 0.5)
-    b0 = <int>floor(v0 - 1.5)
-    b1 = <int>floor(v1 - 0.5)
+    # half-patches whose squares [a + 1, a + 2] (in units of 1 / Wh) meet [u0, u1] (one more at most)
+    a0 = <int>floor(u0 - 2.0)
+    a1 = <int>floor(u1 - 1.0)
+    b0 = <int>floor(v0 - 2.0)
+    b1 = <int>floor(v1 - 1.0)
     na = a1 - a0 + 1
     nb = b1 - b0 + 1
     if na > (1 << K) - 1 or nb > (1 << K) - 1:
@@ -434,12 +435,14 @@ def cone_interval_volume(
     """Extend every voxel's bin bound ``out`` (D, Hm, Wm; safe on entry, texture units) by interval
     tests against the patches' maximum heights (see ``cone.py``), in place.
 
-    ``table`` (K, K, Ph, Pw): a 2-D sparse table of the patch maxima, ``table[kx, ky, b, a]`` the
-    largest code over patches ``a .. a + 2^kx - 1`` by ``b .. b + 2^ky - 1`` of the table (table
-    patch ``(a, b)`` is the height map's patch ``(a + a_lo, b + b_lo)``, patch ``a`` spanning texel
-    centres ``a`` to ``a + 1``; wrapped for ``repeat``, where ``a_lo = b_lo = 0`` and the table
-    holds ``Wh + 2^K`` patches a row); a code times ``height_unit`` is at least the patch's maximum
-    physical height.  ``box``: the Euclidean box distances (a voxel with ``box = 0`` is left as it is).
+    ``table`` (K, K, Ph, Pw): a 2-D sparse table of the half-patch maxima (``cone.py``,
+    :func:`patch_max_table`), ``table[kx, ky, b, a]`` the largest code over half-patches ``a .. a +
+    2^kx - 1`` by ``b .. b + 2^ky - 1`` of the table (table entry ``(a, b)`` is the height map's
+    half-patch ``(a + a_lo, b + b_lo)``; ``Wh``, ``Hh`` half-patches a row and a column, twice the
+    texels, half-patch ``a`` spanning ``u`` in ``[(a + 1) / Wh, (a + 2) / Wh]``, from the first
+    texel centre; wrapped for ``repeat``, where ``a_lo = b_lo = 0`` and the table holds ``Wh + 2^K``
+    half-patches a row); a code times ``height_unit`` is at least the half-patch's maximum physical
+    height.  ``box``: the Euclidean box distances (a voxel with ``box = 0`` is left as it is).
 
     Per voxel, from its value ``s``: a probe of ``[s, s + min_step]`` (a voxel that fails it keeps
     ``s``), then tests of ``[s, s + delta]`` from ``delta = max(s / 2, voxel)``, doubling ``delta``

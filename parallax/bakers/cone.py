@@ -39,9 +39,11 @@ the height map itself.  For an interval ``[s1, s2]`` of ``s`` every ``Y`` lies i
 that bounds ``C + s a`` for ``s`` in ``[s1, s2]``, grown by ``s2 chord`` on every side (a cube
 holds the ball of that radius); its bottom is ``z0 + s2 a_z - s2 chord`` (``a_z < 0``: the lowest
 point is at ``s2``).  The solid lies inside the prisms ``P x (-inf, hmax_P]`` of the height map's
-patches (:mod:`.euclidean`), so when the bottom is above the floor and above ``hmax_P`` of every
-patch ``P`` that meets ``Q``'s footprint, every ``Y`` of the interval is free.  The largest
-``hmax_P`` over a rectangle of patches takes four reads of a 2-D sparse table
+half-patches (:mod:`.euclidean`), so when the bottom is above the floor and above ``hmax_P`` of
+every half-patch ``P`` that meets ``Q``'s footprint, every ``Y`` of the interval is free.  (Half
+patches, not whole ones: near a rough surface the test is only as good as the prisms' tops, and
+whole patches took the bins 3-4 % more steps.)  The largest ``hmax_P`` over a rectangle of
+half-patches takes four reads of a 2-D sparse table
 (:func:`patch_max_table`; heights rounded *up* to 16 bits, so a maximum is never understated).
 Starting from the march's value, the pass first probes ``[s, s + voxel / 8]``: a voxel that fails
 (three in four of the free voxels on Bricks076C: the march already reached the relief) keeps its
@@ -82,7 +84,7 @@ from raster.threads import resolve_threads
 from ..vectors import unit_rows, unit_vector
 from ._box_distance import cone_interval_volume, cone_march_volume
 from .distance_map import STORAGES, DistanceMap, quantise
-from .euclidean import box_distances, check_relief, map_grid
+from .euclidean import box_distances, check_relief, half_patch_maxima, map_grid
 
 __all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "lower_float32", "MAX_VALUE_DEPTHS"]
 
@@ -125,32 +127,35 @@ TABLE_LEVELS = 6
 INTERVAL_TESTS = 40
 INTERVAL_LEAST_STEP = 1.0 / 8.0
 #: Changes whenever the construction does, so maps cached by an older one are baked again.
-CONSTRUCTION = 3
+CONSTRUCTION = 4
 
 
 def patch_max_table(heightfield, levels: int = TABLE_LEVELS):
-    """``(table, height_unit, a_lo, b_lo)``: the 2-D sparse table of the patches' maximum heights
-    that :func:`~._box_distance.cone_interval_volume` reads (its docstring).  Codes are the heights
-    times 65535 rounded *up* (uint16), so a code times ``height_unit`` (physical) is at least the
-    patch's maximum; ``repeat`` wraps the patches, ``clamp`` takes the clamped surface on a band of
-    ``2^levels`` patches around the tile (an interval box beyond it ends the march: safe).  A
+    """``(table, height_unit, a_lo, b_lo)``: the 2-D sparse table of the half-patches' maximum
+    heights that :func:`~._box_distance.cone_interval_volume` reads (its docstring): the quarters of
+    the patches, each with the largest value of the bilinear surface over it
+    (:func:`.euclidean.half_patch_maxima`), ``2 W`` a row.  Codes are the heights times 65535
+    rounded *up* (uint16), so a code times ``height_unit`` (physical) is at least the half-patch's
+    maximum; ``repeat`` wraps the patches, ``clamp`` takes the clamped surface on a band of
+    ``2^levels`` half-patches around the tile (an interval box beyond it ends the march: safe).  A
     height map whose table would exceed :data:`raster.limits.MAX_BAKE_TABLE_BYTES` gets fewer levels."""
     h = heightfield.heights
 
-    def table_bytes(n):  # n^2 uint16 planes of the patches padded by 2^n (the larger, clamp's, padding)
-        return n * n * (h.shape[0] + 2 * (1 << n) + 1) * (h.shape[1] + 2 * (1 << n) + 1) * 2
+    def table_bytes(n):  # n^2 uint16 planes of the half-patches padded by 2^n (the larger, clamp's, padding)
+        return n * n * (2 * h.shape[0] + 2 * (1 << n) + 2) * (2 * h.shape[1] + 2 * (1 << n) + 2) * 2
 
     while levels > 1 and table_bytes(levels) > limits.MAX_BAKE_TABLE_BYTES:
         levels -= 1
     span = 1 << levels
+    pad = -(-span // 2)  # texels of padding: span half-patches and more
     if heightfield.addressing == "repeat":
-        hp = np.pad(h, ((0, span + 1), (0, span + 1)), mode="wrap")
+        hp = np.pad(h, ((0, pad + 1), (0, pad + 1)), mode="wrap")
         a_lo = b_lo = 0
     else:
-        hp = np.pad(h, ((span, span + 1), (span, span + 1)), mode="edge")
-        a_lo = b_lo = -span
-    hmax = np.maximum(np.maximum(hp[:-1, :-1], hp[:-1, 1:]), np.maximum(hp[1:, :-1], hp[1:, 1:]))
-    codes = np.minimum(np.ceil(hmax.astype(np.float64) * 65535.0), 65535.0).astype(np.uint16)
+        hp = np.pad(h, ((pad, pad + 1), (pad, pad + 1)), mode="edge")
+        a_lo = b_lo = -2 * pad
+    hmax = half_patch_maxima(hp)
+    codes = np.minimum(np.ceil(hmax * 65535.0), 65535.0).astype(np.uint16)
     Ph, Pw = codes.shape
     table = np.empty((levels, levels, Ph, Pw), dtype=np.uint16)
     table[0, 0] = codes
@@ -260,7 +265,7 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
         table = patch_max_table(heightfield)
     tbl, unit, a_lo, b_lo = table
     Hh, Wh = heightfield.shape
-    cone_interval_volume(box32, tbl, unit, a_lo, b_lo, Wh, Hh, grid.du, grid.dv, grid.dz, a[0], a[1], a[2],
+    cone_interval_volume(box32, tbl, unit, a_lo, b_lo, 2 * Wh, 2 * Hh, grid.du, grid.dv, grid.dz, a[0], a[1], a[2],
                          chord, heightfield.addressing == "repeat", voxel * INTERVAL_LEAST_STEP, INTERVAL_TESTS, value_range, out,
                          resolve_threads(num_threads))
     values, scale = quantise(out, storage, value_range)  # out: at least box, capped, rounded toward zero

@@ -16,18 +16,21 @@ its voxel *box* ``C = [i/W, (i+1)/W] x [j/H, (j+1)/H] x [k/D, (k+1)/D]``: the st
 bound of the distance from the box to the solid, ``dist(C, S) = min over X in C of E(X)``.
 
 It is computed exactly for a slightly larger solid.  The height map's *patches* (the squares
-between four texel centres, where the surface is one bilinear piece) cover the plane; over a patch
-``P`` the bilinear surface is at most ``hmax_P``, the largest of its four texels (a bilinear
-function on a rectangle is extremal at the corners), so the solid lies inside the union of prisms
-``P x (-inf, hmax_P]`` (the floor ``w <= 0`` included).  A superset is nearer than the solid, so
-``min over P of dist(C, prism_P) <= dist(C, S)``: safe.  The distance from a box to a prism is
-``sqrt(gu^2 + gv^2 + max(0, z0 - hmax_P depth)^2)`` (``gu``, ``gv`` the gaps between their
-intervals along ``u`` and ``v``; ``z0 = k depth / D`` the box's bottom; 0 gap where they
-overlap), and the minimum over all patches separates along ``u`` and ``v``: two passes of a
+between four texel centres, where the surface is one bilinear piece) cover the plane; cut each into
+four *half-patches* (quarters).  Over a half-patch ``Q`` the surface is bilinear again, so at most
+``hmax_Q``, the largest of its four corner values (a bilinear function on a rectangle is extremal
+at the corners; the corners are a texel, two edge midpoints, the means of two texels, and the
+patch's centre, the mean of four: :func:`half_patch_maxima`), so the solid lies inside the union of
+prisms ``Q x (-inf, hmax_Q]`` (the floor ``w <= 0`` included).  A superset is nearer than the
+solid, so ``min over Q of dist(C, prism_Q) <= dist(C, S)``: safe.  The distance from a box to a
+prism is ``sqrt(gu^2 + gv^2 + max(0, z0 - hmax_Q depth)^2)`` (``gu``, ``gv`` the gaps between
+their intervals along ``u`` and ``v``; ``z0 = k depth / D`` the box's bottom; 0 gap where they
+overlap), and the minimum over all half-patches separates along ``u`` and ``v``: two passes of a
 lower-envelope transform per layer (Felzenszwalb & Huttenlocher's algorithm, ``_box_distance.pyx``),
-exact and linear in the patches.  Nothing is stacked on top: no half-diagonal, no dilation, no
-Lipschitz margin.  The only slack is the patch maximum (zero over flat ground, at most one patch's
-rise on a slope) and the box itself: a ray stalls (reads 0) only inside a voxel that touches a
+exact and linear in the half-patches.  Nothing is stacked on top: no half-diagonal, no dilation, no
+Lipschitz margin.  The only slack is the half-patch maximum (zero over flat ground, at most half a
+patch's rise on a slope: whole patches, which stand a whole rise above it, took 5 % more steps on
+the bench view) and the box itself: a ray stalls (reads 0) only inside a voxel that touches a
 prism, so the tracer's finish (``_distance_trace.pyx``) takes over within about a voxel of the
 surface.
 
@@ -397,6 +400,23 @@ def patch_band(heightfield) -> tuple[int, int]:
     return pu, pv
 
 
+def half_patch_maxima(h: np.ndarray) -> np.ndarray:
+    """``(2 R, 2 C)`` float64: the largest height of the bilinear surface over each quarter of the
+    ``R x C`` patches between the texels ``h`` ``(R + 1, C + 1)``, row-major (quarter ``(2 b + y,
+    2 a + x)`` is the ``(x, y)`` half of patch ``(a, b)``).  Over a sub-rectangle a bilinear patch is
+    bilinear again, so its largest value is at one of the quarter's corners: a texel, the middle of
+    an edge (the mean of two texels) or the patch's centre (the mean of four), each rounded up."""
+    h = np.asarray(h, dtype=np.float64)
+    R, C = h.shape[0] - 1, h.shape[1] - 1
+    g = np.empty((2 * R + 1, 2 * C + 1))
+    up = np.inf
+    g[0::2, 0::2] = h
+    g[0::2, 1::2] = np.nextafter(0.5 * (h[:, :-1] + h[:, 1:]), up)
+    g[1::2, 0::2] = np.nextafter(0.5 * (h[:-1] + h[1:]), up)
+    g[1::2, 1::2] = np.nextafter(0.25 * ((h[:-1, :-1] + h[:-1, 1:]) + (h[1:, :-1] + h[1:, 1:])), up)
+    return np.ascontiguousarray(np.maximum(np.maximum(g[:-1, :-1], g[:-1, 1:]), np.maximum(g[1:, :-1], g[1:, 1:])))
+
+
 def box_distances(heightfield, grid: MapGrid, num_threads: int | None = None) -> np.ndarray:
     """``(D, H, W)`` float64: for every voxel box, the exact distance (texture units) to the prisms
     of the height map's patches, a lower bound of its distance to the solid (module docstring)."""
@@ -404,21 +424,27 @@ def box_distances(heightfield, grid: MapGrid, num_threads: int | None = None) ->
     depth = float(heightfield.depth)
     pu, pv = patch_band(heightfield)
     mode = "wrap" if heightfield.addressing == "repeat" else "edge"
-    # the maxima of float32 heights are float32 values: taken in float32, converted once
     h = np.pad(heightfield.heights, ((pv, pv + 1), (pu, pu + 1)), mode=mode)
-    hmax = np.maximum(np.maximum(h[:-1, :-1], h[:-1, 1:]), np.maximum(h[1:, :-1], h[1:, 1:]))
+    hmax = half_patch_maxima(h)
     del h
-    hmax = hmax.astype(np.float64)
     out = np.empty((grid.D, grid.H, grid.W), dtype=np.float64)
-    box_distance_volume(np.ascontiguousarray(hmax), (0.5 - pu) / Wh, (0.5 - pv) / Hh, 1.0 / Wh, 1.0 / Hh,
+    box_distance_volume(hmax, (0.5 - pu) / Wh, (0.5 - pv) / Hh, 0.5 / Wh, 0.5 / Hh,
                         depth, out, resolve_threads(num_threads))
     # patches beyond the band are at least this far from every box of the tile
     np.minimum(out, min((pu - 0.5) / Wh, (pv - 0.5) / Hh), out=out)
     return out
 
 
+#: Changes whenever the safe construction does, so maps cached by an older one are baked again
+#: (2: the prisms of half-patches, :func:`half_patch_maxima`).
+CONSTRUCTION = 2
+
+
 def euclidean_params(map_size, storage: str, safe: bool) -> dict:
-    return {"map_size": list(map_size), "storage": storage, "safe": bool(safe)}
+    key = {"map_size": list(map_size), "storage": storage, "safe": bool(safe)}
+    if safe:
+        key["construction"] = CONSTRUCTION
+    return key
 
 
 def bake_euclidean(heightfield, map_size="auto", storage: str = "uint8", safe: bool = True,

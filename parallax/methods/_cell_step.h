@@ -48,8 +48,10 @@
  * (running a whole pass's fetches first, to have their cache misses in flight together, gained
  * nothing measurable).  a, b: the ray's speed in texels per unit t along x, y (du W, dv H); rcu =
  * 1 / |a|, rcv = 1 / |b|, rcw = 1 / |dw| (1e30 for a zero rate); solve returns the new t and sets
- * *done (0 go on, 1 within the tolerance, 2 on the crossing; a float, not an int: with an int gcc
- * 12 reports "no vectype" and gives up).  dist: the method's safe step at the ray's point. */
+ * *done (0 go on; 1 within the tolerance where it stands; 2 on the crossing; 3 advanced to a point
+ * of this cell within the tolerance, where the next step would stop without moving; a float, not an
+ * int: with an int gcc 12 reports "no vectype" and gives up).  dist: the method's safe step at the
+ * ray's point. */
 #define PARALLAX_CELL_SNAP 1.52587890625e-05f /* 2^-16 of a cell */
 
 /* What parallax_cell_solve_f32 needs from memory: the cell's four texels and the point in it. */
@@ -163,7 +165,10 @@ static PARALLAX_CELL_INLINE float parallax_cell_solve_f32(float h00, float h10, 
     float adv = dist > step ? dist : step;
     adv = adv > least ? adv : least;
     adv = crosses ? step : adv;
-    *done = within ? 1.0f : (crosses ? 2.0f : 0.0f);
+    /* An advance that ends inside this cell ends where the ray's height above its patch is f(adv):
+     * within the tolerance, the ray stops there now, not after the next step's fetch finds it. */
+    int lands = (adv <= tau) & (qc + (qb + qa * adv) * adv <= tol_w);
+    *done = within ? 1.0f : (crosses ? 2.0f : (lands ? 3.0f : 0.0f));
     return within ? t : t + adv;
 }
 

@@ -21,7 +21,8 @@ from parallax.bakers.cache import cache_path, cached_bake
 from parallax.bakers.distance_map import DistanceMap, quantise
 from parallax.bakers import cone as cone_module
 from parallax.bakers.cone import bake_cone, choose_bins, lattice_axis, patch_max_table
-from parallax.bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
+from parallax.bakers.euclidean import (bake_euclidean, box_distances, euclidean_params, half_patch_maxima, map_grid,
+                                       resolve_map_size)
 from parallax.bakers.refined import bake_refined, direction_samples
 
 from _distance_helpers import bundled, nearest, random_rays, trilinear
@@ -91,8 +92,10 @@ def test_textbook_E_is_the_EDT_between_centres(addressing):
 
 
 def prism_box_distances(hf, W, H, D):
-    """Brute force of the safe E's construction: per voxel box, the minimum over every patch of a
-    wide band of tiles of the distance from the box to the patch's prism (patch x (-inf, hmax])."""
+    """Brute force of the safe E's construction: per voxel box, the minimum over every half-patch
+    (a quarter of a patch, the square between four texel centres) of a wide band of tiles of the
+    distance from the box to its prism (half-patch x (-inf, hmax]), hmax the largest value of the
+    bilinear surface at the half-patch's corners, evaluated here from the four texels."""
     Hh, Wh = hf.shape
     h = hf.heights.astype(np.float64)
     ii, jj = np.arange(-2 * Wh, 3 * Wh), np.arange(-2 * Hh, 3 * Hh)
@@ -100,16 +103,24 @@ def prism_box_distances(hf, W, H, D):
     def idx(a, n):
         return a % n if hf.addressing == "repeat" else np.clip(a, 0, n - 1)
 
-    hmax = np.maximum.reduce([h[np.ix_(idx(jj + dj, Hh), idx(ii + di, Wh))] for dj in (0, 1) for di in (0, 1)])
-    lu, lv = (ii + 0.5) / Wh, (jj + 0.5) / Hh
-    out = np.empty((D, H, W))
-    for k in range(D):
-        gz = np.maximum(0.0, k / D * hf.depth - hmax * hf.depth) ** 2
-        for j in range(H):
-            gv = np.maximum(0, np.maximum(lv - (j + 1) / H, j / H - (lv + 1 / Hh))) ** 2
-            for i in range(W):
-                gu = np.maximum(0, np.maximum(lu - (i + 1) / W, i / W - (lu + 1 / Wh))) ** 2
-                out[k, j, i] = math.sqrt((gu[None, :] + gv[:, None] + gz).min())
+    c00, c10 = h[np.ix_(idx(jj, Hh), idx(ii, Wh))], h[np.ix_(idx(jj, Hh), idx(ii + 1, Wh))]
+    c01, c11 = h[np.ix_(idx(jj + 1, Hh), idx(ii, Wh))], h[np.ix_(idx(jj + 1, Hh), idx(ii + 1, Wh))]
+
+    def surface(x, y):
+        return c00 * (1 - x) * (1 - y) + c10 * x * (1 - y) + c01 * (1 - x) * y + c11 * x * y
+
+    out = np.full((D, H, W), np.inf)
+    for qy in (0.0, 0.5):
+        for qx in (0.0, 0.5):
+            hmax = np.maximum.reduce([surface(qx + dx, qy + dy) for dx in (0.0, 0.5) for dy in (0.0, 0.5)])
+            lu, lv = (ii + 0.5 + qx) / Wh, (jj + 0.5 + qy) / Hh
+            for k in range(D):
+                gz = np.maximum(0.0, k / D * hf.depth - hmax * hf.depth) ** 2
+                for j in range(H):
+                    gv = np.maximum(0, np.maximum(lv - (j + 1) / H, j / H - (lv + 0.5 / Hh))) ** 2
+                    for i in range(W):
+                        gu = np.maximum(0, np.maximum(lu - (i + 1) / W, i / W - (lu + 0.5 / Wh))) ** 2
+                        out[k, j, i] = min(out[k, j, i], math.sqrt((gu[None, :] + gv[:, None] + gz).min()))
     return out
 
 
@@ -327,7 +338,7 @@ class CountingBake:
         return bake_euclidean(self.hf, (8, 8, 4), "float32")
 
 
-PARAMS = {"map_size": [8, 8, 4], "storage": "float32", "safe": True}
+PARAMS = euclidean_params((8, 8, 4), "float32", True)  # the key bake_euclidean's map carries
 
 
 def test_cache_hit_returns_identical_data(tmp_path, monkeypatch):
@@ -398,14 +409,16 @@ def test_save_load_round_trip(tmp_path):
 
 def test_R_exceeds_E_in_deep_grooves_under_a_narrow_omega():
     """Where the definition allows a gain — deep grooves, Omega of 15 degrees — R is larger than E:
-    the textbook map by about 2.5x on average, the safe one still on a sixth of the free voxels."""
+    the textbook map by about 2.5x on average, the safe one on 6 % of the free voxels (3.7 % more on
+    average: the Euclidean map of half-patch prisms is close behind it; over whole patches it was a
+    sixth and 5 %)."""
     h = np.ones((64, 64))
     h[:, (np.arange(64) % 32) < 14] = 0.0  # grooves 14 texels wide, walls 18 wide
     hf = HeightField(h, 0.5)
     text = bake_refined(hf, (64, 64, 32), directions=128, max_angle=15.0, safe=False, progress=False)
     safe = bake_refined(hf, (64, 64, 32), directions=128, max_angle=15.0, progress=False)
     assert text.extra["mean_over_euclidean"] > 2.0
-    assert safe.extra["above_euclidean_fraction"] > 0.1 and safe.extra["mean_over_euclidean"] > 1.05
+    assert safe.extra["above_euclidean_fraction"] > 0.04 and safe.extra["mean_over_euclidean"] > 1.02
 
 
 # -- direction-binned maps ------------------------------------------------------------------------------
@@ -493,7 +506,8 @@ def _march_reference(box, du, dv, dz, a, chord, repeat, stop, steps):
 def _interval_reference(box, out, table, unit, a_lo, b_lo, Wh, Hh, du, dv, dz, a, chord, repeat, least, tests):
     """The interval search of ``cone.py`` in plain Python: a probe of [s, s + least], then doubling
     and halving ``delta``; an interval is free when the swept, grown box is above the floor and the
-    largest patch maximum under it (the table's four reads)."""
+    largest half-patch maximum under it (the table's four reads; half-patch ``a`` spans ``u`` in
+    ``[(a + 1) / Wh, (a + 2) / Wh]``, ``Wh`` twice the texels)."""
     K = table.shape[0]
     voxel = min(du, dv, dz)
 
@@ -506,8 +520,8 @@ def _interval_reference(box, out, table, unit, a_lo, b_lo, Wh, Hh, du, dv, dz, a
         u1 = (x0 + du + max(s * a[0], s2 * a[0]) + r) * Wh
         v0 = (y0 + min(s * a[1], s2 * a[1]) - r) * Hh
         v1 = (y0 + dv + max(s * a[1], s2 * a[1]) + r) * Hh
-        a0, a1 = math.floor(u0 - 1.5), math.floor(u1 - 0.5)
-        b0, b1 = math.floor(v0 - 1.5), math.floor(v1 - 0.5)
+        a0, a1 = math.floor(u0 - 2.0), math.floor(u1 - 1.0)
+        b0, b1 = math.floor(v0 - 2.0), math.floor(v1 - 1.0)
         na, nb = a1 - a0 + 1, b1 - b0 + 1
         if na > (1 << K) - 1 or nb > (1 << K) - 1:
             return False
@@ -564,28 +578,30 @@ def test_bin_bake_passes_equal_their_plain_reference(addressing):
     table, unit, a_lo, b_lo = patch_max_table(hf, levels=4)
     H, W = hf.shape
     out = march.copy()
-    cone_interval_volume(box, table, unit, a_lo, b_lo, W, H, grid.du, grid.dv, grid.dz, *a, chord, repeat,
+    cone_interval_volume(box, table, unit, a_lo, b_lo, 2 * W, 2 * H, grid.du, grid.dv, grid.dz, *a, chord, repeat,
                          voxel / 8, 40, cap, out, 2)
-    expected = np.minimum(_interval_reference(box, march, table, unit, a_lo, b_lo, W, H, grid.du, grid.dv, grid.dz,
+    expected = np.minimum(_interval_reference(box, march, table, unit, a_lo, b_lo, 2 * W, 2 * H, grid.du, grid.dv,
+                                              grid.dz,
                                               a, chord, repeat, voxel / 8, 40), cap)
     np.testing.assert_allclose(out, expected, rtol=1e-6, atol=0)
     assert np.all(out <= expected) and np.count_nonzero(out > march) >= 20  # the search is exercised
 
 
 def test_patch_max_table_answers_rectangle_maxima():
-    """Every level of the sparse table against the maximum over its block, by NumPy, for both
-    addressings; codes never below 65535 times the patch's largest texel."""
+    """Every level of the sparse table against the maximum over its block of half-patches, by NumPy,
+    for both addressings; codes never below 65535 times the half-patch's largest value."""
     rng = np.random.default_rng(5)
     for addressing in ("repeat", "clamp"):
         h = rng.random((40, 56)).astype(np.float32)
         hf = HeightField(h, 0.2, addressing=addressing)
         table, unit, a_lo, b_lo = patch_max_table(hf, levels=4)
         mode = "wrap" if addressing == "repeat" else "edge"
-        pad = 0 if addressing == "repeat" else 16
-        hp = np.pad(h.astype(np.float64), ((pad, 17), (pad, 17)), mode=mode)
-        hmax = np.maximum(np.maximum(hp[:-1, :-1], hp[:-1, 1:]), np.maximum(hp[1:, :-1], hp[1:, 1:]))
+        pad = 0 if addressing == "repeat" else 8  # texels: 16 half-patches, the table's span
+        hp = np.pad(h.astype(np.float64), ((pad, 9), (pad, 9)), mode=mode)
+        hmax = half_patch_maxima(hp)
         assert (a_lo, b_lo) == ((0, 0) if addressing == "repeat" else (-16, -16))
         assert unit == pytest.approx(0.2 / 65535)
+        assert table.shape[2:] == hmax.shape
         for kx in range(4):
             for ky in range(4):
                 for _ in range(20):
@@ -594,6 +610,27 @@ def test_patch_max_table_answers_rectangle_maxima():
                     block = hmax[b : b + (1 << ky), a : a + (1 << kx)].max()
                     assert table[kx, ky, b, a] >= block * 65535 - 1e-9
                     assert table[kx, ky, b, a] < block * 65535 + 1
+
+
+def test_half_patch_maxima_bound_the_bilinear_surface():
+    """Each quarter patch's value is the largest of the bilinear surface over it: at least every
+    sampled point of the quarter (its corners and a grid inside), and equal to one of its corners."""
+    rng = np.random.default_rng(8)
+    h = rng.random((5, 7))
+    hmax = half_patch_maxima(h)
+    assert hmax.shape == (8, 12)
+    f = np.linspace(0.0, 0.5, 11)
+    for b in range(4):
+        for a in range(6):
+            h00, h10, h01, h11 = h[b, a], h[b, a + 1], h[b + 1, a], h[b + 1, a + 1]
+            for qy in (0, 1):
+                for qx in (0, 1):
+                    x = 0.5 * qx + f[None, :]
+                    y = 0.5 * qy + f[:, None]
+                    surf = h00 * (1 - x) * (1 - y) + h10 * x * (1 - y) + h01 * (1 - x) * y + h11 * x * y
+                    m = hmax[2 * b + qy, 2 * a + qx]
+                    assert m >= surf.max() - 1e-12
+                    assert m <= surf.max() + 1e-12  # attained (at a corner of the quarter)
 
 
 def test_bin_maps_identical_for_any_thread_count_and_cached_by_their_cone(tmp_path, monkeypatch):
