@@ -84,6 +84,7 @@ from raster.threads import resolve_threads
 from ..vectors import unit_rows, unit_vector
 from ._box_distance import cone_interval_volume, cone_march_volume
 from .distance_map import STORAGES, DistanceMap, quantise
+from .euclidean import CONSTRUCTION as EUCLIDEAN_CONSTRUCTION
 from .euclidean import box_distances, check_relief, half_patch_maxima, map_grid
 
 __all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "lower_float32", "MAX_VALUE_DEPTHS"]
@@ -227,8 +228,10 @@ def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int 
 
 
 def cone_params(map_size, storage: str, axis, half_angle: float) -> dict:
+    # a bin's march reads the Euclidean box distances: a new construction of them is a new map
     return {"map_size": list(map_size), "storage": storage, "axis": [float(x) for x in axis],
-            "half_angle": float(half_angle), "safe": True, "construction": CONSTRUCTION}
+            "half_angle": float(half_angle), "safe": True, "construction": CONSTRUCTION,
+            "euclidean_construction": EUCLIDEAN_CONSTRUCTION}
 
 
 def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: str = "uint8",

@@ -98,6 +98,7 @@ from raster.threads import resolve_threads
 
 from .distance_map import STORAGES, DistanceMap, quantise
 
+from .euclidean import CONSTRUCTION as EUCLIDEAN_CONSTRUCTION
 from .euclidean import box_distances, check_relief, domain_voxels, edt_pad, map_grid, volume_bounds
 from ._refined_bake import sweep_directions
 
@@ -151,13 +152,16 @@ def sweep_mode(grid, pad: int, addressing: str) -> str:
 
 
 def refined_params(map_size, storage: str, safe: bool, directions: int, max_angle: float) -> dict:
-    return {
+    key = {
         "map_size": list(map_size),
         "storage": storage,
         "safe": bool(safe),
         "directions": int(directions),
         "max_angle": float(max_angle),
     }
+    if safe:  # the safe map is max(R_lb, E): a new construction of E is a new map
+        key["euclidean_construction"] = EUCLIDEAN_CONSTRUCTION
+    return key
 
 
 def bake_refined(

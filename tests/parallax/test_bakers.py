@@ -658,3 +658,18 @@ def test_choose_bins_covers_the_rays_and_is_stable():
     few = choose_bins(view, 10.0, 5)
     assert len(few) == 5 and set(few) <= set(bins)
     assert choose_bins(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]), 10.0, 8) == []  # none descends
+
+
+def test_cache_keys_name_the_euclidean_construction():
+    """The paper's safe map is max(R_lb, E) and a bin's march reads E's box distances, so each
+    cache key names E's construction: maps baked over an older E are baked again, not reused."""
+    from parallax.bakers import euclidean
+    from parallax.bakers.cone import cone_params
+    from parallax.bakers.refined import refined_params
+
+    c = euclidean.CONSTRUCTION
+    assert euclidean.euclidean_params((8, 8, 4), "uint8", True)["construction"] == c
+    assert "construction" not in euclidean.euclidean_params((8, 8, 4), "uint8", False)  # the textbook map
+    assert refined_params((8, 8, 4), "uint8", True, 64, 70.0)["euclidean_construction"] == c
+    assert "euclidean_construction" not in refined_params((8, 8, 4), "uint8", False, 64, 70.0)
+    assert cone_params((8, 8, 4), "uint8", (0.0, 0.0, -1.0), 10.0)["euclidean_construction"] == c
