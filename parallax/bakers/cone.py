@@ -42,7 +42,7 @@ point is at ``s2``).  The solid lies inside the prisms ``P x (-inf, hmax_P]`` of
 half-patches (:mod:`.euclidean`), so when the bottom is above the floor and above ``hmax_P`` of
 every half-patch ``P`` that meets ``Q``'s footprint, every ``Y`` of the interval is free.  (Half
 patches, not whole ones: near a rough surface the test is only as good as the prisms' tops, and
-whole patches took the bins 3-4 % more steps.)  The largest ``hmax_P`` over a rectangle of
+whole patches took the bins more steps: ``docs/performance.md``, "Distance maps, sixth session".)  The largest ``hmax_P`` over a rectangle of
 half-patches takes four reads of a 2-D sparse table
 (:func:`patch_max_table`; heights rounded *up* to 16 bits, so a maximum is never understated).
 Starting from the march's value, the pass first probes ``[s, s + voxel / 8]``: a voxel that fails

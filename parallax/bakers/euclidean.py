@@ -29,8 +29,8 @@ overlap), and the minimum over all half-patches separates along ``u`` and ``v``:
 lower-envelope transform per layer (Felzenszwalb & Huttenlocher's algorithm, ``_box_distance.pyx``),
 exact and linear in the half-patches.  Nothing is stacked on top: no half-diagonal, no dilation, no
 Lipschitz margin.  The only slack is the half-patch maximum (zero over flat ground, at most half a
-patch's rise on a slope: whole patches, which stand a whole rise above it, took 5 % more steps on
-the bench view) and the box itself: a ray stalls (reads 0) only inside a voxel that touches a
+patch's rise on a slope, where whole patches stand a whole rise above it: measured in
+``docs/performance.md``, "Distance maps, sixth session") and the box itself: a ray stalls (reads 0) only inside a voxel that touches a
 prism, so the tracer's finish (``_distance_trace.pyx``) takes over within about a voxel of the
 surface.
 

@@ -45,11 +45,18 @@ def check_common(params) -> None:
 
 
 #: The finish's blocks (``block_maxima``) are ``2^BLOCK_SHIFT`` height cells a side: two, the width
-#: of the default map's voxels on a large height map.  Measured on Bricks076C's bench rays
-#: (``docs/performance.md``, "Distance maps, sixth session"): blocks of 2, 4 and 8 cells gave
-#: ``donnelly`` 12.23, 12.38 and 12.65 iterations at its defaults, and the bins 0.746, 0.766 and 0.788
-#: of its adaptive iterations.
+#: of the default map's voxels on a large height map (larger blocks were measured to take more steps:
+#: ``docs/performance.md``, "Distance maps, sixth session").
 BLOCK_SHIFT = 1
+
+
+def _block_grid(shape, repeat: bool, shift: int):
+    """``(cells_x, cells_y, bw, bh)``: the height cells a row and a column of a height map of ``shape``
+    ``(H, W)`` (``W`` with ``repeat``, ``W - 1`` with ``clamp``) and the blocks that tile them."""
+    H, W = shape
+    side = 1 << shift
+    cells_x, cells_y = (W, H) if repeat else (W - 1, H - 1)
+    return cells_x, cells_y, max(1, -(-cells_x // side)), max(1, -(-cells_y // side))
 
 
 def block_maxima(heights: np.ndarray, repeat: bool, shift: int = BLOCK_SHIFT) -> np.ndarray:
@@ -66,8 +73,7 @@ def block_maxima(heights: np.ndarray, repeat: bool, shift: int = BLOCK_SHIFT) ->
     h = np.asarray(heights, dtype=np.float32)
     H, W = h.shape
     side = 1 << shift
-    cells_x, cells_y = (W, H) if repeat else (W - 1, H - 1)
-    bw, bh = max(1, -(-cells_x // side)), max(1, -(-cells_y // side))
+    cells_x, cells_y, bw, bh = _block_grid(h.shape, repeat, shift)
     # corner texels of every block, the last block's missing ones repeating its last corner
     ix = np.minimum(np.arange(bw * side + 1), max(cells_x, 0)) % W
     iy = np.minimum(np.arange(bh * side + 1), max(cells_y, 0)) % H
@@ -78,10 +84,8 @@ def block_maxima(heights: np.ndarray, repeat: bool, shift: int = BLOCK_SHIFT) ->
 
 def block_maxima_nbytes(heightfield: HeightField, shift: int = BLOCK_SHIFT) -> int:
     """Bytes of :func:`block_maxima` for ``heightfield`` (float32), without computing them."""
-    H, W = heightfield.shape
-    side = 1 << shift
-    cells_x, cells_y = (W, H) if heightfield.addressing == "repeat" else (W - 1, H - 1)
-    return 4 * max(1, -(-cells_x // side)) * max(1, -(-cells_y // side))
+    _, _, bw, bh = _block_grid(heightfield.shape, heightfield.addressing == "repeat", shift)
+    return 4 * bw * bh
 
 
 @dataclass
