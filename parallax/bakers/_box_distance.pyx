@@ -309,26 +309,24 @@ cdef inline int floor_log2(int n) noexcept nogil:
 
 cdef inline bint interval_free(const unsigned short* table, int K, int Ph, int Pw, double height_unit, int a_lo,
                                int b_lo, int Wh, int Hh, double x0, double y0, double z0, double du, double dv,
-                               double ax, double ay, double az, double chord, bint repeat, double s,
-                               double s2) noexcept nogil:
+                               const double* bounds, bint repeat, double s, double s2) noexcept nogil:
     """True when every ray of the bin from voxel box ``[x0, x0 + du] x [y0, y0 + dv] x [z0, ...]`` is
-    free for ``s`` in ``[s, s2]``: the box ``Q`` (``C + s a`` swept over the interval, grown by
-    ``s2 chord``) is above the floor and above the largest half-patch maximum under its footprint (four
-    reads of the sparse table, see ``cone_interval_volume``)."""
-    cdef double r = s2 * chord, lo, hi, u0, u1, v0, v1, bottom = z0 + s2 * az - r
+    free for ``s`` in ``[s, s2]``: the box ``Q`` that bounds those rays' points (the voxel box plus
+    ``[s, s2]`` times the bounds of the cone's directions, ``bounds`` = ``(lo_x, hi_x, lo_y, hi_y,
+    lo_z)``, see ``cone_interval_volume``) is above the floor and above the largest half-patch
+    maximum under its footprint (four reads of the sparse table)."""
+    cdef double bottom = z0 + s2 * bounds[4], u0, u1, v0, v1
     cdef int a0, a1, b0, b1, na, nb, kx, ky, m
     cdef size_t plane
     cdef unsigned short q, q2
     if not (bottom > 0.0):
         return False
-    lo = s * ax if s * ax < s2 * ax else s2 * ax
-    hi = s * ax if s * ax > s2 * ax else s2 * ax
-    u0 = (x0 + lo - r) * Wh
-    u1 = (x0 + du + hi + r) * Wh
-    lo = s * ay if s * ay < s2 * ay else s2 * ay
-    hi = s * ay if s * ay > s2 * ay else s2 * ay
-    v0 = (y0 + lo - r) * Hh
-    v1 = (y0 + dv + hi + r) * Hh
+    # s >= 0, so the least of s * lo over [s, s2] is at s when lo >= 0, at s2 when lo < 0 (and the
+    # greatest of s * hi likewise)
+    u0 = (x0 + (s * bounds[0] if bounds[0] >= 0.0 else s2 * bounds[0])) * Wh
+    u1 = (x0 + du + (s2 * bounds[1] if bounds[1] >= 0.0 else s * bounds[1])) * Wh
+    v0 = (y0 + (s * bounds[2] if bounds[2] >= 0.0 else s2 * bounds[2])) * Hh
+    v1 = (y0 + dv + (s2 * bounds[3] if bounds[3] >= 0.0 else s * bounds[3])) * Hh
     # half-patches whose squares [a + 1, a + 2] (in units of 1 / Wh) meet [u0, u1] (one more at most)
     a0 = <int>floor(u0 - 2.0)
     a1 = <int>floor(u1 - 1.0)
@@ -373,7 +371,7 @@ cdef inline bint interval_free(const unsigned short* table, int K, int Ph, int P
 
 cdef void interval_row(const float* box, const unsigned short* table, int K, int Ph, int Pw, double height_unit,
                        int a_lo, int b_lo, int Wh, int Hh, int Wm, int Hm, int k, int j, double du, double dv,
-                       double dz, double ax, double ay, double az, double chord, bint repeat, double min_step,
+                       double dz, const double* bounds, bint repeat, double min_step,
                        int max_tests, double cap, float* out_row) noexcept nogil:
     """The interval tests of every voxel of row ``(k, j)`` (see ``cone_interval_volume``), in place,
     voxel after voxel (the comment above ``march_row`` says why)."""
@@ -389,8 +387,8 @@ cdef void interval_row(const float* box, const unsigned short* table, int K, int
             continue
         # the probe: one test of the shortest interval; a voxel that fails it (most of them: the
         # march already reached the surface's reach) is done after one test, not a run of halvings
-        if not interval_free(table, K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, i * du, y0, z0, du, dv, ax, ay,
-                             az, chord, repeat, s, s + min_step):
+        if not interval_free(table, K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, i * du, y0, z0, du, dv, bounds,
+                             repeat, s, s + min_step):
             continue
         s = s + min_step
         delta = 0.5 * s if 0.5 * s > voxel else voxel
@@ -398,8 +396,8 @@ cdef void interval_row(const float* box, const unsigned short* table, int K, int
         while tests < max_tests and delta >= min_step and s < cap:
             tests = tests + 1
             s2 = s + delta
-            ok = interval_free(table, K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, i * du, y0, z0, du, dv, ax, ay,
-                               az, chord, repeat, s, s2)
+            ok = interval_free(table, K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, i * du, y0, z0, du, dv, bounds,
+                               repeat, s, s2)
             s = s2 if ok else s
             delta = 2.0 * delta if ok else 0.5 * delta
         if s > cap:
@@ -421,10 +419,7 @@ def cone_interval_volume(
     double du,
     double dv,
     double dz,
-    double ax,
-    double ay,
-    double az,
-    double chord,
+    const double[::1] bounds,
     bint repeat,
     double min_step,
     int max_tests,
@@ -434,6 +429,9 @@ def cone_interval_volume(
 ):
     """Extend every voxel's bin bound ``out`` (D, Hm, Wm; safe on entry, texture units) by interval
     tests against the patches' maximum heights (see ``cone.py``), in place.
+
+    ``bounds`` ``(lo_x, hi_x, lo_y, hi_y, lo_z)``: the least and greatest ``x`` and ``y`` and the
+    least ``z`` over the cone's unit directions (physical tangent space; ``cone.direction_bounds``).
 
     ``table`` (K, K, Ph, Pw): a 2-D sparse table of the half-patch maxima (``cone.py``,
     :func:`patch_max_table`), ``table[kx, ky, b, a]`` the largest code over half-patches ``a .. a +
@@ -456,7 +454,9 @@ def cone_interval_volume(
         raise ValueError("cone_interval_volume: box and out must have the same shape")
     if table.shape[1] != K or K < 1 or K > 16:
         raise ValueError("cone_interval_volume: table must be (K, K, Ph, Pw)")
+    if bounds.shape[0] != 5:
+        raise ValueError("cone_interval_volume: bounds must be (lo_x, hi_x, lo_y, hi_y, lo_z)")
     for k in prange(D, nogil=True, num_threads=num_threads, schedule="dynamic"):
         for j in range(Hm):
             interval_row(&box[0, 0, 0], &table[0, 0, 0, 0], K, Ph, Pw, height_unit, a_lo, b_lo, Wh, Hh, Wm, Hm, k,
-                         j, du, dv, dz, ax, ay, az, chord, repeat, min_step, max_tests, cap, &out[k, j, 0])
+                         j, du, dv, dz, &bounds[0], repeat, min_step, max_tests, cap, &out[k, j, 0])

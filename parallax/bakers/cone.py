@@ -35,15 +35,19 @@ overlaps, was measured to buy 0.4 % of the iterations for 40 % of the bake time,
 *2. Interval tests against the heights* (``cone_interval_volume``).  Near a surface the margin is
 only as good as the voxel-sized boxes of ``B``: a wall parallel to the axis, a texel from ``C``,
 stops the march although the cone's rays would pass it for many texels.  The second pass looks at
-the height map itself.  For an interval ``[s1, s2]`` of ``s`` every ``Y`` lies in the box ``Q``
-that bounds ``C + s a`` for ``s`` in ``[s1, s2]``, grown by ``s2 chord`` on every side (a cube
-holds the ball of that radius); its bottom is ``z0 + s2 a_z - s2 chord`` (``a_z < 0``: the lowest
-point is at ``s2``).  The solid lies inside the prisms ``P x (-inf, hmax_P]`` of the height map's
-half-patches (:mod:`.euclidean`), so when the bottom is above the floor and above ``hmax_P`` of
-every half-patch ``P`` that meets ``Q``'s footprint, every ``Y`` of the interval is free.  (Half
-patches, not whole ones: near a rough surface the test is only as good as the prisms' tops, and
-whole patches took the bins more steps: ``docs/performance.md``, "Distance maps, sixth session".)  The largest ``hmax_P`` over a rectangle of
-half-patches takes four reads of a 2-D sparse table
+the height map itself.  For an interval ``[s1, s2]`` of ``s`` every ``Y = X + s d`` lies in the box
+``Q = C + [s1, s2] x B_K``, with ``B_K`` the exact bounds of the cone's directions along each axis
+(:func:`direction_bounds`: ``d . e`` spans ``[cos(alpha + theta), cos(alpha - theta)]``, ``alpha``
+the axis' angle to ``e``, clipped to ``[0, pi]``); its bottom is ``z0 + s2 lo_z`` (``lo_z < 0``:
+the lowest point is at ``s2``, on the cone's steepest direction).  (Until the sixth session ``Q``
+was ``C + s a`` swept over the interval and grown by ``s2 chord`` on every side, a cube holding the
+ball of that radius: taller and wider than the cone's own bounds, and the bins took more steps:
+``docs/performance.md``, "Distance maps, sixth session".)  The solid lies inside the prisms ``P x
+(-inf, hmax_P]`` of the height map's half-patches (:mod:`.euclidean`), so when the bottom is above
+the floor and above ``hmax_P`` of every half-patch ``P`` that meets ``Q``'s footprint, every ``Y``
+of the interval is free.  (Half patches, not whole ones: near a rough surface the test is only as
+good as the prisms' tops.)  The largest ``hmax_P`` over a rectangle of half-patches takes four
+reads of a 2-D sparse table
 (:func:`patch_max_table`; heights rounded *up* to 16 bits, so a maximum is never understated).
 Starting from the march's value, the pass first probes ``[s, s + voxel / 8]``: a voxel that fails
 (three in four of the free voxels on Bricks076C: the march already reached the relief) keeps its
@@ -87,7 +91,8 @@ from .distance_map import STORAGES, DistanceMap, quantise
 from .euclidean import CONSTRUCTION as EUCLIDEAN_CONSTRUCTION
 from .euclidean import box_distances, check_relief, half_patch_maxima, map_grid
 
-__all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "lattice_axis", "lower_float32", "MAX_VALUE_DEPTHS"]
+__all__ = ["Bin", "bake_cone", "cone_params", "choose_bins", "direction_bounds", "lattice_axis", "lower_float32",
+           "MAX_VALUE_DEPTHS"]
 
 
 #: A bin map's values are capped at this many relief depths (the uint8 range): far beyond any
@@ -128,7 +133,26 @@ TABLE_LEVELS = 6
 INTERVAL_TESTS = 40
 INTERVAL_LEAST_STEP = 1.0 / 8.0
 #: Changes whenever the construction does, so maps cached by an older one are baked again.
-CONSTRUCTION = 4
+CONSTRUCTION = 5
+
+
+def direction_bounds(axis, half_angle: float) -> np.ndarray:
+    """``(lo_x, hi_x, lo_y, hi_y, lo_z)``: the least and greatest ``x`` and ``y``, and the least
+    ``z``, of the unit directions within ``half_angle`` degrees of the unit ``axis``.  A direction
+    ``d`` at angle ``beta <= theta`` from ``a`` makes with a coordinate axis ``e`` an angle within
+    ``theta`` of ``alpha = angle(a, e)`` (the triangle inequality on the sphere), and both ends are
+    reached on the great circle through ``a`` and ``e``, so ``d . e`` spans exactly
+    ``[cos(min(pi, alpha + theta)), cos(max(0, alpha - theta))]``.  Each end is widened by 1e-12: the
+    interval tests must not narrow by rounding."""
+    a = np.asarray(axis, dtype=np.float64)
+    theta = math.radians(half_angle)
+    out = []
+    for k in range(3):
+        alpha = math.acos(max(-1.0, min(1.0, float(a[k]))))
+        lo = math.cos(min(math.pi, alpha + theta)) - 1e-12
+        hi = math.cos(max(0.0, alpha - theta)) + 1e-12
+        out += [lo, hi] if k < 2 else [lo]
+    return np.array(out)
 
 
 def patch_max_table(heightfield, levels: int = TABLE_LEVELS):
@@ -268,9 +292,9 @@ def bake_cone(heightfield, axis, half_angle: float, map_size="auto", storage: st
         table = patch_max_table(heightfield)
     tbl, unit, a_lo, b_lo = table
     Hh, Wh = heightfield.shape
-    cone_interval_volume(box32, tbl, unit, a_lo, b_lo, 2 * Wh, 2 * Hh, grid.du, grid.dv, grid.dz, a[0], a[1], a[2],
-                         chord, heightfield.addressing == "repeat", voxel * INTERVAL_LEAST_STEP, INTERVAL_TESTS, value_range, out,
-                         resolve_threads(num_threads))
+    cone_interval_volume(box32, tbl, unit, a_lo, b_lo, 2 * Wh, 2 * Hh, grid.du, grid.dv, grid.dz,
+                         direction_bounds(a, half_angle), heightfield.addressing == "repeat",
+                         voxel * INTERVAL_LEAST_STEP, INTERVAL_TESTS, value_range, out, resolve_threads(num_threads))
     values, scale = quantise(out, storage, value_range)  # out: at least box, capped, rounded toward zero
     # mean over free voxels of the bin's values / the same of E: where E is 0 the bin's value is 0
     # too, so the ratio of plain sums is that ratio, without a masked copy of 10 million voxels

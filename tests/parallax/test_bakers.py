@@ -20,7 +20,7 @@ from parallax import HeightField
 from parallax.bakers.cache import cache_path, cached_bake
 from parallax.bakers.distance_map import DistanceMap, quantise
 from parallax.bakers import cone as cone_module
-from parallax.bakers.cone import bake_cone, choose_bins, lattice_axis, patch_max_table
+from parallax.bakers.cone import bake_cone, choose_bins, direction_bounds, lattice_axis, patch_max_table
 from parallax.bakers.euclidean import (bake_euclidean, box_distances, euclidean_params, half_patch_maxima, map_grid,
                                        resolve_map_size)
 from parallax.bakers.refined import bake_refined, direction_samples
@@ -503,23 +503,24 @@ def _march_reference(box, du, dv, dz, a, chord, repeat, stop, steps):
     return out
 
 
-def _interval_reference(box, out, table, unit, a_lo, b_lo, Wh, Hh, du, dv, dz, a, chord, repeat, least, tests):
+def _interval_reference(box, out, table, unit, a_lo, b_lo, Wh, Hh, du, dv, dz, bounds, repeat, least, tests):
     """The interval search of ``cone.py`` in plain Python: a probe of [s, s + least], then doubling
-    and halving ``delta``; an interval is free when the swept, grown box is above the floor and the
-    largest half-patch maximum under it (the table's four reads; half-patch ``a`` spans ``u`` in
+    and halving ``delta``; an interval is free when the box that bounds its rays' points (the voxel
+    box plus [s, s2] times the cone's direction bounds) is above the floor and the largest
+    half-patch maximum under it (the table's four reads; half-patch ``a`` spans ``u`` in
     ``[(a + 1) / Wh, (a + 2) / Wh]``, ``Wh`` twice the texels)."""
     K = table.shape[0]
     voxel = min(du, dv, dz)
+    lo_x, hi_x, lo_y, hi_y, lo_z = bounds
 
     def free(x0, y0, z0, s, s2):
-        r = s2 * chord
-        bottom = z0 + s2 * a[2] - r
+        bottom = z0 + s2 * lo_z
         if not bottom > 0:
             return False
-        u0 = (x0 + min(s * a[0], s2 * a[0]) - r) * Wh
-        u1 = (x0 + du + max(s * a[0], s2 * a[0]) + r) * Wh
-        v0 = (y0 + min(s * a[1], s2 * a[1]) - r) * Hh
-        v1 = (y0 + dv + max(s * a[1], s2 * a[1]) + r) * Hh
+        u0 = (x0 + min(s * lo_x, s2 * lo_x)) * Wh
+        u1 = (x0 + du + max(s * hi_x, s2 * hi_x)) * Wh
+        v0 = (y0 + min(s * lo_y, s2 * lo_y)) * Hh
+        v1 = (y0 + dv + max(s * hi_y, s2 * hi_y)) * Hh
         a0, a1 = math.floor(u0 - 2.0), math.floor(u1 - 1.0)
         b0, b1 = math.floor(v0 - 2.0), math.floor(v1 - 1.0)
         na, nb = a1 - a0 + 1, b1 - b0 + 1
@@ -578,11 +579,11 @@ def test_bin_bake_passes_equal_their_plain_reference(addressing):
     table, unit, a_lo, b_lo = patch_max_table(hf, levels=4)
     H, W = hf.shape
     out = march.copy()
-    cone_interval_volume(box, table, unit, a_lo, b_lo, 2 * W, 2 * H, grid.du, grid.dv, grid.dz, *a, chord, repeat,
+    bounds = direction_bounds(a, 10.0)
+    cone_interval_volume(box, table, unit, a_lo, b_lo, 2 * W, 2 * H, grid.du, grid.dv, grid.dz, bounds, repeat,
                          voxel / 8, 40, cap, out, 2)
     expected = np.minimum(_interval_reference(box, march, table, unit, a_lo, b_lo, 2 * W, 2 * H, grid.du, grid.dv,
-                                              grid.dz,
-                                              a, chord, repeat, voxel / 8, 40), cap)
+                                              grid.dz, bounds, repeat, voxel / 8, 40), cap)
     np.testing.assert_allclose(out, expected, rtol=1e-6, atol=0)
     assert np.all(out <= expected) and np.count_nonzero(out > march) >= 20  # the search is exercised
 
@@ -673,3 +674,30 @@ def test_cache_keys_name_the_euclidean_construction():
     assert refined_params((8, 8, 4), "uint8", True, 64, 70.0)["euclidean_construction"] == c
     assert "euclidean_construction" not in refined_params((8, 8, 4), "uint8", False, 64, 70.0)
     assert cone_params((8, 8, 4), "uint8", (0.0, 0.0, -1.0), 10.0)["euclidean_construction"] == c
+
+
+def test_direction_bounds_are_the_extremes_of_the_cone():
+    """The bounds of a cone's unit directions against dense samples of the cone (its rim, a ring
+    inside, its axis and the coordinate axes inside it): no sample outside them, and the samples
+    reach each bound within 1e-4 (the bounds are attained)."""
+    rng = np.random.default_rng(11)
+    for axis, half in ((lattice_axis(3, 2, 10.0), 10.0), ((0.0, 0.0, -1.0), 20.0), ((0.8, 0.0, -0.6), 45.0),
+                       ((0.1, 0.2, -0.97), 5.0)):
+        a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+        bounds = direction_bounds(a, half)
+        p1 = np.cross(a, [0.3, 0.5, 0.8])
+        p1 /= np.linalg.norm(p1)
+        p2 = np.cross(a, p1)
+        phi = np.linspace(0.0, 2.0 * np.pi, 20001)
+        for frac in (1.0, rng.random()):
+            t = math.radians(half) * frac
+            d = math.cos(t) * a + math.sin(t) * (np.cos(phi)[:, None] * p1 + np.sin(phi)[:, None] * p2)
+            # the axis, and each coordinate axis that lies in the cone: where a bound clipped at -1
+            # or 1 is reached
+            e = np.vstack([np.eye(3), -np.eye(3)])
+            d = np.vstack([d, a, e[e @ a >= math.cos(math.radians(half))]])
+            lo = [d[:, 0].min(), d[:, 0].max(), d[:, 1].min(), d[:, 1].max(), d[:, 2].min()]
+            assert d[:, 0].min() >= bounds[0] and d[:, 0].max() <= bounds[1]
+            assert d[:, 1].min() >= bounds[2] and d[:, 1].max() <= bounds[3] and d[:, 2].min() >= bounds[4]
+            if frac == 1.0:  # the rim attains every bound
+                np.testing.assert_allclose(lo, bounds, atol=1e-4)
