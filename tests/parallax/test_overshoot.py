@@ -40,6 +40,7 @@ def sweep(name, n=48, depth=0.08, seed=11):
 SAFE = [
     ("donnelly", {}),
     ("refined", {"omega": "auto", "max_bins": 64}),
+    ("refined", {"omega": "auto", "bin_angle": 5.0, "max_bins": 64}),  # the narrow bins of the distance targets
     ("refined", {"omega": "hemisphere", "directions": 32}),
 ]
 
