@@ -233,13 +233,21 @@ def _nearest_lattice(d: np.ndarray, half_angle: float):
     return best_ring, best_idx, best_cos
 
 
-def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int = 4096) -> list[Bin]:
+#: The most rays :func:`choose_bins` looks at (evenly strided), so the choice costs the same for any
+#: frame size.
+BIN_SAMPLE = 4096
+
+
+def bin_sample(view: np.ndarray, sample: int = BIN_SAMPLE) -> np.ndarray:
+    """The rays of ``view`` (N, 3) that :func:`choose_bins` looks at: at most ``sample`` of them,
+    evenly strided, as they are (the frame's rays may be float32: subsampled before converting)."""
+    return view[:: int(math.ceil(len(view) / sample))] if len(view) > sample else view
+
+
+def choose_bins(view: np.ndarray, half_angle: float, max_bins: int, sample: int = BIN_SAMPLE) -> list[Bin]:
     """The bins that cover the descending directions of ``view`` (N, 3), most populous first, at
-    most ``max_bins`` (module docstring).  ``sample``: at most this many rays are looked at (evenly
-    strided), so the choice costs the same for any frame size."""
-    if len(view) > sample:  # subsample before converting: the frame's rays may be float32
-        view = view[:: int(math.ceil(len(view) / sample))]
-    unit, ok = unit_rows(view)
+    most ``max_bins`` (module docstring), from the rays of :func:`bin_sample`."""
+    unit, ok = unit_rows(bin_sample(view, sample))
     d = unit[ok]
     d = d[d[:, 2] < 0]
     if len(d) == 0:

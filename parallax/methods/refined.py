@@ -61,6 +61,7 @@ the on-disk cache.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -70,7 +71,7 @@ import numpy as np
 from raster import limits
 
 from ..bakers.cache import cached_bake
-from ..bakers.cone import Bin, bake_cone, choose_bins, cone_params, lower_float32, patch_max_table
+from ..bakers.cone import Bin, bake_cone, bin_sample, choose_bins, cone_params, lower_float32, patch_max_table
 from ..bakers.euclidean import bake_euclidean, box_distances, map_grid, resolve_map_size
 from ..bakers.refined import bake_refined, refined_params
 from ..heightfield import HeightField
@@ -83,8 +84,12 @@ from .donnelly import DonnellyParallax
 __all__ = ["RefinedParallax", "OMEGAS"]
 
 OMEGAS = ("auto", "cone", "hemisphere")
-#: Bin sets whose stacked maps a method keeps in memory (one per recent camera).
-STACKS_KEPT = 2
+#: Bin sets whose stacked maps a method keeps in memory, the least recently used dropped first.  A
+#: frame may trace its material more than once (the camera's rays, then each light's rays for a
+#: self-shadowing effect), each batch with its own bins; with room for two sets, a scene with a
+#: camera and two lights rebuilt its camera stack every frame (650 ms of a rock scene's stage).
+#: Eight sets hold a camera and its lights with room to spare; a set of one bin costs two maps.
+STACKS_KEPT = 8
 
 
 def normalise_axis(value) -> tuple:
@@ -181,12 +186,12 @@ class RefinedParallax(DistanceMapMethod):
             return kernel_maps(heightfield, e, [(self.refined_map(heightfield), (0.0, 0.0, -1.0), p.max_angle)])
         if p.omega == "cone":
             return kernel_maps(heightfield, e, [(self.bin_map(heightfield, p.axis, p.bin_angle), p.axis, p.bin_angle)])
-        return {"euclidean": e, "stacks": OrderedDict()}
+        return {"euclidean": e, "stacks": OrderedDict(), "choices": OrderedDict()}
 
     def kernel_maps_for(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> KernelMaps:
         if isinstance(prepared, KernelMaps):
             return prepared
-        bins = tuple(choose_bins(rays.view, self.params.bin_angle, self.params.max_bins))
+        bins = self._bins_of(prepared, rays.view)
         stacks = prepared["stacks"]
         if bins not in stacks:
             stacks[bins] = kernel_maps(heightfield, prepared["euclidean"], self.bin_maps(heightfield, bins, num_threads))
@@ -194,6 +199,20 @@ class RefinedParallax(DistanceMapMethod):
                 stacks.popitem(last=False)
         stacks.move_to_end(bins)
         return stacks[bins]
+
+    def _bins_of(self, prepared, view) -> tuple:
+        """:func:`choose_bins` for ``view``, remembered by the bytes of the rays it looks at: a frame
+        that traces the same rays again (a still camera, its lights) skips the choice, which costs
+        more than a millisecond of NumPy per batch."""
+        sample = np.ascontiguousarray(bin_sample(view))
+        key = (sample.dtype.str, sample.shape, hashlib.blake2b(sample.tobytes(), digest_size=16).digest())
+        choices = prepared["choices"]
+        if key not in choices:
+            choices[key] = tuple(choose_bins(sample, self.params.bin_angle, self.params.max_bins))
+            while len(choices) > STACKS_KEPT:
+                choices.popitem(last=False)
+        choices.move_to_end(key)
+        return choices[key]
 
     def bins_for(self, view) -> list[Bin]:
         """The bins ``omega = "auto"`` would choose for rays along ``view`` (N, 3)."""

@@ -356,3 +356,43 @@ def test_block_maxima_of_the_wrong_shape_are_refused():
         distance_trace(RayBuffers.allocate(uv0, view), hf, maps=km.values, scales=km.scales, axes=km.axes,
                        cos_half=km.cos_half, trilinear=km.trilinear, block_max=km.block_max[:, :7].copy(),
                        block_shift=1, iterations=4, finish=4, adaptive=False, tolerance=0.25, num_threads=1)
+
+
+def test_bin_choices_and_stacks_are_kept_across_passes(monkeypatch):
+    """A frame may trace its material several times (the camera's rays, then each light's), each
+    batch with its own bins.  Tracing three such batches over and over chooses each batch's bins
+    once and stacks each set of maps once (with room for two stacks, the camera's was rebuilt every
+    frame); the answers are those of a fresh method."""
+    from parallax.methods import refined as refined_module
+
+    hf = bundled("rock_ambientcg", 32)
+    m = parallax.get("refined", map_size=(16, 16, 8))
+    prepared = m.prepare(hf)
+    batches = [random_rays(3000, 60.0, seed=1, min_angle_deg=40.0)]
+    batches += [(uv0, np.tile(view[:1], (len(view), 1))) for uv0, view in
+                (random_rays(2000, 70.0, seed=s, min_angle_deg=50.0) for s in (2, 3))]  # two lights
+    calls = {"choose": 0, "stack": 0}
+    choose, stack = refined_module.choose_bins, refined_module.kernel_maps
+
+    def counting_choose(*a, **k):
+        calls["choose"] += 1
+        return choose(*a, **k)
+
+    def counting_stack(*a, **k):
+        calls["stack"] += 1
+        return stack(*a, **k)
+
+    monkeypatch.setattr(refined_module, "choose_bins", counting_choose)
+    monkeypatch.setattr(refined_module, "kernel_maps", counting_stack)
+    answers = []
+    for frame in range(3):
+        for uv0, view in batches:
+            rays = RayBuffers.allocate(uv0, view)
+            m.run(prepared, hf, rays, 1)
+            answers.append(rays.t.copy())
+    assert len(set(prepared["choices"].values())) == 3  # three different sets of bins
+    assert calls == {"choose": 3, "stack": 3}
+    for k, (uv0, view) in enumerate(batches):
+        fresh = parallax.get("refined", map_size=(16, 16, 8)).trace(hf, uv0, view, num_threads=1)
+        for frame in range(3):
+            np.testing.assert_allclose(answers[3 * frame + k], fresh.t, rtol=1e-6, atol=1e-7)
