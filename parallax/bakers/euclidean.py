@@ -30,9 +30,12 @@ lower-envelope transform per layer (Felzenszwalb & Huttenlocher's algorithm, ``_
 exact and linear in the half-patches.  Nothing is stacked on top: no half-diagonal, no dilation, no
 Lipschitz margin.  The only slack is the half-patch maximum (zero over flat ground, at most half a
 patch's rise on a slope, where whole patches stand a whole rise above it: measured in
-``docs/performance.md``, "Distance maps, sixth session") and the box itself: a ray stalls (reads 0) only inside a voxel that touches a
-prism, so the tracer's finish (``_distance_trace.pyx``) takes over within about a voxel of the
-surface.
+``docs/performance.md``, "Distance maps, sixth session") and the box itself: a ray stalls (reads 0)
+only inside a voxel that touches a prism, so the tracer's finish (``_distance_trace.pyx``) takes
+over within about a voxel of the surface.  A height map whose band holds more than a quarter of
+:data:`raster.limits.MAX_BAKE_PATCHES` patches (a 4096² map, say) takes whole patches instead, each
+under its highest texel: four times fewer prisms, within the memory budget, safe by the same
+argument.
 
 Patches are taken with the height field's addressing (wrapped for ``repeat``, the clamped surface
 for ``clamp``) on a band around the tile wider than the relief depth: no distance exceeds the
@@ -425,10 +428,17 @@ def box_distances(heightfield, grid: MapGrid, num_threads: int | None = None) ->
     pu, pv = patch_band(heightfield)
     mode = "wrap" if heightfield.addressing == "repeat" else "edge"
     h = np.pad(heightfield.heights, ((pv, pv + 1), (pu, pu + 1)), mode=mode)
-    hmax = half_patch_maxima(h)
+    # half-patches, four to a patch, when they fit the memory budget (a large map's band would not:
+    # it takes whole patches, each under its highest texel, safe and a little looser)
+    halves = 4 * (h.shape[0] - 1) * (h.shape[1] - 1) <= limits.MAX_BAKE_PATCHES
+    if halves:
+        hmax = half_patch_maxima(h)
+    else:
+        hmax = np.maximum(np.maximum(h[:-1, :-1], h[:-1, 1:]), np.maximum(h[1:, :-1], h[1:, 1:])).astype(np.float64)
     del h
+    width = 0.5 if halves else 1.0
     out = np.empty((grid.D, grid.H, grid.W), dtype=np.float64)
-    box_distance_volume(hmax, (0.5 - pu) / Wh, (0.5 - pv) / Hh, 0.5 / Wh, 0.5 / Hh,
+    box_distance_volume(hmax, (0.5 - pu) / Wh, (0.5 - pv) / Hh, width / Wh, width / Hh,
                         depth, out, resolve_threads(num_threads))
     # patches beyond the band are at least this far from every box of the tile
     np.minimum(out, min((pu - 0.5) / Wh, (pv - 0.5) / Hh), out=out)

@@ -20,10 +20,13 @@ from parallax import HeightField
 from parallax.bakers.cache import cache_path, cached_bake
 from parallax.bakers.distance_map import DistanceMap, quantise
 from parallax.bakers import cone as cone_module
+from parallax.bakers import euclidean
 from parallax.bakers.cone import bake_cone, choose_bins, direction_bounds, lattice_axis, patch_max_table
 from parallax.bakers.euclidean import (bake_euclidean, box_distances, euclidean_params, half_patch_maxima, map_grid,
                                        resolve_map_size)
 from parallax.bakers.refined import bake_refined, direction_samples
+
+from raster import limits
 
 from _distance_helpers import bundled, nearest, random_rays, trilinear
 
@@ -91,7 +94,7 @@ def test_textbook_E_is_the_EDT_between_centres(addressing):
     np.testing.assert_allclose(dm.distances().reshape(-1), d, rtol=1e-6, atol=1e-7)
 
 
-def prism_box_distances(hf, W, H, D):
+def prism_box_distances(hf, W, H, D, halves=True):
     """Brute force of the safe E's construction: per voxel box, the minimum over every half-patch
     (a quarter of a patch, the square between four texel centres) of a wide band of tiles of the
     distance from the box to its prism (half-patch x (-inf, hmax]), hmax the largest value of the
@@ -110,18 +113,37 @@ def prism_box_distances(hf, W, H, D):
         return c00 * (1 - x) * (1 - y) + c10 * x * (1 - y) + c01 * (1 - x) * y + c11 * x * y
 
     out = np.full((D, H, W), np.inf)
-    for qy in (0.0, 0.5):
-        for qx in (0.0, 0.5):
-            hmax = np.maximum.reduce([surface(qx + dx, qy + dy) for dx in (0.0, 0.5) for dy in (0.0, 0.5)])
+    side = 0.5 if halves else 1.0  # with halves=False, whole patches under their highest texel
+    corners = (0.0, 0.5) if halves else (0.0,)
+    for qy in corners:
+        for qx in corners:
+            hmax = np.maximum.reduce([surface(qx + dx, qy + dy) for dx in (0.0, side) for dy in (0.0, side)])
             lu, lv = (ii + 0.5 + qx) / Wh, (jj + 0.5 + qy) / Hh
             for k in range(D):
                 gz = np.maximum(0.0, k / D * hf.depth - hmax * hf.depth) ** 2
                 for j in range(H):
-                    gv = np.maximum(0, np.maximum(lv - (j + 1) / H, j / H - (lv + 0.5 / Hh))) ** 2
+                    gv = np.maximum(0, np.maximum(lv - (j + 1) / H, j / H - (lv + side / Hh))) ** 2
                     for i in range(W):
-                        gu = np.maximum(0, np.maximum(lu - (i + 1) / W, i / W - (lu + 0.5 / Wh))) ** 2
+                        gu = np.maximum(0, np.maximum(lu - (i + 1) / W, i / W - (lu + side / Wh))) ** 2
                         out[k, j, i] = min(out[k, j, i], math.sqrt((gu[None, :] + gv[:, None] + gz).min()))
     return out
+
+
+@pytest.mark.parametrize("addressing", ["repeat", "clamp"])
+def test_a_band_over_the_patch_budget_takes_whole_patches(addressing, monkeypatch):
+    """When four half-patches a patch would exceed the budget, the box distances are those of whole
+    patches under their highest texels (brute force), never more than the half-patches' (which bound
+    the solid more tightly), and safe by the same argument."""
+    hf = tiny_field(addressing)
+    grid = map_grid(hf, (6, 5, 4))
+    halves = box_distances(hf, grid, num_threads=1)
+    pu, pv = euclidean.patch_band(hf)
+    H, W = hf.shape
+    monkeypatch.setattr(limits, "MAX_BAKE_PATCHES", 3 * (W + 2 * pu + 1) * (H + 2 * pv + 1))
+    assert euclidean.patch_band(hf) == (pu, pv)  # the band itself still fits
+    whole = box_distances(hf, grid, num_threads=1)
+    np.testing.assert_allclose(whole, prism_box_distances(hf, 6, 5, 4, halves=False), rtol=1e-9, atol=1e-9)
+    assert np.all(whole <= halves + 1e-12)
 
 
 @pytest.mark.parametrize("addressing", ["repeat", "clamp"])
