@@ -20,7 +20,7 @@ import numpy as np
 from raster import limits
 from raster.io import read_image
 
-__all__ = ["HeightField", "ADDRESSING_MODES", "FLAT_RELIEF_TEXELS", "bilinear_sample"]
+__all__ = ["HeightField", "ADDRESSING_MODES", "FLAT_RELIEF_TEXELS", "bilinear_sample", "block_grid", "block_maxima"]
 
 ADDRESSING_MODES = ("repeat", "clamp")
 
@@ -173,6 +173,39 @@ def bilinear_sample(h: np.ndarray, addressing: str, uv) -> np.ndarray:
     top = h[y0, x0] * (1 - fx) + h[y0, x1] * fx
     bottom = h[y1, x0] * (1 - fx) + h[y1, x1] * fx
     return top * (1 - fy) + bottom * fy
+
+
+def block_grid(shape, repeat: bool, shift: int):
+    """``(cells_x, cells_y, bw, bh)``: the height cells a row and a column of a height map of ``shape``
+    ``(H, W)`` (``W`` with ``repeat``, ``W - 1`` with ``clamp``) and the blocks of ``2^shift`` cells a
+    side that tile them (:func:`block_maxima`)."""
+    H, W = shape
+    side = 1 << shift
+    cells_x, cells_y = (W, H) if repeat else (W - 1, H - 1)
+    return cells_x, cells_y, max(1, -(-cells_x // side)), max(1, -(-cells_y // side))
+
+
+def block_maxima(heights: np.ndarray, repeat: bool, shift: int) -> np.ndarray:
+    """The largest height over each block of ``2^shift x 2^shift`` height cells, float32
+    ``(ceil(cells_y / B), ceil(cells_x / B))`` (:func:`block_grid`).
+
+    Cells are the squares between four texel centres, ``[i, i + 1] x [j, j + 1]`` in texel-centre
+    space, ``i`` from 0: ``W`` of them a row with ``repeat`` (the last one wraps to texel 0), ``W - 1``
+    with ``clamp`` (the tile between its outer texel centres).  Block ``(bx, by)`` holds cells
+    ``bx B .. bx B + B - 1`` (fewer in the last one) and its value is the largest texel at their
+    corners, ``bx B .. min(bx B + B, cells)`` (wrapped with ``repeat``): the bilinear surface over the
+    block is at most that (a bilinear patch is extremal at its corners).  ``shift = 0``: each cell's
+    largest corner."""
+    h = np.asarray(heights, dtype=np.float32)
+    H, W = h.shape
+    side = 1 << shift
+    cells_x, cells_y, bw, bh = block_grid(h.shape, repeat, shift)
+    # corner texels of every block, the last block's missing ones repeating its last corner
+    ix = np.minimum(np.arange(bw * side + 1), max(cells_x, 0)) % W
+    iy = np.minimum(np.arange(bh * side + 1), max(cells_y, 0)) % H
+    corners = h[np.ix_(iy, ix)]
+    rows = np.maximum(corners[:-1].reshape(bh, side, -1).max(axis=1), corners[side::side])
+    return np.ascontiguousarray(np.maximum(rows[:, :-1].reshape(bh, bw, side).max(axis=2), rows[:, side::side]))
 
 
 def _check_depth(depth, label: str) -> float:

@@ -81,7 +81,7 @@ from scipy import ndimage
 from raster import limits
 from raster.threads import resolve_threads
 
-from ..heightfield import FLAT_RELIEF_TEXELS, bilinear_sample
+from ..heightfield import FLAT_RELIEF_TEXELS, bilinear_sample, block_maxima
 from ._box_distance import box_distance_volume
 from .distance_map import STORAGES, DistanceMap, quantise
 
@@ -434,7 +434,7 @@ def box_distances(heightfield, grid: MapGrid, num_threads: int | None = None) ->
     if halves:
         hmax = half_patch_maxima(h)
     else:
-        hmax = np.maximum(np.maximum(h[:-1, :-1], h[:-1, 1:]), np.maximum(h[1:, :-1], h[1:, 1:])).astype(np.float64)
+        hmax = block_maxima(h, repeat=False, shift=0).astype(np.float64)  # each patch's highest texel
     del h
     width = 0.5 if halves else 1.0
     out = np.empty((grid.D, grid.H, grid.W), dtype=np.float64)

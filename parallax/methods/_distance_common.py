@@ -11,7 +11,7 @@ from ..bakers.cache import cached_bake
 from raster import limits
 
 from ..bakers.euclidean import bake_euclidean, check_voxels, euclidean_params, resolve_map_size
-from ..heightfield import HeightField
+from ..heightfield import HeightField, block_grid, block_maxima
 from ..vectors import unit_vector
 from ..method import ParallaxMethod, RayBuffers, SweepPoint
 from ._distance_trace import distance_trace
@@ -44,47 +44,21 @@ def check_common(params) -> None:
     object.__setattr__(params, "map_size", normalise_map_size(params.map_size))
 
 
-#: The finish's blocks (``block_maxima``) are ``2^BLOCK_SHIFT`` height cells a side: two, the width
+#: The finish's blocks (``finish_block_maxima``) are ``2^BLOCK_SHIFT`` height cells a side: two, the width
 #: of the default map's voxels on a large height map (larger blocks were measured to take more steps:
 #: ``docs/performance.md``, "Distance maps, sixth session").
 BLOCK_SHIFT = 1
 
 
-def _block_grid(shape, repeat: bool, shift: int):
-    """``(cells_x, cells_y, bw, bh)``: the height cells a row and a column of a height map of ``shape``
-    ``(H, W)`` (``W`` with ``repeat``, ``W - 1`` with ``clamp``) and the blocks that tile them."""
-    H, W = shape
-    side = 1 << shift
-    cells_x, cells_y = (W, H) if repeat else (W - 1, H - 1)
-    return cells_x, cells_y, max(1, -(-cells_x // side)), max(1, -(-cells_y // side))
+def finish_block_maxima(heightfield: HeightField) -> np.ndarray:
+    """The finish's block maxima of ``heightfield``: :func:`parallax.heightfield.block_maxima` over
+    blocks of ``2^BLOCK_SHIFT`` cells (``parallax_block_step_f32`` in ``_distance_finish.h``)."""
+    return block_maxima(heightfield.heights, heightfield.addressing == "repeat", BLOCK_SHIFT)
 
 
-def block_maxima(heights: np.ndarray, repeat: bool, shift: int = BLOCK_SHIFT) -> np.ndarray:
-    """The largest height over each block of ``2^shift x 2^shift`` height cells, float32
-    ``(ceil(cells_y / B), ceil(cells_x / B))``: the finish's block step (``parallax_block_step_f32``
-    in ``_distance_finish.h``).
-
-    Cells are the squares between four texel centres, ``[i, i + 1] x [j, j + 1]`` in texel-centre
-    space, ``i`` from 0: ``W`` of them a row with ``repeat`` (the last one wraps to texel 0), ``W - 1``
-    with ``clamp`` (the tile between its outer texel centres).  Block ``(bx, by)`` holds cells
-    ``bx B .. bx B + B - 1`` (fewer in the last one) and its value is the largest texel at their
-    corners, ``bx B .. min(bx B + B, cells)`` (wrapped with ``repeat``): the bilinear surface over the
-    block is at most that (a bilinear patch is extremal at its corners)."""
-    h = np.asarray(heights, dtype=np.float32)
-    H, W = h.shape
-    side = 1 << shift
-    cells_x, cells_y, bw, bh = _block_grid(h.shape, repeat, shift)
-    # corner texels of every block, the last block's missing ones repeating its last corner
-    ix = np.minimum(np.arange(bw * side + 1), max(cells_x, 0)) % W
-    iy = np.minimum(np.arange(bh * side + 1), max(cells_y, 0)) % H
-    corners = h[np.ix_(iy, ix)]
-    rows = np.maximum(corners[:-1].reshape(bh, side, -1).max(axis=1), corners[side::side])
-    return np.ascontiguousarray(np.maximum(rows[:, :-1].reshape(bh, bw, side).max(axis=2), rows[:, side::side]))
-
-
-def block_maxima_nbytes(heightfield: HeightField, shift: int = BLOCK_SHIFT) -> int:
-    """Bytes of :func:`block_maxima` for ``heightfield`` (float32), without computing them."""
-    _, _, bw, bh = _block_grid(heightfield.shape, heightfield.addressing == "repeat", shift)
+def block_maxima_nbytes(heightfield: HeightField) -> int:
+    """Bytes of :func:`finish_block_maxima` for ``heightfield`` (float32), without computing them."""
+    _, _, bw, bh = block_grid(heightfield.shape, heightfield.addressing == "repeat", BLOCK_SHIFT)
     return 4 * bw * bh
 
 
@@ -93,7 +67,7 @@ class KernelMaps:
     """What the kernel reads: ``values`` ``(M, D, H, W)`` (map 0 the Euclidean map, then the
     refined maps), one ``scale`` each, each refined map's cone (``axes`` (M, 3) unit, ``cos_half``
     (M,); row 0 unused), whether the maps are read trilinearly (textbook) or nearest (safe), and
-    the height field's block maxima for the finish (:func:`block_maxima`)."""
+    the height field's block maxima for the finish (:func:`finish_block_maxima`)."""
 
     values: np.ndarray
     scales: np.ndarray
@@ -107,9 +81,10 @@ class KernelMaps:
         return int(self.values.nbytes + self.block_max.nbytes)
 
 
-def kernel_maps(heightfield: HeightField, euclidean, refined=()) -> KernelMaps:
+def kernel_maps(block_max: np.ndarray, euclidean, refined=()) -> KernelMaps:
     """Stack ``euclidean`` and the ``(map, axis, half_angle_deg)`` triples of ``refined`` into one
-    array, so the kernel picks a ray's map by an offset; with ``heightfield``'s block maxima."""
+    array, so the kernel picks a ray's map by an offset; with the height field's block maxima
+    (:func:`finish_block_maxima`, computed once per height field by the caller)."""
     maps = [euclidean] + [m for m, _, _ in refined]
     first = euclidean.values
     if any(m.values.shape != first.shape or m.values.dtype != first.dtype for m in maps):
@@ -129,8 +104,7 @@ def kernel_maps(heightfield: HeightField, euclidean, refined=()) -> KernelMaps:
         axes[k] = a
         cos_half[k] = math.cos(math.radians(half))
     return KernelMaps(values, np.array([m.scale for m in maps], dtype=np.float64), axes, cos_half,
-                      euclidean.extra.get("read") == "trilinear",
-                      block_maxima(heightfield.heights, heightfield.addressing == "repeat"))
+                      euclidean.extra.get("read") == "trilinear", block_max)
 
 
 class DistanceMapMethod(ParallaxMethod):

@@ -14,7 +14,7 @@ Donnelly's textbook map is read trilinearly and steps ``t += dist(P(t))``, as hi
 
 *Finish step* (the map-independent part): one map read, one bilinear height fetch (the four
 texels of the height-map cell under ``P(t)``) and one read of the cell's block maximum (the largest
-texel over its block of ``2 x 2`` cells: ``_distance_common.block_maxima``).  Stop when the ray's
+texel over its block of ``2 x 2`` cells: ``_distance_common.finish_block_maxima``).  Stop when the ray's
 height above the surface, ``(w - h(u, v)) * depth * texel_scale`` texels, is at most ``tolerance``.
 Otherwise, if the ray crosses the bilinear patch of that cell, go exactly to the crossing and stop
 (the ray is free up to here, so that crossing is its first hit); if not, advance by the largest of
@@ -493,7 +493,7 @@ def distance_trace(rays, heightfield, *, const mapval[:, :, :, ::1] maps, const 
     ``fixed``: at most ``iterations`` map steps, then at most ``finish`` finish steps;
     ``adaptive``: at most ``iterations`` finish steps (``finish`` is ignored).  ``block_max``: the
     height field's block maxima for blocks of ``2^block_shift`` cells
-    (``_distance_common.block_maxima``, whose shape is checked here).
+    (``_distance_common.finish_block_maxima``, whose shape is checked here).
     """
     cdef KernelRays k = kernel_rays("distance_trace", rays, heightfield, num_threads)
     cdef double texel_scale = float(heightfield.texel_scale)

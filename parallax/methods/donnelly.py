@@ -58,7 +58,8 @@ from raster import limits
 from ..heightfield import HeightField
 from ..method import SweepPoint
 from ..registry import register
-from ._distance_common import STOP_MODES, STORAGES, DistanceMapMethod, check_common, kernel_maps, normalise_map_size
+from ._distance_common import (STOP_MODES, STORAGES, DistanceMapMethod, check_common, finish_block_maxima, kernel_maps,
+                               normalise_map_size)
 
 __all__ = ["DonnellyParallax"]
 
@@ -108,4 +109,4 @@ class DonnellyParallax(DistanceMapMethod):
             check_common(self)
 
     def prepare(self, heightfield: HeightField):
-        return kernel_maps(heightfield, self.euclidean_map(heightfield))
+        return kernel_maps(finish_block_maxima(heightfield), self.euclidean_map(heightfield))

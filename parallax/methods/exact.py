@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..heightfield import HeightField
+from ..heightfield import HeightField, block_maxima
 from ..method import ParallaxMethod, RayBuffers, SweepPoint
 from ..registry import register
 from ._exact import exact_kernel
@@ -80,9 +80,7 @@ def max_pyramid(heights: np.ndarray):
     largest over blocks of ``2^k x 2^k`` cells, for every ``2^k`` dividing ``W`` and ``H`` with at
     least two blocks each way.  ``data`` is float32, levels concatenated row-major.
     """
-    h = np.asarray(heights, dtype=np.float32)
-    cell = np.maximum(np.maximum(h, np.roll(h, -1, axis=1)), np.maximum(np.roll(h, -1, axis=0), np.roll(h, (-1, -1), axis=(0, 1))))
-    levels = [cell]
+    levels = [block_maxima(heights, repeat=True, shift=0)]
     while True:
         top = levels[-1]
         ny, nx = top.shape

@@ -78,7 +78,7 @@ from ..heightfield import HeightField
 from ..method import RayBuffers, SweepPoint
 from ..registry import register
 from ..vectors import unit_vector
-from ._distance_common import DistanceMapMethod, KernelMaps, kernel_maps
+from ._distance_common import DistanceMapMethod, KernelMaps, finish_block_maxima, kernel_maps
 from .donnelly import DonnellyParallax
 
 __all__ = ["RefinedParallax", "OMEGAS"]
@@ -183,10 +183,14 @@ class RefinedParallax(DistanceMapMethod):
         p = self.params
         e = self.euclidean_map(heightfield)
         if p.omega == "hemisphere":
-            return kernel_maps(heightfield, e, [(self.refined_map(heightfield), (0.0, 0.0, -1.0), p.max_angle)])
+            return kernel_maps(finish_block_maxima(heightfield), e,
+                               [(self.refined_map(heightfield), (0.0, 0.0, -1.0), p.max_angle)])
         if p.omega == "cone":
-            return kernel_maps(heightfield, e, [(self.bin_map(heightfield, p.axis, p.bin_angle), p.axis, p.bin_angle)])
-        return {"euclidean": e, "stacks": OrderedDict(), "choices": OrderedDict()}
+            return kernel_maps(finish_block_maxima(heightfield), e,
+                               [(self.bin_map(heightfield, p.axis, p.bin_angle), p.axis, p.bin_angle)])
+        # the block maxima once per height field, for every stack of bins it is traced with
+        return {"euclidean": e, "block_max": finish_block_maxima(heightfield), "stacks": OrderedDict(),
+                "choices": OrderedDict()}
 
     def kernel_maps_for(self, prepared, heightfield: HeightField, rays: RayBuffers, num_threads: int) -> KernelMaps:
         if isinstance(prepared, KernelMaps):
@@ -194,7 +198,8 @@ class RefinedParallax(DistanceMapMethod):
         bins = self._bins_of(prepared, rays.view)
         stacks = prepared["stacks"]
         if bins not in stacks:
-            stacks[bins] = kernel_maps(heightfield, prepared["euclidean"], self.bin_maps(heightfield, bins, num_threads))
+            stacks[bins] = kernel_maps(prepared["block_max"], prepared["euclidean"],
+                                       self.bin_maps(heightfield, bins, num_threads))
             while len(stacks) > STACKS_KEPT:
                 stacks.popitem(last=False)
         stacks.move_to_end(bins)

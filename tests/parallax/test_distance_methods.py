@@ -300,7 +300,7 @@ def test_every_read_of_a_map_decodes_it_alike(storage, addressing):
 def test_block_maxima_are_the_largest_corner_of_each_block(repeat, shape, shift):
     """Each block's value is the largest texel at a corner of one of its cells, counted by hand: cells
     ``[i, i + 1]`` from 0, ``W`` a row with repeat (the last wraps to texel 0), ``W - 1`` with clamp."""
-    from parallax.methods._distance_common import block_maxima
+    from parallax.heightfield import block_maxima
 
     h = np.random.default_rng(sum(shape) + shift).random(shape).astype(np.float32)
     H, W = shape
